@@ -1,0 +1,442 @@
+//! The plants that the trainer learns on, the firmware simulator checks against, and the
+//! firmware runs on the microcontroller: `#![no_std]`, no heap, `libm` for all math.
+//!
+//! Each environment is a [`Plant`] (dynamics, reward, reset distribution, limits) wrapped in an
+//! [`Episode`] that adds what Gymnasium's `make` adds around an env: seeding, the time limit
+//! (truncation) and input checks. [`Env`] is the object-safe interface over both, in the
+//! spirit of Gymnasium's API. Plants whose dynamics are control-affine, `x_dot = f(x) + g(x) u`,
+//! also implement [`ControlAffine`], which the CBF safety filter is built on.
+//!
+//! | name | reference | obs | act | steps |
+//! | --- | --- | --- | --- | --- |
+//! | `pendulum` | Gymnasium `Pendulum-v1`, bit-faithful | 3 | 1 | 200 |
+//! | `mountain-car` | Gymnasium `MountainCarContinuous-v0`, bit-faithful | 2 | 1 | 999 |
+//! | `cartpole-swingup` | DeepMind Control Suite `cartpole/swingup`, rigid-rod ODE + RK4 | 5 | 1 | 1000 |
+//! | `reacher` | Gymnasium `Reacher-v5`'s arm, rigid two-link ODE + RK4 | 10 | 2 | 50 |
+//!
+//! Not here: rendering, vectorised envs, anything that allocates.
+//!
+//! ```
+//! use envs::{Env, EnvId};
+//! let mut env = EnvId::Pendulum.make();
+//! let mut obs = [0.0f32; 3];
+//! env.reset(Some(0), &mut obs).unwrap();
+//! let step = env.step(&[0.5], &mut obs).unwrap();
+//! assert!(step.reward <= 0.0 && !step.terminated && !step.truncated);
+//! ```
+#![no_std]
+#![forbid(unsafe_code)]
+#![warn(missing_docs)]
+
+mod any;
+pub mod cartpole_swingup;
+pub mod mountain_car;
+pub mod pendulum;
+pub mod reacher;
+pub mod rng;
+
+pub use any::{AnyEnv, EnvId, UnknownEnv};
+
+use rng::NumpyRng;
+
+/// Largest observation dimension of any environment here (reacher), for fixed-size buffers.
+pub const MAX_OBS_DIM: usize = 10;
+/// Largest action dimension of any environment here (reacher).
+pub const MAX_ACT_DIM: usize = 2;
+/// Largest physical state dimension of any environment here (reacher).
+pub const MAX_STATE_DIM: usize = 6;
+
+/// What an environment is: its name, dimensions, bounds and time base.
+///
+/// ```
+/// use envs::{pendulum::Pendulum, Plant};
+/// assert_eq!(Pendulum::SPEC.obs_dim, 3);
+/// assert_eq!(Pendulum::SPEC.max_episode_steps, 200);
+/// ```
+#[derive(Debug, PartialEq)]
+pub struct Spec {
+    /// Short name used on the command line, e.g. `pendulum`.
+    pub name: &'static str,
+    /// What it reproduces, e.g. `Gymnasium Pendulum-v1`.
+    pub reference: &'static str,
+    /// Observation dimension.
+    pub obs_dim: usize,
+    /// Action dimension.
+    pub act_dim: usize,
+    /// Physical state dimension (what [`Env::reset_to_state`] takes and [`Env::state`] gives).
+    pub state_dim: usize,
+    /// Lower observation bounds (may be `-inf`).
+    pub obs_low: &'static [f32],
+    /// Upper observation bounds (may be `inf`).
+    pub obs_high: &'static [f32],
+    /// Lower action bounds; actions below are clipped as the reference clips them.
+    pub action_low: &'static [f32],
+    /// Upper action bounds.
+    pub action_high: &'static [f32],
+    /// Steps after which an episode is truncated (Gymnasium's `max_episode_steps`).
+    pub max_episode_steps: u32,
+    /// Simulated time per step, in seconds.
+    pub dt: f64,
+}
+
+/// What one step returned, besides the observation.
+///
+/// ```
+/// let s = envs::Step { reward: -1.0, terminated: false, truncated: true };
+/// assert!(s.done());
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Step {
+    /// The reward for this transition.
+    pub reward: f64,
+    /// The episode reached a terminal state (no bootstrapping past it).
+    pub terminated: bool,
+    /// The time limit ended the episode (the state is not terminal: bootstrap past it).
+    pub truncated: bool,
+}
+
+impl Step {
+    /// Whether the episode is over, for either reason.
+    ///
+    /// ```
+    /// let s = envs::Step { reward: 0.0, terminated: false, truncated: false };
+    /// assert!(!s.done());
+    /// ```
+    pub fn done(&self) -> bool {
+        self.terminated || self.truncated
+    }
+}
+
+/// Why an environment refused a call.
+///
+/// ```
+/// use envs::{Env, EnvError, EnvId};
+/// let mut env = EnvId::Pendulum.make();
+/// let mut obs = [0.0f32; 3];
+/// env.reset(Some(0), &mut obs).unwrap();
+/// assert_eq!(env.step(&[f32::NAN], &mut obs), Err(EnvError::NonFiniteAction));
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EnvError {
+    /// The action slice has the wrong length.
+    ActionLength {
+        /// The environment's action dimension.
+        expected: usize,
+        /// The length given.
+        got: usize,
+    },
+    /// The observation buffer has the wrong length.
+    ObservationLength {
+        /// The environment's observation dimension.
+        expected: usize,
+        /// The length given.
+        got: usize,
+    },
+    /// The state slice has the wrong length.
+    StateLength {
+        /// The environment's state dimension.
+        expected: usize,
+        /// The length given.
+        got: usize,
+    },
+    /// An action component is NaN or infinite.
+    NonFiniteAction,
+    /// A state component is NaN or infinite.
+    NonFiniteState,
+}
+
+impl core::fmt::Display for EnvError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            EnvError::ActionLength { expected, got } => {
+                write!(
+                    f,
+                    "action has {got} components, the environment takes {expected}"
+                )
+            }
+            EnvError::ObservationLength { expected, got } => write!(
+                f,
+                "observation buffer has {got} slots, the environment gives {expected}"
+            ),
+            EnvError::StateLength { expected, got } => {
+                write!(
+                    f,
+                    "state has {got} components, the environment has {expected}"
+                )
+            }
+            EnvError::NonFiniteAction => f.write_str("action is not finite"),
+            EnvError::NonFiniteState => f.write_str("state is not finite"),
+        }
+    }
+}
+
+impl core::error::Error for EnvError {}
+
+/// A plant: dynamics, reward and reset distribution, with no episode bookkeeping.
+///
+/// Inputs arrive already checked by [`Episode`]: slices of the right length, finite values.
+///
+/// ```
+/// use envs::{pendulum::Pendulum, Plant};
+/// let mut p = Pendulum::default();
+/// p.set_state(&[0.0, 0.0]);
+/// let (reward, terminated) = p.advance(&[0.0]);
+/// assert_eq!((reward, terminated), (0.0, false));
+/// ```
+pub trait Plant {
+    /// Dimensions, bounds and time base.
+    const SPEC: &'static Spec;
+    /// Draws an initial state from the reset distribution.
+    fn sample_state(&mut self, rng: &mut NumpyRng);
+    /// Sets the physical state (length `SPEC.state_dim`, finite).
+    fn set_state(&mut self, state: &[f64]);
+    /// The physical state.
+    fn state(&self) -> &[f64];
+    /// Writes the observation of the current state (length `SPEC.obs_dim`).
+    fn observe(&self, obs: &mut [f32]);
+    /// Applies one action (length `SPEC.act_dim`, finite, not yet clipped) for one step;
+    /// returns the reward and whether the new state is terminal.
+    fn advance(&mut self, action: &[f32]) -> (f64, bool);
+}
+
+/// The interface the trainer, simulator and firmware program against.
+///
+/// ```
+/// use envs::{Env, EnvId};
+/// let mut env = EnvId::MountainCar.make();
+/// let mut obs = [0.0f32; 2];
+/// env.reset_to_state(&[-0.5, 0.0], &mut obs).unwrap();
+/// assert_eq!(obs, [-0.5, 0.0]);
+/// ```
+pub trait Env {
+    /// Dimensions, bounds and time base.
+    fn spec(&self) -> &'static Spec;
+    /// Starts an episode. `Some(seed)` reseeds the reset stream as Gymnasium's
+    /// `reset(seed=...)` does; `None` continues it.
+    fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]) -> Result<(), EnvError>;
+    /// Starts an episode from an explicit physical state.
+    fn reset_to_state(&mut self, state: &[f64], obs: &mut [f32]) -> Result<(), EnvError>;
+    /// Advances one step, writing the new observation.
+    fn step(&mut self, action: &[f32], obs: &mut [f32]) -> Result<Step, EnvError>;
+    /// The physical state.
+    fn state(&self) -> &[f64];
+    /// Writes the observation of the current state.
+    fn observe(&self, obs: &mut [f32]) -> Result<(), EnvError>;
+    /// Steps taken since the last reset.
+    fn elapsed_steps(&self) -> u32;
+}
+
+/// A plant inside an episode: seeding, time limit and input checks, like Gymnasium's
+/// `np_random` + `TimeLimit` + `PassiveEnvChecker` around an env.
+///
+/// A never-seeded episode behaves as if reset with seed 0 (there is no OS entropy here).
+///
+/// ```
+/// use envs::{Env, Episode, pendulum::Pendulum};
+/// let mut env = Episode::new(Pendulum::default());
+/// let mut obs = [0.0f32; 3];
+/// env.reset(Some(1), &mut obs).unwrap();
+/// assert_eq!(env.elapsed_steps(), 0);
+/// ```
+#[derive(Clone, Debug)]
+pub struct Episode<P> {
+    plant: P,
+    rng: NumpyRng,
+    elapsed: u32,
+}
+
+impl<P: Plant> Episode<P> {
+    /// Wraps a plant.
+    ///
+    /// ```
+    /// use envs::{Episode, mountain_car::MountainCar};
+    /// let env = Episode::new(MountainCar::default());
+    /// ```
+    pub fn new(plant: P) -> Self {
+        Episode {
+            plant,
+            rng: NumpyRng::from_seed(0),
+            elapsed: 0,
+        }
+    }
+
+    /// The plant, e.g. for its [`ControlAffine`] model.
+    ///
+    /// ```
+    /// use envs::{Episode, pendulum::Pendulum};
+    /// let env = Episode::new(Pendulum::default());
+    /// assert_eq!(env.plant().g, 10.0);
+    /// ```
+    pub fn plant(&self) -> &P {
+        &self.plant
+    }
+}
+
+fn check_len(
+    expected: usize,
+    got: usize,
+    err: fn(usize, usize) -> EnvError,
+) -> Result<(), EnvError> {
+    if expected == got {
+        Ok(())
+    } else {
+        Err(err(expected, got))
+    }
+}
+
+fn obs_len_error(expected: usize, got: usize) -> EnvError {
+    EnvError::ObservationLength { expected, got }
+}
+
+impl<P: Plant> Env for Episode<P> {
+    fn spec(&self) -> &'static Spec {
+        P::SPEC
+    }
+
+    fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]) -> Result<(), EnvError> {
+        check_len(P::SPEC.obs_dim, obs.len(), obs_len_error)?;
+        if let Some(seed) = seed {
+            self.rng = NumpyRng::from_seed(seed);
+        }
+        self.plant.sample_state(&mut self.rng);
+        self.elapsed = 0;
+        self.plant.observe(obs);
+        Ok(())
+    }
+
+    fn reset_to_state(&mut self, state: &[f64], obs: &mut [f32]) -> Result<(), EnvError> {
+        check_len(P::SPEC.obs_dim, obs.len(), obs_len_error)?;
+        check_len(P::SPEC.state_dim, state.len(), |expected, got| {
+            EnvError::StateLength { expected, got }
+        })?;
+        if !state.iter().all(|x| x.is_finite()) {
+            return Err(EnvError::NonFiniteState);
+        }
+        self.plant.set_state(state);
+        self.elapsed = 0;
+        self.plant.observe(obs);
+        Ok(())
+    }
+
+    fn step(&mut self, action: &[f32], obs: &mut [f32]) -> Result<Step, EnvError> {
+        check_len(P::SPEC.obs_dim, obs.len(), obs_len_error)?;
+        check_len(P::SPEC.act_dim, action.len(), |expected, got| {
+            EnvError::ActionLength { expected, got }
+        })?;
+        if !action.iter().all(|a| a.is_finite()) {
+            return Err(EnvError::NonFiniteAction);
+        }
+        let (reward, terminated) = self.plant.advance(action);
+        self.elapsed = self.elapsed.saturating_add(1);
+        self.plant.observe(obs);
+        Ok(Step {
+            reward,
+            terminated,
+            truncated: self.elapsed >= P::SPEC.max_episode_steps,
+        })
+    }
+
+    fn state(&self) -> &[f64] {
+        self.plant.state()
+    }
+
+    fn observe(&self, obs: &mut [f32]) -> Result<(), EnvError> {
+        check_len(P::SPEC.obs_dim, obs.len(), obs_len_error)?;
+        self.plant.observe(obs);
+        Ok(())
+    }
+
+    fn elapsed_steps(&self) -> u32 {
+        self.elapsed
+    }
+}
+
+/// Continuous-time control-affine dynamics `x_dot = f(x) + g(x) u` over the physical state,
+/// valid inside the state limits (walls and speed clips are outside the model).
+///
+/// `u` is the clipped action in the environment's own units (the same numbers the policy
+/// outputs), so `g` includes any actuator gain.
+///
+/// ```
+/// use envs::{ControlAffine, pendulum::Pendulum};
+/// let p = Pendulum::default();
+/// let (mut f, mut g) = ([0.0; 2], [0.0; 2]);
+/// p.drift(&[0.0, 1.0], &mut f);
+/// p.input_matrix(&[0.0, 1.0], &mut g);
+/// assert_eq!(f, [1.0, 0.0]);
+/// assert_eq!(g, [0.0, 3.0]);
+/// ```
+pub trait ControlAffine {
+    /// Writes `f(x)` (length `state_dim`).
+    fn drift(&self, x: &[f64], f: &mut [f64]);
+    /// Writes `g(x)` row-major, `state_dim` rows by `act_dim` columns.
+    fn input_matrix(&self, x: &[f64], g: &mut [f64]);
+}
+
+/// The 2x2 mass matrix and the generalised forces of a two-degree-of-freedom system.
+pub(crate) struct Manipulator {
+    pub mass: [[f64; 2]; 2],
+    pub force: [f64; 2],
+}
+
+impl Manipulator {
+    /// Solves `mass * qddot = force` (the mass matrix is symmetric positive definite).
+    pub fn accelerations(&self) -> [f64; 2] {
+        let [[a, b], [c, d]] = self.mass;
+        let det = a * d - b * c;
+        [
+            (d * self.force[0] - b * self.force[1]) / det,
+            (a * self.force[1] - c * self.force[0]) / det,
+        ]
+    }
+
+    /// The velocity change of a plastic stop of coordinate `k`: an impulse along `k` that
+    /// brings its velocity to zero, `dq = M^-1 e_k p`.
+    pub fn plastic_stop(&self, qdot: [f64; 2], k: usize) -> [f64; 2] {
+        let [[a, b], [c, d]] = self.mass;
+        let det = a * d - b * c;
+        let inv = [[d / det, -b / det], [-c / det, a / det]];
+        let p = -qdot[k] / inv[k][k];
+        [qdot[0] + inv[0][k] * p, qdot[1] + inv[1][k] * p]
+    }
+}
+
+/// One classic fourth-order Runge-Kutta step of `x_dot = deriv(x)` over `dt` seconds.
+fn rk4<const N: usize>(x: &[f64; N], dt: f64, deriv: impl Fn(&[f64; N]) -> [f64; N]) -> [f64; N] {
+    let add = |a: &[f64; N], k: &[f64; N], h: f64| core::array::from_fn(|i| a[i] + h * k[i]);
+    let k1 = deriv(x);
+    let k2 = deriv(&add(x, &k1, dt / 2.0));
+    let k3 = deriv(&add(x, &k2, dt / 2.0));
+    let k4 = deriv(&add(x, &k3, dt));
+    core::array::from_fn(|i| x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]))
+}
+
+/// DeepMind Control Suite's `rewards.tolerance` with `bounds = (0, 0)`: 1 at zero, falling to
+/// `value_at_margin` at distance `margin`.
+fn tolerance(x: f64, margin: f64, value_at_margin: f64, sigmoid: Sigmoid) -> f64 {
+    if x == 0.0 {
+        return 1.0;
+    }
+    let d = libm::fabs(x) / margin;
+    match sigmoid {
+        Sigmoid::Gaussian => {
+            let scale = libm::sqrt(-2.0 * libm::log(value_at_margin));
+            libm::exp(-0.5 * (d * scale) * (d * scale))
+        }
+        Sigmoid::Quadratic => {
+            let scale = libm::sqrt(1.0 - value_at_margin);
+            let s = d * scale;
+            if libm::fabs(s) < 1.0 {
+                1.0 - s * s
+            } else {
+                0.0
+            }
+        }
+    }
+}
+
+#[derive(Clone, Copy)]
+enum Sigmoid {
+    Gaussian,
+    Quadratic,
+}

@@ -1,0 +1,184 @@
+//! `trainer rollout`: replay actions through an environment and print the trajectory as CSV.
+//!
+//! The CSV has the header `t,action0[,action1...],obs0,obs1,...,reward,terminated,truncated`,
+//! a first row `t = -1` with the reset observation (empty action and reward cells), then one
+//! row per step until the actions run out or the episode terminates or is truncated. Floats are
+//! printed in Rust's shortest round-trip form, so parsing a cell gives back the exact value.
+//!
+//! ```
+//! use trainer::rollout::{Reset, parse_actions, rollout};
+//! let actions = parse_actions("2.0\n-2.0\n", 1).unwrap();
+//! let mut csv = Vec::new();
+//! rollout("pendulum".parse().unwrap(), Reset::State(vec![0.1, 0.0]), &actions, &mut csv).unwrap();
+//! assert_eq!(String::from_utf8(csv).unwrap().lines().count(), 1 + 1 + 2);
+//! ```
+
+use envs::{Env, EnvError, EnvId, MAX_OBS_DIM};
+use std::io::{self, Write};
+
+/// How the episode starts.
+///
+/// ```
+/// let r = trainer::rollout::Reset::Seed(7);
+/// assert_eq!(r, trainer::rollout::Reset::Seed(7));
+/// ```
+#[derive(Clone, Debug, PartialEq)]
+pub enum Reset {
+    /// From the environment's reset distribution with this seed (NumPy's stream, as Gymnasium).
+    Seed(u64),
+    /// From this physical state (pendulum: theta, thetadot; mountain car: position, velocity).
+    State(Vec<f64>),
+}
+
+/// What went wrong in a rollout.
+#[derive(Debug, thiserror::Error)]
+pub enum RolloutError {
+    /// A line of the actions file is not `act_dim` comma-separated numbers.
+    #[error("actions line {line}: {reason}")]
+    BadActionLine {
+        /// 1-based line number.
+        line: usize,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// The initial state was refused.
+    #[error("initial state: {0}")]
+    InitialState(EnvError),
+    /// An action was refused by the environment.
+    #[error("actions line {line}: {source}")]
+    Step {
+        /// 1-based line number of the action.
+        line: usize,
+        /// The environment's reason.
+        source: EnvError,
+    },
+    /// Writing the CSV failed.
+    #[error("writing the trajectory: {0}")]
+    Write(#[from] io::Error),
+}
+
+/// Parses an actions file: one action per line, components separated by commas; blank lines
+/// are skipped; NaN and infinities are refused here, before anything is simulated.
+///
+/// ```
+/// use trainer::rollout::parse_actions;
+/// assert_eq!(parse_actions("0.5, -1\n\n1,2\n", 2).unwrap(), vec![vec![0.5, -1.0], vec![1.0, 2.0]]);
+/// assert!(parse_actions("0.5\n", 2).is_err());
+/// ```
+pub fn parse_actions(text: &str, act_dim: usize) -> Result<Vec<Vec<f32>>, RolloutError> {
+    let mut actions = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let bad = |reason: String| RolloutError::BadActionLine {
+            line: i + 1,
+            reason,
+        };
+        let values = line
+            .split(',')
+            .map(|cell| match cell.trim().parse::<f32>() {
+                Ok(v) if v.is_finite() => Ok(v),
+                _ => Err(bad(format!("'{}' is not a finite number", cell.trim()))),
+            })
+            .collect::<Result<Vec<f32>, _>>()?;
+        if values.len() != act_dim {
+            return Err(bad(format!(
+                "expected {act_dim} comma-separated value(s), found {}",
+                values.len()
+            )));
+        }
+        actions.push(values);
+    }
+    Ok(actions)
+}
+
+/// Parses `--init-state`: comma-separated numbers.
+///
+/// ```
+/// assert_eq!(trainer::rollout::parse_state("0.5,-1").unwrap(), vec![0.5, -1.0]);
+/// assert!(trainer::rollout::parse_state("0.5,x").is_err());
+/// ```
+pub fn parse_state(text: &str) -> Result<Vec<f64>, String> {
+    text.split(',')
+        .map(|cell| {
+            cell.trim()
+                .parse::<f64>()
+                .map_err(|_| format!("'{}' is not a number", cell.trim()))
+        })
+        .collect()
+}
+
+fn write_row(
+    out: &mut impl Write,
+    t: i64,
+    action: Option<&[f32]>,
+    act_dim: usize,
+    obs: &[f32],
+    step: Option<envs::Step>,
+) -> io::Result<()> {
+    write!(out, "{t}")?;
+    for i in 0..act_dim {
+        match action {
+            Some(a) => write!(out, ",{:?}", a[i])?,
+            None => write!(out, ",")?,
+        }
+    }
+    for o in obs {
+        write!(out, ",{o:?}")?;
+    }
+    match step {
+        Some(s) => writeln!(out, ",{:?},{},{}", s.reward, s.terminated, s.truncated),
+        None => writeln!(out, ",,false,false"),
+    }
+}
+
+/// Runs one episode from `reset` through `actions`, writing the CSV trajectory to `out`.
+/// Returns the number of steps taken.
+///
+/// ```
+/// use trainer::rollout::{Reset, rollout};
+/// let mut csv = Vec::new();
+/// let steps = rollout("mountain-car".parse().unwrap(), Reset::Seed(1), &vec![vec![1.0]; 5], &mut csv).unwrap();
+/// assert_eq!(steps, 5);
+/// ```
+pub fn rollout(
+    id: EnvId,
+    reset: Reset,
+    actions: &[Vec<f32>],
+    out: &mut impl Write,
+) -> Result<usize, RolloutError> {
+    let mut env = id.make();
+    let spec = env.spec();
+    let mut obs_buf = [0.0f32; MAX_OBS_DIM];
+    let obs = &mut obs_buf[..spec.obs_dim];
+    match reset {
+        Reset::Seed(seed) => env.reset(Some(seed), obs),
+        Reset::State(state) => env.reset_to_state(&state, obs),
+    }
+    .map_err(RolloutError::InitialState)?;
+
+    write!(out, "t")?;
+    for i in 0..spec.act_dim {
+        write!(out, ",action{i}")?;
+    }
+    for i in 0..spec.obs_dim {
+        write!(out, ",obs{i}")?;
+    }
+    writeln!(out, ",reward,terminated,truncated")?;
+    write_row(out, -1, None, spec.act_dim, obs, None)?;
+
+    let mut steps = 0;
+    for (t, action) in actions.iter().enumerate() {
+        let step = env.step(action, obs).map_err(|source| RolloutError::Step {
+            line: t + 1,
+            source,
+        })?;
+        write_row(out, t as i64, Some(action), spec.act_dim, obs, Some(step))?;
+        steps += 1;
+        if step.done() {
+            break;
+        }
+    }
+    Ok(steps)
+}
