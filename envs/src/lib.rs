@@ -397,7 +397,10 @@ impl Manipulator {
         let det = a * d - b * c;
         let inv = [[d / det, -b / det], [-c / det, a / det]];
         let p = -qdot[k] / inv[k][k];
-        [qdot[0] + inv[0][k] * p, qdot[1] + inv[1][k] * p]
+        let mut after = [qdot[0] + inv[0][k] * p, qdot[1] + inv[1][k] * p];
+        // Exactly at rest, not a rounding residue that still points into the stop.
+        after[k] = 0.0;
+        after
     }
 }
 

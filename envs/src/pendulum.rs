@@ -97,8 +97,9 @@ impl Pendulum {
         3.0 / (self.m * self.l * self.l)
     }
 
-    /// The exact discrete-time step before the speed clip, `x' = F(x) + G u`
-    /// (semi-implicit Euler is affine in `u`), for discrete-time barrier conditions.
+    /// The discrete-time step before the speed clip, `x' = F(x) + G u` (semi-implicit Euler
+    /// is affine in `u`), for discrete-time barrier conditions. It matches [`Plant::advance`]
+    /// to within the float32 rounding of `3 u` (below `dt * 2^-22`).
     ///
     /// ```
     /// use envs::{Plant, pendulum::Pendulum};

@@ -71,7 +71,8 @@ const S2: f64 = ROD_MASS * LINK / 2.0 + TIP_MASS * TIP;
 /// use envs::{Plant, reacher::Reacher};
 /// let mut arm = Reacher::default();
 /// arm.set_state(&[0.0, 0.0, 0.0, 0.0, 0.1, 0.1]);
-/// assert_eq!(arm.fingertip(), [0.21, 0.0]);
+/// let [x, y] = arm.fingertip();
+/// assert!((x - 0.21).abs() < 1e-15 && y == 0.0);
 /// ```
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Reacher {
@@ -83,7 +84,8 @@ impl Reacher {
     ///
     /// ```
     /// let arm = envs::reacher::Reacher::default();
-    /// assert_eq!(arm.fingertip(), [0.21, 0.0]);
+    /// let [x, y] = arm.fingertip(); // stretched out along +x
+    /// assert!((x - 0.21).abs() < 1e-15 && y == 0.0);
     /// ```
     pub fn fingertip(&self) -> [f64; 2] {
         let [q1, q2, ..] = self.state;

@@ -1,0 +1,199 @@
+//! The `trainer` command as a user runs it: output against Gymnasium's own trajectories, and
+//! one-line errors with exit code 2 for bad input.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn trainer(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_trainer"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../tests/fixtures/gymnasium")
+        .join(name)
+}
+
+fn scratch(name: &str, contents: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("trainer-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join(name);
+    std::fs::write(&path, contents).unwrap();
+    path
+}
+
+/// The action column(s) of a fixture, one action per line.
+fn actions_of(csv: &str, act_dim: usize) -> String {
+    csv.lines()
+        .skip(2)
+        .map(|l| {
+            l.split(',')
+                .skip(1)
+                .take(act_dim)
+                .collect::<Vec<_>>()
+                .join(",")
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+fn assert_csv_close(ours: &str, theirs: &str) {
+    let (ours, theirs): (Vec<&str>, Vec<&str>) = (ours.lines().collect(), theirs.lines().collect());
+    assert_eq!(ours.len(), theirs.len(), "row counts differ");
+    assert_eq!(ours[0], theirs[0], "headers differ");
+    for (a, b) in ours.iter().zip(&theirs).skip(1) {
+        for (x, y) in a.split(',').zip(b.split(',')) {
+            match (x.parse::<f64>(), y.parse::<f64>()) {
+                (Ok(x), Ok(y)) => assert!((x - y).abs() <= 1e-6, "{a}\n{b}"),
+                _ => assert_eq!(x, y, "{a}\n{b}"),
+            }
+        }
+    }
+}
+
+#[test]
+fn rollout_from_a_state_reproduces_gymnasium() {
+    let expected = std::fs::read_to_string(fixture("pendulum_smooth.csv")).unwrap();
+    let actions = scratch("pendulum_actions.csv", &actions_of(&expected, 1));
+    let out = trainer(&[
+        "rollout",
+        "--env",
+        "pendulum",
+        "--init-state",
+        "0.8605556614246863,-0.4604265724722594",
+        "--actions",
+        actions.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_csv_close(&String::from_utf8(out.stdout).unwrap(), &expected);
+}
+
+#[test]
+fn rollout_from_a_seed_reproduces_gymnasium_and_stops_at_the_goal() {
+    let expected = std::fs::read_to_string(fixture("mountain_car_overdrive_goal.csv")).unwrap();
+    // Extra actions after the goal must not be used: the episode has terminated.
+    let actions = format!("{}\n1.0\n1.0\n", actions_of(&expected, 1));
+    let actions = scratch("car_actions.csv", &actions);
+    let out = trainer(&[
+        "rollout",
+        "--env",
+        "mountain-car",
+        "--seed",
+        "3",
+        "--actions",
+        actions.to_str().unwrap(),
+    ]);
+    assert!(out.status.success());
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    assert_csv_close(&stdout, &expected);
+    assert!(stdout.trim_end().ends_with(",true,false"));
+}
+
+#[test]
+fn rollout_prints_every_action_column_for_two_dimensional_actions() {
+    let actions = scratch("reacher_actions.csv", "0.5,-0.5\n1,1\n");
+    let out = trainer(&[
+        "rollout",
+        "--env",
+        "reacher",
+        "--seed",
+        "1",
+        "--actions",
+        actions.to_str().unwrap(),
+    ]);
+    assert!(out.status.success());
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    let mut lines = stdout.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "t,action0,action1,obs0,obs1,obs2,obs3,obs4,obs5,obs6,obs7,obs8,obs9,reward,terminated,truncated"
+    );
+    assert!(lines.next().unwrap().starts_with("-1,,,"));
+    assert!(lines.next().unwrap().starts_with("0,0.5,-0.5,"));
+    assert_eq!(stdout.lines().count(), 4);
+}
+
+#[test]
+fn bad_input_is_one_line_on_stderr_and_exit_code_2() {
+    let good = scratch("good.csv", "0.5\n");
+    let bad_line = scratch("bad.csv", "0.5\n0.1,0.2\n");
+    let nan_line = scratch("nan.csv", "0.5\nnan\n");
+    let (good, bad_line, nan_line) = (
+        good.to_str().unwrap(),
+        bad_line.to_str().unwrap(),
+        nan_line.to_str().unwrap(),
+    );
+    let cases: [(&[&str], &str); 6] = [
+        (
+            &["rollout", "--env", "walker", "--actions", good],
+            "unknown environment",
+        ),
+        (
+            &[
+                "rollout",
+                "--env",
+                "pendulum",
+                "--init-state",
+                "1,2,3",
+                "--actions",
+                good,
+            ],
+            "state has 3 components",
+        ),
+        (
+            &[
+                "rollout",
+                "--env",
+                "pendulum",
+                "--init-state",
+                "1,x",
+                "--actions",
+                good,
+            ],
+            "'x' is not a number",
+        ),
+        (
+            &[
+                "rollout",
+                "--env",
+                "pendulum",
+                "--actions",
+                "/nonexistent/actions.csv",
+            ],
+            "/nonexistent/actions.csv",
+        ),
+        (
+            &["rollout", "--env", "pendulum", "--actions", bad_line],
+            "line 2: expected 1 comma-separated value(s), found 2",
+        ),
+        (
+            &["rollout", "--env", "pendulum", "--actions", nan_line],
+            "line 2: 'nan' is not a finite number",
+        ),
+    ];
+    for (args, needle) in cases {
+        let out = trainer(args);
+        let stderr = String::from_utf8(out.stderr).unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert_eq!(stderr.lines().count(), 1, "{args:?}: {stderr}");
+        assert!(stderr.contains(needle), "{args:?}: {stderr}");
+        assert!(
+            out.stdout.is_empty(),
+            "{args:?} printed a partial trajectory"
+        );
+    }
+}
+
+#[test]
+fn help_teaches_the_rollout_format() {
+    let out = trainer(&["rollout", "--help"]);
+    let help = String::from_utf8(out.stdout).unwrap();
+    assert!(help.contains("t=-1") && help.contains("--init-state") && help.contains("--seed"));
+}
