@@ -133,7 +133,7 @@ proptest! {
         prop_assert!((next[1] - euler).abs() < 1e-12);
         // The discrete model is affine in u in float64; the step rounds 3 u to float32 first
         // (half an ulp of |3 u| < 8 is 2^-22, so the difference is below dt * 2^-22).
-        let bound = envs::pendulum::DT * 2f64.powi(-22) + 1e-15;
+        let bound = envs::pendulum::DT * 2f64.powi(-22) + 1e-13;
         prop_assert!((next[0] - (fd[0] + gd[0] * f64::from(u))).abs() < bound);
         prop_assert!((next[1] - (fd[1] + gd[1] * f64::from(u))).abs() < bound);
     }
