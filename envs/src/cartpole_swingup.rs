@@ -30,7 +30,7 @@
 //! ```
 
 use crate::rng::NumpyRng;
-use crate::{ControlAffine, Manipulator, Plant, Sigmoid, Spec, rk4, tolerance};
+use crate::{ControlAffine, Manipulator, Plant, Sigmoid, Spec, hard_stop, rk4, tolerance};
 
 /// Half-length of the rail, m (DMC slider range).
 pub const RAIL: f64 = 1.8;
@@ -144,15 +144,7 @@ impl CartpoleSwingup {
 
     /// Stops the cart at the rail's end, if it got there moving outwards.
     fn apply_rail(&self, x: &mut [f64; 4]) {
-        if libm::fabs(x[0]) < RAIL {
-            return;
-        }
-        x[0] = x[0].clamp(-RAIL, RAIL);
-        if x[0] * x[2] > 0.0 {
-            let [xdot, thdot] = self.manipulator(x, 0.0).plastic_stop([x[2], x[3]], 0);
-            x[2] = xdot;
-            x[3] = thdot;
-        }
+        hard_stop(x, 0, RAIL, |x| self.manipulator(x, 0.0).mass);
     }
 }
 

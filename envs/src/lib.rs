@@ -389,18 +389,26 @@ impl Manipulator {
             (a * self.force[1] - c * self.force[0]) / det,
         ]
     }
+}
 
-    /// The velocity change of a plastic stop of coordinate `k`: an impulse along `k` that
-    /// brings its velocity to zero, `dq = M^-1 e_k p`.
-    pub fn plastic_stop(&self, qdot: [f64; 2], k: usize) -> [f64; 2] {
-        let [[a, b], [c, d]] = self.mass;
+/// A hard stop at `|q_k| = limit` for a two-degree-of-freedom state `(q0, q1, q0dot, q1dot)`:
+/// the coordinate is held at the limit and, if it was moving outwards, a plastic impact
+/// (an impulse `p` along `k` with `M dq = e_k p`) brings its rate to rest and passes the
+/// matching change to the other coordinate. `mass` gives the mass matrix at a state.
+fn hard_stop(x: &mut [f64; 4], k: usize, limit: f64, mass: impl Fn(&[f64; 4]) -> [[f64; 2]; 2]) {
+    if libm::fabs(x[k]) < limit {
+        return;
+    }
+    x[k] = x[k].clamp(-limit, limit);
+    if x[k] * x[2 + k] > 0.0 {
+        let [[a, b], [c, d]] = mass(x);
         let det = a * d - b * c;
         let inv = [[d / det, -b / det], [-c / det, a / det]];
-        let p = -qdot[k] / inv[k][k];
-        let mut after = [qdot[0] + inv[0][k] * p, qdot[1] + inv[1][k] * p];
+        let p = -x[2 + k] / inv[k][k];
+        let other = 1 - k;
+        x[2 + other] += inv[other][k] * p;
         // Exactly at rest, not a rounding residue that still points into the stop.
-        after[k] = 0.0;
-        after
+        x[2 + k] = 0.0;
     }
 }
 

@@ -29,7 +29,7 @@
 //! ```
 
 use crate::rng::NumpyRng;
-use crate::{ControlAffine, Manipulator, Plant, Spec, rk4};
+use crate::{ControlAffine, Manipulator, Plant, Spec, hard_stop, rk4};
 use core::f64::consts::PI;
 
 /// Link length, m (`reacher.xml`: body1 at 0.1 on link0).
@@ -127,15 +127,9 @@ impl Reacher {
     }
 
     fn apply_elbow_limit(arm: &mut [f64; 4]) {
-        if libm::fabs(arm[1]) < ELBOW_LIMIT {
-            return;
-        }
-        arm[1] = arm[1].clamp(-ELBOW_LIMIT, ELBOW_LIMIT);
-        if arm[1] * arm[3] > 0.0 {
-            let [w1, w2] = Self::manipulator(arm, [0.0, 0.0]).plastic_stop([arm[2], arm[3]], 1);
-            arm[2] = w1;
-            arm[3] = w2;
-        }
+        hard_stop(arm, 1, ELBOW_LIMIT, |x| {
+            Self::manipulator(x, [0.0, 0.0]).mass
+        });
     }
 }
 

@@ -29,6 +29,9 @@ fn unforced_frictionless_cartpole_conserves_energy_and_momentum() {
             worst_e = worst_e.max((cp.energy(&x) - e0).abs());
             worst_p = worst_p.max((momentum(&x) - p0).abs());
         }
+        println!(
+            "start {start:?}: energy drift {worst_e:e} J of {e0:.4} J, momentum drift {worst_p:e}"
+        );
         // RK4's local error at dt = 0.01 is ~1e-10 per step here; 1000 steps stay far below.
         assert!(
             worst_e < 1e-6 * e0.abs().max(1.0),
