@@ -15,6 +15,7 @@ use crate::{ControlAffine, Env, EnvError, Episode, Plant, Spec, Step};
 /// assert!("cartpole".parse::<EnvId>().is_err());
 /// ```
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub enum EnvId {
     /// Gymnasium `Pendulum-v1`.
     Pendulum,
@@ -118,6 +119,7 @@ impl core::str::FromStr for EnvId {
 /// assert!(env.control_affine().is_some());
 /// ```
 #[derive(Clone, Debug)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub enum AnyEnv {
     /// Pendulum-v1.
     Pendulum(Episode<Pendulum>),

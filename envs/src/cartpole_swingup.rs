@@ -46,6 +46,7 @@ pub const DT: f64 = 0.01;
 /// assert_eq!(cp.slider_damping, 0.0);
 /// ```
 #[derive(Clone, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct CartpoleSwingup {
     /// Cart mass, kg.
     pub cart_mass: f64,

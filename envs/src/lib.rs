@@ -239,6 +239,7 @@ pub trait Env {
 /// assert_eq!(env.elapsed_steps(), 0);
 /// ```
 #[derive(Clone, Debug)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Episode<P> {
     plant: P,
     rng: NumpyRng,

@@ -120,6 +120,7 @@ impl Np {
 /// assert!(car.state()[1] > 0.0);
 /// ```
 #[derive(Clone, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct MountainCar {
     state: [f64; 2],
     stored_as_f32: bool,

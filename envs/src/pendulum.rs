@@ -43,6 +43,7 @@ pub const DT: f64 = 0.05;
 /// assert_eq!((p.g, p.m, p.l), (10.0, 1.0, 1.0));
 /// ```
 #[derive(Clone, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Pendulum {
     /// Gravity, m/s² (Gymnasium's `g` argument, default 10).
     pub g: f64,

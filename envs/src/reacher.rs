@@ -75,6 +75,7 @@ const S2: f64 = ROD_MASS * LINK / 2.0 + TIP_MASS * TIP;
 /// assert!((x - 0.21).abs() < 1e-15 && y == 0.0);
 /// ```
 #[derive(Clone, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Reacher {
     state: [f64; 6],
 }

@@ -33,6 +33,7 @@ const PCG_MULT: u128 = (2_549_297_995_355_413_924_u128 << 64) | 4_865_540_595_71
 /// assert_eq!(a.next_u64(), b.next_u64());
 /// ```
 #[derive(Clone, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct NumpyRng {
     state: u128,
     inc: u128,

@@ -4,9 +4,6 @@
 //! Not here: anything that runs on the microcontroller (`policy-core`, `firmware`), or the
 //! firmware simulator (`firmware-sim`).
 //!
-//! Today it holds [`rollout`]: replaying an action sequence through an environment and writing
-//! the trajectory as CSV, the way reference trajectories from Gymnasium are compared.
-//!
 //! ```
 //! use trainer::rollout::{Reset, rollout};
 //! let mut csv = Vec::new();
@@ -15,4 +12,5 @@
 //! assert!(text.starts_with("t,action0,obs0,obs1,obs2,reward,terminated,truncated\n-1,"));
 //! ```
 
+pub mod nn;
 pub mod rollout;

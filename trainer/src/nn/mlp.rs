@@ -1,0 +1,706 @@
+//! Multilayer perceptrons with explicit forward and backward passes: Linear layers, optional
+//! batch norm (train mode with batch statistics, eval mode with running statistics), ReLU /
+//! tanh / identity, and an optional extra input entering at one layer (the critic's action).
+//!
+//! Parameters, gradients and running statistics are flat vectors (one per network), so Adam,
+//! Polyak averaging and checkpoints are single loops over slices; every activation buffer is
+//! allocated once in a [`Workspace`] for a fixed batch size.
+//!
+//! ```
+//! use trainer::nn::{Mlp, Norm, Workspace};
+//! use rand::SeedableRng;
+//! let critic = Mlp::critic(3, 1, &[8, 8], true);
+//! let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+//! let params: Vec<f32> = critic.init_params(&mut rng);
+//! let mut ws = Workspace::new(&critic, 4);
+//! let (s, a) = (vec![0.1f32; 4 * 3], vec![0.5f32; 4]);
+//! let q = critic.forward(&params, Norm::Batch { running: None }, &s, Some(&a), &mut ws);
+//! assert_eq!(q.len(), 4);
+//! ```
+
+use super::gemm::{Op, Real, matmul};
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+/// Batch norm's variance floor (PyTorch's default).
+pub const BN_EPS: f64 = 1e-5;
+/// Range of the final layer's uniform initialisation for low-dimensional inputs
+/// (Lillicrap et al. 2015, supplement 7).
+pub const FINAL_LAYER_INIT: f64 = 3e-3;
+
+/// A layer's nonlinearity.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Activation {
+    /// `max(0, x)`.
+    Relu,
+    /// `tanh(x)` (bounded actions).
+    Tanh,
+    /// No nonlinearity (the critic's value output).
+    Identity,
+}
+
+/// One Linear layer, optionally followed by batch norm, then its activation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LayerSpec {
+    /// Width of the main input (the previous layer's output).
+    pub main_in: usize,
+    /// Width of the extra input this layer also reads (0 if none).
+    pub extra_in: usize,
+    /// Output width.
+    pub outputs: usize,
+    /// Batch norm between the Linear map and the activation.
+    pub batch_norm: bool,
+    /// The nonlinearity.
+    pub activation: Activation,
+    // Offsets into the flat parameter vector: weights (main_in + extra_in) x outputs,
+    // row-major, main rows first; bias; then gamma and beta if batch_norm.
+    w: usize,
+    b: usize,
+    gamma: usize,
+    beta: usize,
+    // Offsets into the running-statistics vector: mean then variance.
+    stats: usize,
+}
+
+/// An MLP's architecture and the layout of its flat parameter and statistics vectors.
+///
+/// ```
+/// let actor = trainer::nn::Mlp::actor(3, &[400, 300], 1, false);
+/// assert_eq!(actor.n_params(), (3 * 400 + 400) + (400 * 300 + 300) + (300 + 1));
+/// ```
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Mlp {
+    /// Input width.
+    pub input_dim: usize,
+    /// The layers, input to output.
+    pub layers: Vec<LayerSpec>,
+    /// Batch norm on the input itself: offsets of gamma, beta and the statistics.
+    input_bn: Option<(usize, usize, usize)>,
+    /// Index of the layer that reads the extra input, if any.
+    extra_layer: Option<usize>,
+    n_params: usize,
+    n_stats: usize,
+}
+
+/// How batch norm layers normalise in a forward pass.
+pub enum Norm<'a, T> {
+    /// With the batch's own statistics (training); if `running` is given, the running
+    /// statistics are moved towards them with the given momentum.
+    Batch {
+        /// Running statistics to update, and the momentum.
+        running: Option<(&'a mut [T], T)>,
+    },
+    /// With the running statistics (acting and evaluation).
+    Running(&'a [T]),
+}
+
+/// One batch norm's buffers: normalised values, per-feature statistics and the sums its
+/// backward pass needs, so that no pass allocates.
+#[derive(Clone, Debug)]
+struct BnBuffers<T> {
+    xhat: Vec<T>,
+    inv_std: Vec<T>,
+    mean: Vec<T>,
+    sum_d: Vec<T>,
+    sum_dx: Vec<T>,
+}
+
+impl<T: Real> BnBuffers<T> {
+    fn new(batch: usize, n: usize) -> Self {
+        BnBuffers {
+            xhat: vec![T::zero(); batch * n],
+            inv_std: vec![T::zero(); n],
+            mean: vec![T::zero(); n],
+            sum_d: vec![T::zero(); n],
+            sum_dx: vec![T::zero(); n],
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+struct LayerBuffers<T> {
+    bn: Option<BnBuffers<T>>,
+    h: Vec<T>,
+    dh: Vec<T>,
+}
+
+/// Activation buffers for one MLP at one batch size, allocated once.
+///
+/// ```
+/// let mlp = trainer::nn::Mlp::actor(3, &[16], 1, true);
+/// let ws = trainer::nn::Workspace::<f32>::new(&mlp, 32);
+/// assert_eq!(ws.batch(), 32);
+/// ```
+#[derive(Clone, Debug)]
+pub struct Workspace<T> {
+    batch: usize,
+    batch_stats: bool,
+    input_bn: Option<BnBuffers<T>>,
+    input_y: Vec<T>,
+    d_input: Vec<T>,
+    layers: Vec<LayerBuffers<T>>,
+}
+
+impl<T: Real> Workspace<T> {
+    /// Buffers for `mlp` at `batch` rows.
+    pub fn new(mlp: &Mlp, batch: usize) -> Self {
+        let input_bn = mlp.input_bn.is_some();
+        let n_in = if input_bn { batch * mlp.input_dim } else { 0 };
+        Workspace {
+            batch,
+            batch_stats: false,
+            input_bn: input_bn.then(|| BnBuffers::new(batch, mlp.input_dim)),
+            input_y: vec![T::zero(); n_in],
+            d_input: vec![T::zero(); n_in],
+            layers: mlp
+                .layers
+                .iter()
+                .map(|l| LayerBuffers {
+                    bn: l.batch_norm.then(|| BnBuffers::new(batch, l.outputs)),
+                    h: vec![T::zero(); batch * l.outputs],
+                    dh: vec![T::zero(); batch * l.outputs],
+                })
+                .collect(),
+        }
+    }
+
+    /// The batch size these buffers hold.
+    pub fn batch(&self) -> usize {
+        self.batch
+    }
+
+    /// The output of the last forward pass.
+    pub fn output(&self) -> &[T] {
+        &self.layers.last().expect("an MLP has layers").h
+    }
+}
+
+impl Mlp {
+    /// Builds an MLP from layer widths. `extra` is `(layer index, width)` of an extra input.
+    fn build(
+        input_dim: usize,
+        widths: &[(usize, bool, Activation)],
+        input_batch_norm: bool,
+        extra: Option<(usize, usize)>,
+    ) -> Self {
+        let mut n_params = 0;
+        let mut n_stats = 0;
+        let take = |n: &mut usize, k: usize| {
+            let at = *n;
+            *n += k;
+            at
+        };
+        let input_bn = input_batch_norm.then(|| {
+            let g = take(&mut n_params, input_dim);
+            let b = take(&mut n_params, input_dim);
+            let s = take(&mut n_stats, 2 * input_dim);
+            (g, b, s)
+        });
+        let mut main_in = input_dim;
+        let mut layers = Vec::with_capacity(widths.len());
+        for (i, &(outputs, batch_norm, activation)) in widths.iter().enumerate() {
+            let extra_in = match extra {
+                Some((at, width)) if at == i => width,
+                _ => 0,
+            };
+            let w = take(&mut n_params, (main_in + extra_in) * outputs);
+            let b = take(&mut n_params, outputs);
+            let (gamma, beta, stats) = if batch_norm {
+                (
+                    take(&mut n_params, outputs),
+                    take(&mut n_params, outputs),
+                    take(&mut n_stats, 2 * outputs),
+                )
+            } else {
+                (0, 0, 0)
+            };
+            layers.push(LayerSpec {
+                main_in,
+                extra_in,
+                outputs,
+                batch_norm,
+                activation,
+                w,
+                b,
+                gamma,
+                beta,
+                stats,
+            });
+            main_in = outputs;
+        }
+        Mlp {
+            input_dim,
+            layers,
+            input_bn,
+            extra_layer: extra.map(|(at, _)| at),
+            n_params,
+            n_stats,
+        }
+    }
+
+    /// The paper's actor: (batch norm on the state,) hidden ReLU layers (each with batch
+    /// norm), and a tanh output of `act_dim`.
+    ///
+    /// ```
+    /// let a = trainer::nn::Mlp::actor(17, &[400, 300], 6, true);
+    /// assert_eq!(a.layers.len(), 3);
+    /// ```
+    pub fn actor(obs_dim: usize, hidden: &[usize], act_dim: usize, batch_norm: bool) -> Self {
+        let mut widths: Vec<_> = hidden
+            .iter()
+            .map(|&h| (h, batch_norm, Activation::Relu))
+            .collect();
+        widths.push((act_dim, false, Activation::Tanh));
+        Self::build(obs_dim, &widths, batch_norm, None)
+    }
+
+    /// The paper's critic: (batch norm on the state,) a first hidden layer on the state
+    /// (with batch norm), the action entering at the second hidden layer, further ReLU
+    /// layers without batch norm, and a linear scalar output. Needs two or more hidden layers.
+    ///
+    /// ```
+    /// let q = trainer::nn::Mlp::critic(17, 6, &[400, 300], true);
+    /// assert_eq!(q.layers[1].extra_in, 6);
+    /// ```
+    pub fn critic(obs_dim: usize, act_dim: usize, hidden: &[usize], batch_norm: bool) -> Self {
+        assert!(
+            hidden.len() >= 2,
+            "the critic takes the action at its second layer"
+        );
+        let mut widths: Vec<_> = hidden
+            .iter()
+            .enumerate()
+            .map(|(i, &h)| (h, batch_norm && i == 0, Activation::Relu))
+            .collect();
+        widths.push((1, false, Activation::Identity));
+        Self::build(obs_dim, &widths, batch_norm, Some((1, act_dim)))
+    }
+
+    /// Number of trainable parameters.
+    pub fn n_params(&self) -> usize {
+        self.n_params
+    }
+
+    /// Number of running-statistics entries (batch norm means and variances).
+    pub fn n_stats(&self) -> usize {
+        self.n_stats
+    }
+
+    /// Output width.
+    pub fn output_dim(&self) -> usize {
+        self.layers.last().map_or(0, |l| l.outputs)
+    }
+
+    /// Width of the extra input (0 if none).
+    pub fn extra_dim(&self) -> usize {
+        self.extra_layer.map_or(0, |i| self.layers[i].extra_in)
+    }
+
+    /// Multiply-accumulates of one forward pass for one sample.
+    pub fn macs(&self) -> usize {
+        self.layers
+            .iter()
+            .map(|l| (l.main_in + l.extra_in) * l.outputs)
+            .sum()
+    }
+
+    /// The paper's initialisation: hidden layers' weights and biases uniform in
+    /// `+-1/sqrt(fan_in)`, the output layer's in `+-3e-3`, batch norm `gamma = 1, beta = 0`.
+    pub fn init_params<T: Real>(&self, rng: &mut impl Rng) -> Vec<T> {
+        let mut p = vec![T::zero(); self.n_params];
+        if let Some((g, _, _)) = self.input_bn {
+            p[g..g + self.input_dim].fill(T::one());
+        }
+        let last = self.layers.len() - 1;
+        for (i, l) in self.layers.iter().enumerate() {
+            let fan_in = (l.main_in + l.extra_in) as f64;
+            let r = if i == last {
+                FINAL_LAYER_INIT
+            } else {
+                1.0 / fan_in.sqrt()
+            };
+            let n_w = (l.main_in + l.extra_in) * l.outputs;
+            for v in &mut p[l.w..l.w + n_w] {
+                *v = T::of(rng.random_range(-r..r));
+            }
+            for v in &mut p[l.b..l.b + l.outputs] {
+                *v = T::of(rng.random_range(-r..r));
+            }
+            if l.batch_norm {
+                p[l.gamma..l.gamma + l.outputs].fill(T::one());
+            }
+        }
+        p
+    }
+
+    /// Fresh running statistics: means 0, variances 1.
+    pub fn init_stats<T: Real>(&self) -> Vec<T> {
+        let mut s = vec![T::zero(); self.n_stats];
+        let mut set_var = |at: usize, n: usize| s[at + n..at + 2 * n].fill(T::one());
+        if let Some((_, _, at)) = self.input_bn {
+            set_var(at, self.input_dim);
+        }
+        for l in self.layers.iter().filter(|l| l.batch_norm) {
+            set_var(l.stats, l.outputs);
+        }
+        s
+    }
+
+    /// Ranges of the weight matrices in the parameter vector (where an L2 penalty applies).
+    pub fn weight_ranges(&self) -> impl Iterator<Item = std::ops::Range<usize>> + '_ {
+        self.layers
+            .iter()
+            .map(|l| l.w..l.w + (l.main_in + l.extra_in) * l.outputs)
+    }
+
+    /// Runs the network on `x` (batch x input_dim) and `extra` (batch x extra width), and
+    /// returns the output (batch x output_dim), which stays in `ws`.
+    pub fn forward<'w, T: Real>(
+        &self,
+        params: &[T],
+        mut norm: Norm<'_, T>,
+        x: &[T],
+        extra: Option<&[T]>,
+        ws: &'w mut Workspace<T>,
+    ) -> &'w [T] {
+        let batch = ws.batch;
+        assert_eq!(params.len(), self.n_params);
+        assert_eq!(x.len(), batch * self.input_dim);
+        assert_eq!(extra.map_or(0, <[T]>::len), batch * self.extra_dim());
+        ws.batch_stats = matches!(norm, Norm::Batch { .. });
+
+        if let Some((g, b, s)) = self.input_bn {
+            ws.input_y.copy_from_slice(x);
+            batch_norm_forward(
+                &mut ws.input_y,
+                ws.input_bn
+                    .as_mut()
+                    .expect("allocated with input batch norm"),
+                &params[g..g + self.input_dim],
+                &params[b..b + self.input_dim],
+                norm_stats(&mut norm, s, self.input_dim),
+                batch,
+            );
+        }
+        for i in 0..self.layers.len() {
+            let l = &self.layers[i];
+            let (before, rest) = ws.layers.split_at_mut(i);
+            let buf = &mut rest[0];
+            let input: &[T] = match (i, before.last()) {
+                (0, _) if self.input_bn.is_some() => &ws.input_y,
+                (0, _) => x,
+                (_, Some(prev)) => &prev.h,
+                (_, None) => unreachable!("layer i > 0 has a predecessor"),
+            };
+            let bias = &params[l.b..l.b + l.outputs];
+            for row in buf.h.chunks_exact_mut(l.outputs) {
+                row.copy_from_slice(bias);
+            }
+            let w_main = &params[l.w..l.w + l.main_in * l.outputs];
+            matmul(
+                &mut buf.h,
+                T::one(),
+                Op::N(input),
+                Op::N(w_main),
+                (batch, l.main_in, l.outputs),
+            );
+            if l.extra_in > 0 {
+                let w_extra = &params[l.w + l.main_in * l.outputs..l.b];
+                let e = extra.expect("checked above: the extra input is present");
+                matmul(
+                    &mut buf.h,
+                    T::one(),
+                    Op::N(e),
+                    Op::N(w_extra),
+                    (batch, l.extra_in, l.outputs),
+                );
+            }
+            if let Some(bn) = buf.bn.as_mut() {
+                batch_norm_forward(
+                    &mut buf.h,
+                    bn,
+                    &params[l.gamma..l.gamma + l.outputs],
+                    &params[l.beta..l.beta + l.outputs],
+                    norm_stats(&mut norm, l.stats, l.outputs),
+                    batch,
+                );
+            }
+            match l.activation {
+                Activation::Relu => buf.h.iter_mut().for_each(|v| *v = v.max(T::zero())),
+                Activation::Tanh => buf.h.iter_mut().for_each(|v| *v = v.tanh()),
+                Activation::Identity => {}
+            }
+        }
+        ws.output()
+    }
+
+    /// Back-propagates `d_out` (dLoss/dOutput, batch x output_dim) through the last forward
+    /// pass. With `grads`, writes every parameter's gradient (overwriting). With `d_extra`,
+    /// writes dLoss/dExtra; without `grads` it stops there, skipping the work that only
+    /// parameter gradients need (the actor update's pass through the critic).
+    pub fn backward<T: Real>(
+        &self,
+        params: &[T],
+        x: &[T],
+        extra: Option<&[T]>,
+        ws: &mut Workspace<T>,
+        d_out: &[T],
+        mut grads: Option<&mut [T]>,
+        mut d_extra: Option<&mut [T]>,
+    ) {
+        let batch = ws.batch;
+        let n = self.layers.len();
+        ws.layers[n - 1].dh.copy_from_slice(d_out);
+        for i in (0..n).rev() {
+            let l = &self.layers[i];
+            let (before, rest) = ws.layers.split_at_mut(i);
+            let buf = &mut rest[0];
+            match l.activation {
+                Activation::Relu => {
+                    for (d, h) in buf.dh.iter_mut().zip(&buf.h) {
+                        if *h <= T::zero() {
+                            *d = T::zero();
+                        }
+                    }
+                }
+                Activation::Tanh => {
+                    for (d, h) in buf.dh.iter_mut().zip(&buf.h) {
+                        *d *= T::one() - *h * *h;
+                    }
+                }
+                Activation::Identity => {}
+            }
+            if let Some(bn) = buf.bn.as_mut() {
+                let (dg, db) = match grads.as_deref_mut() {
+                    Some(g) => {
+                        let (a, b) = g.split_at_mut(l.beta);
+                        (
+                            Some(&mut a[l.gamma..l.gamma + l.outputs]),
+                            Some(&mut b[..l.outputs]),
+                        )
+                    }
+                    None => (None, None),
+                };
+                batch_norm_backward(
+                    &mut buf.dh,
+                    bn,
+                    &params[l.gamma..l.gamma + l.outputs],
+                    dg,
+                    db,
+                    batch,
+                    ws.batch_stats,
+                );
+            }
+            let input: &[T] = match (i, before.last()) {
+                (0, _) if self.input_bn.is_some() => &ws.input_y,
+                (0, _) => x,
+                (_, Some(prev)) => &prev.h,
+                (_, None) => unreachable!("layer i > 0 has a predecessor"),
+            };
+            let w_main = &params[l.w..l.w + l.main_in * l.outputs];
+            let w_extra = &params[l.w + l.main_in * l.outputs..l.b];
+            if let Some(g) = grads.as_deref_mut() {
+                let (gw, gb) =
+                    g[l.w..l.b + l.outputs].split_at_mut((l.main_in + l.extra_in) * l.outputs);
+                let (gw_main, gw_extra) = gw.split_at_mut(l.main_in * l.outputs);
+                matmul(
+                    gw_main,
+                    T::zero(),
+                    Op::T(input),
+                    Op::N(&buf.dh),
+                    (l.main_in, batch, l.outputs),
+                );
+                if l.extra_in > 0 {
+                    let e = extra.expect("forward checked the extra input");
+                    matmul(
+                        gw_extra,
+                        T::zero(),
+                        Op::T(e),
+                        Op::N(&buf.dh),
+                        (l.extra_in, batch, l.outputs),
+                    );
+                }
+                gb.fill(T::zero());
+                for row in buf.dh.chunks_exact(l.outputs) {
+                    for (g, d) in gb.iter_mut().zip(row) {
+                        *g += *d;
+                    }
+                }
+            }
+            if l.extra_in > 0 {
+                if let Some(de) = d_extra.as_deref_mut() {
+                    matmul(
+                        de,
+                        T::zero(),
+                        Op::N(&buf.dh),
+                        Op::T(w_extra),
+                        (batch, l.outputs, l.extra_in),
+                    );
+                }
+                if grads.is_none() {
+                    return;
+                }
+            }
+            // Without parameter gradients, only the layers above the extra input need dX.
+            let needs_dx = grads.is_some() || self.extra_layer.is_some_and(|e| i > e);
+            if !needs_dx {
+                return;
+            }
+            match before.last_mut() {
+                Some(prev) => matmul(
+                    &mut prev.dh,
+                    T::zero(),
+                    Op::N(&buf.dh),
+                    Op::T(w_main),
+                    (batch, l.outputs, l.main_in),
+                ),
+                None => {
+                    if let (Some((gi, bi, _)), Some(g)) = (self.input_bn, grads.as_deref_mut()) {
+                        matmul(
+                            &mut ws.d_input,
+                            T::zero(),
+                            Op::N(&buf.dh),
+                            Op::T(w_main),
+                            (batch, l.outputs, l.main_in),
+                        );
+                        let (a, b) = g.split_at_mut(bi);
+                        batch_norm_backward(
+                            &mut ws.d_input,
+                            ws.input_bn
+                                .as_mut()
+                                .expect("allocated with input batch norm"),
+                            &params[gi..gi + self.input_dim],
+                            Some(&mut a[gi..gi + self.input_dim]),
+                            Some(&mut b[..self.input_dim]),
+                            batch,
+                            ws.batch_stats,
+                        );
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The running statistics a batch norm layer uses or updates, for the given norm mode.
+enum StatsUse<'a, T> {
+    Update(&'a mut [T], T),
+    Ignore,
+    Use(&'a [T]),
+}
+
+fn norm_stats<'a, T: Real>(norm: &'a mut Norm<'_, T>, at: usize, n: usize) -> StatsUse<'a, T> {
+    match norm {
+        Norm::Batch {
+            running: Some((stats, momentum)),
+        } => StatsUse::Update(&mut stats[at..at + 2 * n], *momentum),
+        Norm::Batch { running: None } => StatsUse::Ignore,
+        Norm::Running(stats) => StatsUse::Use(&stats[at..at + 2 * n]),
+    }
+}
+
+/// Normalises `z` (batch x n, in place) per feature into `bn.xhat`, then applies `gamma`
+/// and `beta`: `z <- gamma xhat + beta`.
+fn batch_norm_forward<T: Real>(
+    z: &mut [T],
+    bn: &mut BnBuffers<T>,
+    gamma: &[T],
+    beta: &[T],
+    stats: StatsUse<'_, T>,
+    batch: usize,
+) {
+    let n = gamma.len();
+    let eps = T::of(BN_EPS);
+    let inv_b = T::one() / T::of(batch as f64);
+    match stats {
+        StatsUse::Use(s) => {
+            bn.mean.copy_from_slice(&s[..n]);
+            for (inv, var) in bn.inv_std.iter_mut().zip(&s[n..2 * n]) {
+                *inv = T::one() / (*var + eps).sqrt();
+            }
+        }
+        StatsUse::Update(..) | StatsUse::Ignore => {
+            // Two passes (mean, then centred variance) for accuracy; the variance sums
+            // accumulate in inv_std until they are inverted.
+            bn.mean.fill(T::zero());
+            for row in z.chunks_exact(n) {
+                for (m, v) in bn.mean.iter_mut().zip(row) {
+                    *m += *v;
+                }
+            }
+            bn.mean.iter_mut().for_each(|m| *m *= inv_b);
+            bn.inv_std.fill(T::zero());
+            for row in z.chunks_exact(n) {
+                for ((acc, v), m) in bn.inv_std.iter_mut().zip(row).zip(&bn.mean) {
+                    let d = *v - *m;
+                    *acc += d * d;
+                }
+            }
+            if let StatsUse::Update(s, momentum) = stats {
+                // The running variance is unbiased, as PyTorch keeps it.
+                let unbias = if batch > 1 {
+                    T::of(batch as f64 / (batch as f64 - 1.0))
+                } else {
+                    T::one()
+                };
+                let keep = T::one() - momentum;
+                let (rm, rv) = s.split_at_mut(n);
+                for j in 0..n {
+                    rm[j] = keep * rm[j] + momentum * bn.mean[j];
+                    rv[j] = keep * rv[j] + momentum * bn.inv_std[j] * inv_b * unbias;
+                }
+            }
+            for v in bn.inv_std.iter_mut() {
+                *v = T::one() / (*v * inv_b + eps).sqrt();
+            }
+        }
+    }
+    for (zr, xr) in z.chunks_exact_mut(n).zip(bn.xhat.chunks_exact_mut(n)) {
+        for j in 0..n {
+            let xh = (zr[j] - bn.mean[j]) * bn.inv_std[j];
+            xr[j] = xh;
+            zr[j] = gamma[j] * xh + beta[j];
+        }
+    }
+}
+
+/// Turns `d` = dLoss/dy (batch x n, in place) into dLoss/dz for `y = gamma xhat + beta`,
+/// and writes dLoss/dgamma and dLoss/dbeta if asked. With batch statistics the mean and
+/// variance depend on z too (Ioffe and Szegedy 2015); with running statistics they do not.
+#[allow(clippy::too_many_arguments)]
+fn batch_norm_backward<T: Real>(
+    d: &mut [T],
+    bn: &mut BnBuffers<T>,
+    gamma: &[T],
+    d_gamma: Option<&mut [T]>,
+    d_beta: Option<&mut [T]>,
+    batch: usize,
+    batch_stats: bool,
+) {
+    let n = gamma.len();
+    bn.sum_d.fill(T::zero());
+    bn.sum_dx.fill(T::zero());
+    for (dr, xr) in d.chunks_exact(n).zip(bn.xhat.chunks_exact(n)) {
+        for j in 0..n {
+            bn.sum_d[j] += dr[j];
+            bn.sum_dx[j] += dr[j] * xr[j];
+        }
+    }
+    if let Some(g) = d_gamma {
+        g.copy_from_slice(&bn.sum_dx);
+    }
+    if let Some(b) = d_beta {
+        b.copy_from_slice(&bn.sum_d);
+    }
+    let inv_b = T::one() / T::of(batch as f64);
+    for (dr, xr) in d.chunks_exact_mut(n).zip(bn.xhat.chunks_exact(n)) {
+        for j in 0..n {
+            let scale = gamma[j] * bn.inv_std[j];
+            dr[j] = if batch_stats {
+                scale * (dr[j] - inv_b * bn.sum_d[j] - xr[j] * inv_b * bn.sum_dx[j])
+            } else {
+                scale * dr[j]
+            };
+        }
+    }
+}

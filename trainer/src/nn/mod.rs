@@ -1,0 +1,11 @@
+//! Neural networks for DDPG: layers with explicit forward and backward passes over a GEMM
+//! crate, Adam, and Polyak averaging. Generic over [`Real`] so that gradients can be checked
+//! in `f64` against finite differences while training runs in `f32`.
+
+mod adam;
+pub mod gemm;
+mod mlp;
+
+pub use adam::{Adam, soft_update};
+pub use gemm::Real;
+pub use mlp::{Activation, BN_EPS, FINAL_LAYER_INIT, LayerSpec, Mlp, Norm, Workspace};
