@@ -12,5 +12,14 @@
 //! assert!(text.starts_with("t,action0,obs0,obs1,obs2,reward,terminated,truncated\n-1,"));
 //! ```
 
+pub mod agent;
+pub mod atomic;
+pub mod config;
+pub mod eval;
 pub mod nn;
+pub mod noise;
+pub mod obs_norm;
+pub mod plot;
+pub mod replay;
 pub mod rollout;
+pub mod train;

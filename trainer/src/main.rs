@@ -5,7 +5,11 @@ use envs::EnvId;
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
+use trainer::agent::Agent;
+use trainer::config::{Config, Overrides};
+use trainer::eval::{EVAL_SEED_BASE, evaluate};
 use trainer::rollout::{Reset, RolloutError, parse_actions, parse_state, rollout};
+use trainer::train::{Run, RunOptions, TrainError, load_checkpoint};
 
 /// Train, evaluate, export and replay continuous-control policies.
 #[derive(Parser)]
@@ -17,6 +21,57 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Train a policy with DDPG or TD3 and write a run folder.
+    ///
+    /// Settings come from a preset (paper, zoo, tiny), then an optional TOML file (--config),
+    /// then flags; the resolved configuration is saved as OUT/config.toml. The run folder also
+    /// gets metrics.csv, checkpoint.bin (atomic, every --checkpoint-freq steps),
+    /// summary.json and learning_curve.png. Examples:
+    ///
+    ///   trainer train --env pendulum --preset zoo --steps 20000 --seed 0 --out runs/pendulum
+    ///   trainer train --preset tiny --algo td3 --out runs/td3-tiny
+    ///   trainer train --resume runs/pendulum      # continue after a crash or kill -9
+    #[command(verbatim_doc_comment)]
+    Train {
+        /// Preset to start from: paper (Lillicrap et al.), zoo (RL-Zoo Pendulum), tiny (64-64).
+        #[arg(long, default_value = "zoo")]
+        preset: String,
+        /// TOML file with any configuration fields (applied over the preset).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Run folder to create.
+        #[arg(long, required_unless_present = "resume")]
+        out: Option<PathBuf>,
+        /// Continue the run in this folder from its last checkpoint (other settings are the run's).
+        #[arg(long, conflicts_with_all = ["out", "config"])]
+        resume: Option<PathBuf>,
+        /// No progress bar or log lines.
+        #[arg(long)]
+        quiet: bool,
+        #[command(flatten)]
+        overrides: Overrides,
+    },
+    /// Evaluate a trained run's deterministic policy (no exploration noise).
+    ///
+    /// Episodes start from reset(seed), reset(seed+1), ...; the default seed keeps them apart
+    /// from every training seed. Example:
+    ///
+    ///   trainer eval --run runs/pendulum --episodes 10 --json
+    #[command(verbatim_doc_comment)]
+    Eval {
+        /// The run folder.
+        #[arg(long)]
+        run: PathBuf,
+        /// Episodes to run.
+        #[arg(long, default_value_t = 10)]
+        episodes: usize,
+        /// Seed of the first episode.
+        #[arg(long, default_value_t = EVAL_SEED_BASE)]
+        seed: u64,
+        /// Print one JSON object (eval_return_mean, eval_return_std, episodes, returns, seed).
+        #[arg(long)]
+        json: bool,
+    },
     /// Replay an action sequence through an environment and print the trajectory as CSV.
     ///
     /// Prints `t,action0..,obs0..,reward,terminated,truncated`: a first row `t=-1` with the
@@ -59,9 +114,86 @@ fn main() -> ExitCode {
     }
 }
 
+/// The exit code and message for a training error: bad input is 2, failing I/O is 1.
+fn train_error(e: TrainError) -> (u8, String) {
+    let code = match &e {
+        TrainError::Io { source, .. } if source.kind() != std::io::ErrorKind::NotFound => EXIT_IO,
+        TrainError::Plot(_) | TrainError::Env(_) => EXIT_IO,
+        _ => EXIT_BAD_INPUT,
+    };
+    (code, e.to_string())
+}
+
 fn run(cli: Cli) -> Result<(), (u8, String)> {
     let bad = |m: String| (EXIT_BAD_INPUT, m);
     match cli.command {
+        Command::Train {
+            preset,
+            config,
+            out,
+            resume,
+            quiet,
+            overrides,
+        } => {
+            let options = RunOptions { quiet };
+            let run = match (resume, out) {
+                (Some(dir), _) => Run::resume(&dir),
+                (None, Some(out)) => Config::resolve(&preset, config.as_deref(), &overrides)
+                    .map_err(TrainError::from)
+                    .and_then(|cfg| Run::create(&out, cfg)),
+                (None, None) => unreachable!("clap requires --out without --resume"),
+            }
+            .map_err(train_error)?;
+            let summary = run.train(&options).map_err(train_error)?;
+            println!(
+                "eval return {:.2} ± {:.2} after {} steps and {} updates ({:.1} s wall, {:.1} s CPU)",
+                summary.eval_return_mean,
+                summary.eval_return_std,
+                summary.env_steps,
+                summary.updates,
+                summary.wall_s,
+                summary.cpu_s
+            );
+            Ok(())
+        }
+        Command::Eval {
+            run,
+            episodes,
+            seed,
+            json,
+        } => {
+            if episodes == 0 {
+                return Err(bad("--episodes must be at least 1".into()));
+            }
+            let _ftz = trainer::nn::flush_denormals();
+            let state = load_checkpoint(&run).map_err(train_error)?;
+            let id = state.config.env_id();
+            let mut agent = Agent::from_state(state.agent, 1);
+            let rms = state.obs_rms;
+            let mut scratch = vec![0.0f32; id.spec().obs_dim];
+            let result = evaluate(id, episodes, seed, |obs, act| {
+                scratch.copy_from_slice(obs);
+                if let Some(rms) = &rms {
+                    rms.normalize(&mut scratch);
+                }
+                agent.act(&scratch, act);
+            })
+            .map_err(|e| (EXIT_IO, e.to_string()))?;
+            if json {
+                println!("{}", serde_json::to_string(&result).expect("serialisable"));
+            } else {
+                println!(
+                    "{}: eval return {:.2} ± {:.2} over {} episodes (seeds {}..{})",
+                    id.name(),
+                    result.eval_return_mean,
+                    result.eval_return_std,
+                    result.episodes,
+                    seed,
+                    seed + episodes as u64 - 1
+                );
+            }
+            Ok(())
+        }
         Command::Rollout {
             env,
             init_state,

@@ -457,10 +457,9 @@ impl Mlp {
             let buf = &mut rest[0];
             match l.activation {
                 Activation::Relu => {
+                    // A select, not a branch: the mask is data-dependent and unpredictable.
                     for (d, h) in buf.dh.iter_mut().zip(&buf.h) {
-                        if *h <= T::zero() {
-                            *d = T::zero();
-                        }
+                        *d = if *h > T::zero() { *d } else { T::zero() };
                     }
                 }
                 Activation::Tanh => {

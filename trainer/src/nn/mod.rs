@@ -3,9 +3,11 @@
 //! in `f64` against finite differences while training runs in `f32`.
 
 mod adam;
+mod denormals;
 pub mod gemm;
 mod mlp;
 
 pub use adam::{Adam, soft_update};
+pub use denormals::{DenormalGuard, flush_denormals};
 pub use gemm::Real;
 pub use mlp::{Activation, BN_EPS, FINAL_LAYER_INIT, LayerSpec, Mlp, Norm, Workspace};

@@ -1,0 +1,34 @@
+//! Writing files so that a crash never leaves one half-written: write a temporary file in
+//! the same directory, flush it to disk, then rename it over the target.
+
+use std::io::Write;
+use std::path::Path;
+
+/// Replaces `path` with `bytes` atomically.
+///
+/// ```
+/// let dir = std::env::temp_dir().join(format!("atomic-doc-{}", std::process::id()));
+/// std::fs::create_dir_all(&dir).unwrap();
+/// trainer::atomic::write(&dir.join("a.txt"), b"hello").unwrap();
+/// assert_eq!(std::fs::read(dir.join("a.txt")).unwrap(), b"hello");
+/// ```
+pub fn write(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("file");
+    let tmp = path.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
+    let mut f = std::fs::File::create(&tmp)?;
+    f.write_all(bytes)?;
+    f.sync_all()?;
+    drop(f);
+    std::fs::rename(&tmp, path)?;
+    // Make the rename itself durable.
+    if let Some(dir) = path.parent() {
+        if let Ok(d) = std::fs::File::open(if dir.as_os_str().is_empty() {
+            Path::new(".")
+        } else {
+            dir
+        }) {
+            let _ = d.sync_all();
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,84 @@
+//! Evaluating a deterministic policy: whole episodes on seeds kept apart from training's,
+//! as Stable-Baselines3's `evaluate_policy` does (10 episodes by default, no noise).
+
+use envs::{Env, EnvError, EnvId, MAX_ACT_DIM, MAX_OBS_DIM};
+use serde::Serialize;
+
+/// Evaluation episode `i` starts from `reset(seed = EVAL_SEED_BASE + i)` unless a seed is
+/// given: far from the small seeds training runs use.
+pub const EVAL_SEED_BASE: u64 = 1_000_000_000;
+
+/// Returns of an evaluation.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct EvalResult {
+    /// Mean episode return.
+    pub eval_return_mean: f64,
+    /// Population standard deviation of the returns.
+    pub eval_return_std: f64,
+    /// Episodes run.
+    pub episodes: usize,
+    /// Each episode's return.
+    pub returns: Vec<f64>,
+    /// Seed of the first episode.
+    pub seed: u64,
+}
+
+/// Scales an action from `[-1, 1]` to the environment's bounds.
+///
+/// ```
+/// let mut a = [0.5f32];
+/// trainer::eval::scale_action(&mut a, &[-2.0], &[2.0]);
+/// assert_eq!(a, [1.0]);
+/// ```
+pub fn scale_action(action: &mut [f32], low: &[f32], high: &[f32]) {
+    for ((a, lo), hi) in action.iter_mut().zip(low).zip(high) {
+        *a = lo + (*a + 1.0) * 0.5 * (hi - lo);
+    }
+}
+
+/// Runs `episodes` episodes with `policy(observation, action_in_minus1_1)`.
+///
+/// ```
+/// use trainer::eval::evaluate;
+/// let r = evaluate("pendulum".parse().unwrap(), 2, 7, |_obs, a| a.fill(0.0)).unwrap();
+/// assert_eq!(r.episodes, 2);
+/// assert!(r.eval_return_mean < 0.0);
+/// ```
+pub fn evaluate(
+    id: EnvId,
+    episodes: usize,
+    seed: u64,
+    mut policy: impl FnMut(&[f32], &mut [f32]),
+) -> Result<EvalResult, EnvError> {
+    let mut env = id.make();
+    let spec = env.spec();
+    let mut obs_buf = [0.0f32; MAX_OBS_DIM];
+    let mut act_buf = [0.0f32; MAX_ACT_DIM];
+    let obs = &mut obs_buf[..spec.obs_dim];
+    let act = &mut act_buf[..spec.act_dim];
+    let mut returns = Vec::with_capacity(episodes);
+    for i in 0..episodes as u64 {
+        env.reset(Some(seed + i), obs)?;
+        let mut total = 0.0;
+        loop {
+            policy(obs, act);
+            scale_action(act, spec.action_low, spec.action_high);
+            let step = env.step(act, obs)?;
+            total += step.reward;
+            if step.done() {
+                break;
+            }
+        }
+        returns.push(total);
+    }
+    let n = returns.len().max(1) as f64;
+    let mean = returns.iter().sum::<f64>() / n;
+    let var = returns.iter().map(|r| (r - mean) * (r - mean)).sum::<f64>() / n;
+    Ok(EvalResult {
+        eval_return_mean: mean,
+        eval_return_std: var.sqrt(),
+        episodes: returns.len(),
+        returns,
+        seed,
+    })
+}

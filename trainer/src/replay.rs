@@ -1,0 +1,149 @@
+//! Uniform experience replay over a ring buffer whose memory is reserved once.
+//!
+//! ```
+//! use trainer::replay::{Batch, ReplayBuffer};
+//! use rand::SeedableRng;
+//! let mut buf = ReplayBuffer::new(3, 1, 2);
+//! for i in 0..3 {
+//!     buf.push(&[i as f32], &[0.5], -1.0, &[i as f32 + 1.0], false);
+//! }
+//! assert_eq!(buf.len(), 2); // the oldest transition was overwritten
+//! let mut batch = Batch::new(4, 1, 1);
+//! buf.sample(&mut rand_chacha::ChaCha8Rng::seed_from_u64(0), &mut batch);
+//! assert!(batch.obs.iter().all(|o| *o >= 1.0));
+//! ```
+
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+/// Transitions `(s, a, r, s', terminated)`, oldest overwritten first once full.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ReplayBuffer {
+    capacity: usize,
+    obs_dim: usize,
+    act_dim: usize,
+    next: usize,
+    obs: Vec<f32>,
+    actions: Vec<f32>,
+    rewards: Vec<f32>,
+    next_obs: Vec<f32>,
+    terminated: Vec<f32>,
+}
+
+/// A sampled minibatch, row-major, reused between samples.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Batch {
+    /// Rows.
+    pub size: usize,
+    /// States, size x obs_dim.
+    pub obs: Vec<f32>,
+    /// Actions in `[-1, 1]`, size x act_dim.
+    pub actions: Vec<f32>,
+    /// Rewards.
+    pub rewards: Vec<f32>,
+    /// Next states.
+    pub next_obs: Vec<f32>,
+    /// 1 where the next state is terminal (no bootstrap), else 0. Truncation is not terminal.
+    pub terminated: Vec<f32>,
+}
+
+impl Batch {
+    /// A batch of `size` rows.
+    pub fn new(size: usize, obs_dim: usize, act_dim: usize) -> Self {
+        Batch {
+            size,
+            obs: vec![0.0; size * obs_dim],
+            actions: vec![0.0; size * act_dim],
+            rewards: vec![0.0; size],
+            next_obs: vec![0.0; size * obs_dim],
+            terminated: vec![0.0; size],
+        }
+    }
+}
+
+impl ReplayBuffer {
+    /// An empty buffer of `capacity` transitions; all its memory is reserved here.
+    pub fn new(capacity: usize, obs_dim: usize, act_dim: usize) -> Self {
+        ReplayBuffer {
+            capacity,
+            obs_dim,
+            act_dim,
+            next: 0,
+            obs: Vec::with_capacity(capacity * obs_dim),
+            actions: Vec::with_capacity(capacity * act_dim),
+            rewards: Vec::with_capacity(capacity),
+            next_obs: Vec::with_capacity(capacity * obs_dim),
+            terminated: Vec::with_capacity(capacity),
+        }
+    }
+
+    /// Transitions stored.
+    pub fn len(&self) -> usize {
+        self.rewards.len()
+    }
+
+    /// Whether nothing is stored.
+    pub fn is_empty(&self) -> bool {
+        self.rewards.is_empty()
+    }
+
+    /// Stores a transition, overwriting the oldest once full.
+    pub fn push(
+        &mut self,
+        obs: &[f32],
+        action: &[f32],
+        reward: f64,
+        next_obs: &[f32],
+        terminated: bool,
+    ) {
+        let (od, ad) = (self.obs_dim, self.act_dim);
+        assert_eq!((obs.len(), action.len(), next_obs.len()), (od, ad, od));
+        let t = if terminated { 1.0 } else { 0.0 };
+        if self.len() < self.capacity {
+            self.obs.extend_from_slice(obs);
+            self.actions.extend_from_slice(action);
+            self.rewards.push(reward as f32);
+            self.next_obs.extend_from_slice(next_obs);
+            self.terminated.push(t);
+        } else {
+            let i = self.next;
+            self.obs[i * od..(i + 1) * od].copy_from_slice(obs);
+            self.actions[i * ad..(i + 1) * ad].copy_from_slice(action);
+            self.rewards[i] = reward as f32;
+            self.next_obs[i * od..(i + 1) * od].copy_from_slice(next_obs);
+            self.terminated[i] = t;
+        }
+        self.next = (self.next + 1) % self.capacity;
+    }
+
+    /// Fills `batch` with transitions drawn uniformly with replacement.
+    pub fn sample(&self, rng: &mut impl Rng, batch: &mut Batch) {
+        assert!(!self.is_empty(), "sampling an empty replay buffer");
+        let (od, ad) = (self.obs_dim, self.act_dim);
+        for row in 0..batch.size {
+            let i = rng.random_range(0..self.len());
+            batch.obs[row * od..(row + 1) * od].copy_from_slice(&self.obs[i * od..(i + 1) * od]);
+            batch.actions[row * ad..(row + 1) * ad]
+                .copy_from_slice(&self.actions[i * ad..(i + 1) * ad]);
+            batch.rewards[row] = self.rewards[i];
+            batch.next_obs[row * od..(row + 1) * od]
+                .copy_from_slice(&self.next_obs[i * od..(i + 1) * od]);
+            batch.terminated[row] = self.terminated[i];
+        }
+    }
+
+    /// The stored states, len x obs_dim (e.g. for calibrating quantisation ranges).
+    pub fn observations(&self) -> &[f32] {
+        &self.obs
+    }
+
+    /// Restores the reserved capacity after deserialising (serde keeps only what is stored).
+    pub fn reserve_capacity(&mut self) {
+        let missing = self.capacity - self.len();
+        self.obs.reserve_exact(missing * self.obs_dim);
+        self.actions.reserve_exact(missing * self.act_dim);
+        self.rewards.reserve_exact(missing);
+        self.next_obs.reserve_exact(missing * self.obs_dim);
+        self.terminated.reserve_exact(missing);
+    }
+}

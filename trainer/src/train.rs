@@ -1,0 +1,596 @@
+//! The training loop and its run folder.
+//!
+//! A run folder holds `config.toml` (the resolved configuration), `metrics.csv` (a row per
+//! episode and per evaluation), `checkpoint.bin` (everything needed to continue, written
+//! atomically), `summary.json` and `learning_curve.png`. A run stopped at any point, even by
+//! `kill -9`, resumes from its last checkpoint and ends exactly as an uninterrupted run:
+//! everything random is seeded, the checkpoint holds every stream's state, and rows written
+//! after the checkpoint are cut before they are written again.
+//!
+//! ```no_run
+//! use trainer::{config::{Config, Overrides}, train::{Run, RunOptions}};
+//! let cfg = Config::resolve("tiny", None, &Overrides::default()).unwrap();
+//! let summary = Run::create("runs/pendulum".as_ref(), cfg).unwrap().train(&RunOptions::default()).unwrap();
+//! println!("{}", summary.eval_return_mean);
+//! ```
+
+use crate::agent::{Agent, AgentState};
+use crate::atomic;
+use crate::config::{Config, ConfigError};
+use crate::eval::{EVAL_SEED_BASE, EvalResult, evaluate, scale_action};
+use crate::noise::ExplorationNoise;
+use crate::obs_norm::RunningMeanStd;
+use crate::plot::{EvalPoint, learning_curve};
+use crate::replay::{Batch, ReplayBuffer};
+use envs::{AnyEnv, Env, EnvError};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// The header of `metrics.csv`. The last two columns are wall-clock measurements; every other
+/// column is identical between runs with the same seed on the same machine.
+pub const METRICS_HEADER: &str =
+    "kind,step,episode,return,return_std,length,critic_loss,actor_loss,steps_per_s,wall_s";
+
+/// What can go wrong with a run.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// The configuration was refused.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// Reading or writing the run folder failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file or folder.
+        path: PathBuf,
+        /// The reason.
+        source: std::io::Error,
+    },
+    /// The output folder already holds a run.
+    #[error("{0} already holds a run; continue it with --resume or choose another --out")]
+    RunExists(PathBuf),
+    /// The checkpoint is missing, truncated or from an incompatible version.
+    #[error("{path}: not a usable checkpoint ({reason})")]
+    BadCheckpoint {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+    /// An environment refused an input (a bug if it ever happens during training).
+    #[error("environment: {0}")]
+    Env(#[from] EnvError),
+    /// Drawing the learning curve failed.
+    #[error("learning_curve.png: {0}")]
+    Plot(String),
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
+    move |source| TrainError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// Everything a checkpoint holds.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TrainState {
+    /// Format version of the checkpoint.
+    pub version: u32,
+    /// The run's configuration.
+    pub config: Config,
+    /// Networks, optimisers, update count.
+    pub agent: AgentState,
+    /// The replay buffer.
+    pub replay: ReplayBuffer,
+    /// Exploration noise state.
+    pub noise: ExplorationNoise,
+    /// Observation normalisation statistics, if enabled.
+    pub obs_rms: Option<RunningMeanStd>,
+    /// The training environment mid-episode.
+    pub env: AnyEnv,
+    /// The stream for random actions, noise and replay sampling.
+    pub rng: ChaCha8Rng,
+    /// The current raw observation.
+    pub obs: Vec<f32>,
+    /// Environment steps taken.
+    pub env_steps: u64,
+    /// Episodes finished.
+    pub episodes: u64,
+    /// Return of the current episode so far.
+    pub episode_return: f64,
+    /// Length of the current episode so far.
+    pub episode_len: u64,
+    /// Return of the last finished episode.
+    pub last_return: f64,
+    /// Sum of critic losses since the last episode row, and their count.
+    pub critic_loss_sum: (f64, u64),
+    /// Sum of actor losses since the last episode row, and their count.
+    pub actor_loss_sum: (f64, u64),
+    /// Every evaluation so far.
+    pub evals: Vec<EvalPoint>,
+    /// Bytes of `metrics.csv` that belong to the state up to this checkpoint.
+    pub metrics_len: u64,
+    /// Wall-clock and CPU seconds spent before this process (earlier sessions of the run).
+    pub wall_s: f64,
+    /// CPU seconds spent before this process.
+    pub cpu_s: f64,
+    /// Whether the reward threshold stopped training.
+    pub stopped_early: bool,
+}
+
+const CHECKPOINT_VERSION: u32 = 1;
+
+/// The figures `summary.json` holds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    /// Mean return of the last evaluation.
+    pub eval_return_mean: f64,
+    /// Standard deviation of the last evaluation's returns.
+    pub eval_return_std: f64,
+    /// Environment steps taken.
+    pub env_steps: u64,
+    /// Gradient updates done.
+    pub updates: u64,
+    /// Wall-clock seconds of training (all sessions).
+    pub wall_s: f64,
+    /// CPU seconds of training (all sessions, all threads).
+    pub cpu_s: f64,
+    /// Environment steps per wall-clock second.
+    pub steps_per_s: f64,
+    /// The seed.
+    pub seed: u64,
+    /// The preset.
+    pub preset: String,
+    /// The environment.
+    pub env: String,
+    /// `ddpg` or `td3`.
+    pub algo: String,
+    /// Whether the reward threshold stopped training early.
+    pub stopped_early: bool,
+}
+
+/// How the loop reports progress.
+#[derive(Clone, Debug, Default)]
+pub struct RunOptions {
+    /// No progress bar or log lines.
+    pub quiet: bool,
+}
+
+/// A run: its folder, state and the live agent.
+pub struct Run {
+    dir: PathBuf,
+    state: TrainState,
+    agent: Agent,
+    batch: Batch,
+}
+
+/// Process CPU time (user + system), seconds.
+pub fn cpu_seconds() -> f64 {
+    // SAFETY: getrusage only writes the struct we pass; an all-zero rusage is a valid value.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: RUSAGE_SELF with a valid pointer.
+    let rc = unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut usage) };
+    if rc != 0 {
+        return 0.0;
+    }
+    let t = |tv: libc::timeval| tv.tv_sec as f64 + tv.tv_usec as f64 * 1e-6;
+    t(usage.ru_utime) + t(usage.ru_stime)
+}
+
+impl Run {
+    /// Starts a new run in `dir` (created if missing; refused if it already holds a run).
+    pub fn create(dir: &Path, config: Config) -> Result<Run, TrainError> {
+        config.validate()?;
+        if dir.join("config.toml").exists() {
+            return Err(TrainError::RunExists(dir.to_path_buf()));
+        }
+        std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+        let id = config.env_id();
+        let spec = id.spec();
+        let mut env = id.make();
+        let mut obs = vec![0.0; spec.obs_dim];
+        env.reset(Some(config.seed), &mut obs)?;
+        let mut obs_rms = config.obs_norm.then(|| RunningMeanStd::new(spec.obs_dim));
+        if let Some(rms) = obs_rms.as_mut() {
+            rms.update(&obs);
+        }
+        let agent = Agent::new(&config, spec.obs_dim, spec.act_dim);
+        let state = TrainState {
+            version: CHECKPOINT_VERSION,
+            agent: agent.state().clone(),
+            replay: ReplayBuffer::new(config.buffer_size, spec.obs_dim, spec.act_dim),
+            noise: ExplorationNoise::new(
+                config.noise,
+                spec.act_dim,
+                config.noise_sigma,
+                config.ou_theta,
+                config.ou_dt,
+            ),
+            obs_rms,
+            env,
+            rng: ChaCha8Rng::seed_from_u64(config.seed),
+            obs,
+            env_steps: 0,
+            episodes: 0,
+            episode_return: 0.0,
+            episode_len: 0,
+            last_return: 0.0,
+            critic_loss_sum: (0.0, 0),
+            actor_loss_sum: (0.0, 0),
+            evals: Vec::new(),
+            metrics_len: 0,
+            wall_s: 0.0,
+            cpu_s: 0.0,
+            stopped_early: false,
+            config,
+        };
+        atomic::write(&dir.join("config.toml"), state.config.to_toml().as_bytes())
+            .map_err(io_err(&dir.join("config.toml")))?;
+        let metrics = dir.join("metrics.csv");
+        atomic::write(&metrics, format!("{METRICS_HEADER}\n").as_bytes())
+            .map_err(io_err(&metrics))?;
+        let mut run = Run::from_state(dir, state);
+        run.state.metrics_len = METRICS_HEADER.len() as u64 + 1;
+        Ok(run)
+    }
+
+    /// Reopens a run at its last checkpoint, cutting metrics rows written after it.
+    pub fn resume(dir: &Path) -> Result<Run, TrainError> {
+        let state = load_checkpoint(dir)?;
+        let metrics = dir.join("metrics.csv");
+        let f = std::fs::OpenOptions::new()
+            .write(true)
+            .open(&metrics)
+            .map_err(io_err(&metrics))?;
+        f.set_len(state.metrics_len).map_err(io_err(&metrics))?;
+        f.sync_all().map_err(io_err(&metrics))?;
+        Ok(Run::from_state(dir, state))
+    }
+
+    fn from_state(dir: &Path, mut state: TrainState) -> Run {
+        state.replay.reserve_capacity();
+        let spec = state.config.env_id().spec();
+        let agent = Agent::from_state(state.agent.clone(), state.config.batch_size);
+        Run {
+            dir: dir.to_path_buf(),
+            batch: Batch::new(state.config.batch_size, spec.obs_dim, spec.act_dim),
+            agent,
+            state,
+        }
+    }
+
+    /// The run's state (as of the last step).
+    pub fn state(&self) -> &TrainState {
+        &self.state
+    }
+
+    fn append_metrics(&mut self, line: &str) -> Result<(), TrainError> {
+        let path = self.dir.join("metrics.csv");
+        let mut f = std::fs::OpenOptions::new()
+            .append(true)
+            .open(&path)
+            .map_err(io_err(&path))?;
+        f.write_all(line.as_bytes()).map_err(io_err(&path))?;
+        Ok(())
+    }
+
+    fn normalized(&self, obs: &mut [f32]) {
+        if let Some(rms) = &self.state.obs_rms {
+            rms.normalize(obs);
+        }
+    }
+
+    /// Evaluates the current deterministic policy.
+    pub fn evaluate(&mut self, episodes: usize, seed: u64) -> Result<EvalResult, TrainError> {
+        let id = self.state.config.env_id();
+        let rms = self.state.obs_rms.clone();
+        let agent = &mut self.agent;
+        let mut scratch = vec![0.0f32; id.spec().obs_dim];
+        Ok(evaluate(id, episodes, seed, |obs, act| {
+            scratch.copy_from_slice(obs);
+            if let Some(rms) = &rms {
+                rms.normalize(&mut scratch);
+            }
+            agent.act(&scratch, act);
+        })?)
+    }
+
+    /// Trains until the configured number of steps (or the reward threshold), evaluating and
+    /// checkpointing on schedule, and writes the summary and learning curve.
+    pub fn train(mut self, options: &RunOptions) -> Result<Summary, TrainError> {
+        let _ftz = crate::nn::flush_denormals();
+        let cfg = self.state.config.clone();
+        let spec = cfg.env_id().spec();
+        let (act_dim, obs_dim) = (spec.act_dim, spec.obs_dim);
+        let wall_start = Instant::now();
+        let cpu_start = cpu_seconds();
+        let steps_at_start = self.state.env_steps;
+        let progress = Progress::new(options, &cfg, self.state.env_steps);
+        let mut action = vec![0.0f32; act_dim];
+        let mut noise = vec![0.0f64; act_dim];
+        let mut next_obs = vec![0.0f32; obs_dim];
+        let mut policy_obs = vec![0.0f32; obs_dim];
+        let mut env_action = vec![0.0f32; act_dim];
+
+        while self.state.env_steps < cfg.steps && !self.state.stopped_early {
+            // Select an action: uniform at random while filling the buffer, then
+            // mu(s) + exploration noise, clipped to the action bounds.
+            if self.state.env_steps < cfg.learning_starts {
+                for a in &mut action {
+                    *a = self.state.rng.random_range(-1.0..=1.0);
+                }
+            } else {
+                policy_obs.copy_from_slice(&self.state.obs);
+                self.normalized(&mut policy_obs);
+                self.agent.act(&policy_obs, &mut action);
+                self.state.noise.sample(&mut self.state.rng, &mut noise);
+                for (a, e) in action.iter_mut().zip(&noise) {
+                    *a = (*a + *e as f32).clamp(-1.0, 1.0);
+                }
+            }
+            env_action.copy_from_slice(&action);
+            scale_action(&mut env_action, spec.action_low, spec.action_high);
+            let step = self.state.env.step(&env_action, &mut next_obs)?;
+            if let Some(rms) = self.state.obs_rms.as_mut() {
+                rms.update(&next_obs);
+            }
+            self.state.replay.push(
+                &self.state.obs,
+                &action,
+                step.reward,
+                &next_obs,
+                step.terminated,
+            );
+            self.state.episode_return += step.reward;
+            self.state.episode_len += 1;
+            self.state.env_steps += 1;
+            let t = self.state.env_steps;
+
+            if step.done() {
+                self.finish_episode(wall_start, steps_at_start)?;
+                progress.episode(t, self.state.episodes, self.state.last_return);
+                self.state.env.reset(None, &mut next_obs)?;
+                if let Some(rms) = self.state.obs_rms.as_mut() {
+                    rms.update(&next_obs);
+                }
+                self.state.noise.reset();
+            }
+            self.state.obs.copy_from_slice(&next_obs);
+
+            if t > cfg.learning_starts && t.is_multiple_of(cfg.train_freq) {
+                for _ in 0..cfg.gradient_steps {
+                    self.state
+                        .replay
+                        .sample(&mut self.state.rng, &mut self.batch);
+                    if let Some(rms) = &self.state.obs_rms {
+                        rms.normalize(&mut self.batch.obs);
+                        rms.normalize(&mut self.batch.next_obs);
+                    }
+                    let stats = self.agent.update(&self.batch);
+                    self.state.critic_loss_sum.0 += stats.critic_loss;
+                    self.state.critic_loss_sum.1 += 1;
+                    if let Some(a) = stats.actor_loss {
+                        self.state.actor_loss_sum.0 += a;
+                        self.state.actor_loss_sum.1 += 1;
+                    }
+                }
+            }
+            let last = t == cfg.steps;
+            if cfg.eval_freq > 0 && t.is_multiple_of(cfg.eval_freq) && !last {
+                self.evaluation(wall_start, steps_at_start, &progress)?;
+            }
+            if cfg.checkpoint_freq > 0
+                && t.is_multiple_of(cfg.checkpoint_freq)
+                && !last
+                && !self.state.stopped_early
+            {
+                self.checkpoint(wall_start, cpu_start)?;
+            }
+        }
+        let evaluated_now = self
+            .state
+            .evals
+            .last()
+            .is_some_and(|e| e.step == self.state.env_steps);
+        if !evaluated_now {
+            self.evaluation(wall_start, steps_at_start, &progress)?;
+        }
+        progress.finish();
+        self.checkpoint(wall_start, cpu_start)?;
+        let last = *self.state.evals.last().expect("evaluated above");
+        let s = &self.state;
+        let summary = Summary {
+            eval_return_mean: last.mean,
+            eval_return_std: last.std,
+            env_steps: s.env_steps,
+            updates: self.agent.state().updates,
+            wall_s: s.wall_s,
+            cpu_s: s.cpu_s,
+            steps_per_s: s.env_steps as f64 / s.wall_s.max(1e-9),
+            seed: cfg.seed,
+            preset: cfg.preset.clone(),
+            env: cfg.env.clone(),
+            algo: format!("{:?}", cfg.algo).to_lowercase(),
+            stopped_early: s.stopped_early,
+        };
+        let path = self.dir.join("summary.json");
+        let json = serde_json::to_string_pretty(&summary).expect("a Summary always serialises");
+        atomic::write(&path, format!("{json}\n").as_bytes()).map_err(io_err(&path))?;
+        let png = self.dir.join("learning_curve.png");
+        let tmp = self.dir.join(".learning_curve.tmp.png");
+        let title = format!(
+            "{} {} on {} (seed {})",
+            cfg.preset, summary.algo, cfg.env, cfg.seed
+        );
+        learning_curve(&tmp, &title, &self.state.evals).map_err(TrainError::Plot)?;
+        std::fs::rename(&tmp, &png).map_err(io_err(&png))?;
+        Ok(summary)
+    }
+
+    fn finish_episode(
+        &mut self,
+        wall_start: Instant,
+        steps_at_start: u64,
+    ) -> Result<(), TrainError> {
+        let s = &mut self.state;
+        s.episodes += 1;
+        let mean = |(sum, n): (f64, u64)| {
+            if n > 0 {
+                format!("{:?}", sum / n as f64)
+            } else {
+                String::new()
+            }
+        };
+        let line = format!(
+            "episode,{},{},{:?},,{},{},{},{}\n",
+            s.env_steps,
+            s.episodes,
+            s.episode_return,
+            s.episode_len,
+            mean(s.critic_loss_sum),
+            mean(s.actor_loss_sum),
+            wall_columns(wall_start, s.env_steps - steps_at_start, s.wall_s),
+        );
+        s.last_return = s.episode_return;
+        s.episode_return = 0.0;
+        s.episode_len = 0;
+        s.critic_loss_sum = (0.0, 0);
+        s.actor_loss_sum = (0.0, 0);
+        self.append_metrics(&line)
+    }
+
+    fn evaluation(
+        &mut self,
+        wall_start: Instant,
+        steps_at_start: u64,
+        progress: &Progress,
+    ) -> Result<(), TrainError> {
+        let cfg = &self.state.config;
+        let (episodes, threshold) = (cfg.eval_episodes as usize, cfg.stop_reward_threshold);
+        let r = self.evaluate(episodes, EVAL_SEED_BASE)?;
+        let s = &mut self.state;
+        s.evals.push(EvalPoint {
+            step: s.env_steps,
+            mean: r.eval_return_mean,
+            std: r.eval_return_std,
+        });
+        let line = format!(
+            "eval,{},{},{:?},{:?},{},,,{}\n",
+            s.env_steps,
+            s.episodes,
+            r.eval_return_mean,
+            r.eval_return_std,
+            r.episodes,
+            wall_columns(wall_start, s.env_steps - steps_at_start, s.wall_s),
+        );
+        if threshold.is_some_and(|t| r.eval_return_mean >= t) {
+            s.stopped_early = true;
+        }
+        progress.eval(s.env_steps, &r);
+        self.append_metrics(&line)
+    }
+
+    fn checkpoint(&mut self, wall_start: Instant, cpu_start: f64) -> Result<(), TrainError> {
+        let path = self.dir.join("metrics.csv");
+        let len = std::fs::metadata(&path).map_err(io_err(&path))?.len();
+        let mut state = self.state.clone();
+        state.agent = self.agent.state().clone();
+        state.metrics_len = len;
+        state.wall_s += wall_start.elapsed().as_secs_f64();
+        state.cpu_s += cpu_seconds() - cpu_start;
+        let bytes = postcard::to_stdvec(&state).expect("a TrainState always serialises");
+        let ckpt = self.dir.join("checkpoint.bin");
+        atomic::write(&ckpt, &bytes).map_err(io_err(&ckpt))?;
+        self.state.wall_s = state.wall_s;
+        self.state.cpu_s = state.cpu_s;
+        Ok(())
+    }
+}
+
+/// `steps_per_s,wall_s` for a metrics row: this session's speed and the run's total time.
+fn wall_columns(wall_start: Instant, steps_this_session: u64, wall_before: f64) -> String {
+    let elapsed = wall_start.elapsed().as_secs_f64();
+    format!(
+        "{:.1},{:.3}",
+        steps_this_session as f64 / elapsed.max(1e-9),
+        wall_before + elapsed
+    )
+}
+
+/// Reads a run's checkpoint.
+pub fn load_checkpoint(dir: &Path) -> Result<TrainState, TrainError> {
+    let path = dir.join("checkpoint.bin");
+    let bytes = std::fs::read(&path).map_err(io_err(&path))?;
+    let state: TrainState =
+        postcard::from_bytes(&bytes).map_err(|e| TrainError::BadCheckpoint {
+            path: path.clone(),
+            reason: e.to_string(),
+        })?;
+    if state.version != CHECKPOINT_VERSION {
+        return Err(TrainError::BadCheckpoint {
+            path,
+            reason: format!(
+                "version {} (this trainer reads {CHECKPOINT_VERSION})",
+                state.version
+            ),
+        });
+    }
+    Ok(state)
+}
+
+/// A progress bar on a terminal, plain log lines otherwise.
+struct Progress {
+    bar: Option<indicatif::ProgressBar>,
+    quiet: bool,
+    total: u64,
+}
+
+impl Progress {
+    fn new(options: &RunOptions, cfg: &Config, done: u64) -> Progress {
+        let bar = (!options.quiet && std::io::stderr().is_terminal()).then(|| {
+            let bar = indicatif::ProgressBar::new(cfg.steps);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} steps {per_sec} {msg}",
+                )
+                .expect("a valid template"),
+            );
+            bar.set_position(done);
+            bar
+        });
+        Progress {
+            bar,
+            quiet: options.quiet,
+            total: cfg.steps,
+        }
+    }
+
+    fn episode(&self, step: u64, episode: u64, ret: f64) {
+        if let Some(bar) = &self.bar {
+            bar.set_position(step);
+            bar.set_message(format!("episode {episode} return {ret:.1}"));
+        }
+    }
+
+    fn eval(&self, step: u64, r: &EvalResult) {
+        let line = format!(
+            "step {step}/{}: eval return {:.1} ± {:.1} over {} episodes",
+            self.total, r.eval_return_mean, r.eval_return_std, r.episodes
+        );
+        match &self.bar {
+            Some(bar) => bar.println(line),
+            None if !self.quiet => eprintln!("{line}"),
+            None => {}
+        }
+    }
+
+    fn finish(&self) {
+        if let Some(bar) = &self.bar {
+            bar.finish_and_clear();
+        }
+    }
+}
