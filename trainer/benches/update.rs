@@ -72,15 +72,14 @@ fn update_step(c: &mut Criterion) {
 
 fn sgemm_peak(c: &mut Criterion) {
     let mut group = c.benchmark_group("sgemm");
-    for n in [512usize] {
-        let a = vec![0.5f32; n * n];
-        let b = vec![0.25f32; n * n];
-        let mut out = vec![0.0f32; n * n];
-        group.throughput(Throughput::Elements((2 * n * n * n) as u64));
-        group.bench_function(BenchmarkId::from_parameter(n), |bench| {
-            bench.iter(|| matmul(&mut out, 0.0, Op::N(&a), Op::N(&b), (n, n, n)))
-        });
-    }
+    let n = 512usize;
+    let a = vec![0.5f32; n * n];
+    let b = vec![0.25f32; n * n];
+    let mut out = vec![0.0f32; n * n];
+    group.throughput(Throughput::Elements((2 * n * n * n) as u64));
+    group.bench_function(BenchmarkId::from_parameter(n), |bench| {
+        bench.iter(|| matmul(&mut out, 0.0, Op::N(&a), Op::N(&b), (n, n, n)))
+    });
     group.finish();
 }
 

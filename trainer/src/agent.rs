@@ -16,7 +16,7 @@
 //! ```
 
 use crate::config::Config;
-use crate::nn::{Adam, Mlp, Norm, Workspace, soft_update};
+use crate::nn::{Adam, Gradients, Mlp, Norm, Workspace, soft_update};
 use crate::replay::Batch;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -271,8 +271,10 @@ impl Agent {
                 Some(&batch.actions),
                 &mut self.ws_critic,
                 &self.dq,
-                Some(&mut self.critic_grads),
-                None,
+                Gradients {
+                    params: Some(&mut self.critic_grads),
+                    extra: None,
+                },
             );
             if rule.critic_l2 > 0.0 {
                 for range in s.critic.weight_ranges() {
@@ -326,8 +328,10 @@ impl Agent {
             Some(&self.policy_actions),
             &mut self.ws_critic,
             &self.dq,
-            None,
-            Some(&mut self.d_action),
+            Gradients {
+                params: None,
+                extra: Some(&mut self.d_action),
+            },
         );
         s.actor.backward(
             &s.actor_params,
@@ -335,8 +339,10 @@ impl Agent {
             None,
             &mut self.ws_actor,
             &self.d_action,
-            Some(&mut self.actor_grads),
-            None,
+            Gradients {
+                params: Some(&mut self.actor_grads),
+                extra: None,
+            },
         );
         s.actor_opt.step(&mut s.actor_params, &self.actor_grads);
 

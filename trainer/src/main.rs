@@ -19,6 +19,8 @@ struct Cli {
     command: Command,
 }
 
+// Parsed once at start-up: the size of the `train` variant's flags costs nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand)]
 enum Command {
     /// Train a policy with DDPG or TD3 and write a run folder.
@@ -31,7 +33,7 @@ enum Command {
     ///   trainer train --env pendulum --preset zoo --steps 20000 --seed 0 --out runs/pendulum
     ///   trainer train --preset tiny --algo td3 --out runs/td3-tiny
     ///   trainer train --resume runs/pendulum      # continue after a crash or kill -9
-    #[command(verbatim_doc_comment)]
+    #[command(verbatim_doc_comment, allow_negative_numbers = true)]
     Train {
         /// Preset to start from: paper (Lillicrap et al.), zoo (RL-Zoo Pendulum), tiny (64-64).
         #[arg(long, default_value = "zoo")]

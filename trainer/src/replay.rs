@@ -3,7 +3,7 @@
 //! ```
 //! use trainer::replay::{Batch, ReplayBuffer};
 //! use rand::SeedableRng;
-//! let mut buf = ReplayBuffer::new(3, 1, 2);
+//! let mut buf = ReplayBuffer::new(2, 1, 1);
 //! for i in 0..3 {
 //!     buf.push(&[i as f32], &[0.5], -1.0, &[i as f32 + 1.0], false);
 //! }

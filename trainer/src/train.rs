@@ -80,7 +80,8 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
 pub struct TrainState {
     /// Format version of the checkpoint.
     pub version: u32,
-    /// The run's configuration.
+    /// The run's configuration (stored as its TOML text: postcard cannot skip fields).
+    #[serde(with = "config_as_toml")]
     pub config: Config,
     /// Networks, optimisers, update count.
     pub agent: AgentState,
@@ -124,6 +125,20 @@ pub struct TrainState {
 
 const CHECKPOINT_VERSION: u32 = 1;
 
+mod config_as_toml {
+    use crate::config::Config;
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(c: &Config, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(&c.to_toml())
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Config, D::Error> {
+        let text = String::deserialize(d)?;
+        Config::from_toml(&text).map_err(serde::de::Error::custom)
+    }
+}
+
 /// The figures `summary.json` holds.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
@@ -163,6 +178,8 @@ pub struct RunOptions {
 /// A run: its folder, state and the live agent.
 pub struct Run {
     dir: PathBuf,
+    /// Wall and CPU seconds the run had spent before this session.
+    session_start: (f64, f64),
     state: TrainState,
     agent: Agent,
     batch: Batch,
@@ -257,6 +274,7 @@ impl Run {
         let agent = Agent::from_state(state.agent.clone(), state.config.batch_size);
         Run {
             dir: dir.to_path_buf(),
+            session_start: (state.wall_s, state.cpu_s),
             batch: Batch::new(state.config.batch_size, spec.obs_dim, spec.act_dim),
             agent,
             state,
@@ -453,7 +471,11 @@ impl Run {
             s.episode_len,
             mean(s.critic_loss_sum),
             mean(s.actor_loss_sum),
-            wall_columns(wall_start, s.env_steps - steps_at_start, s.wall_s),
+            wall_columns(
+                wall_start,
+                s.env_steps - steps_at_start,
+                self.session_start.0
+            ),
         );
         s.last_return = s.episode_return;
         s.episode_return = 0.0;
@@ -485,7 +507,11 @@ impl Run {
             r.eval_return_mean,
             r.eval_return_std,
             r.episodes,
-            wall_columns(wall_start, s.env_steps - steps_at_start, s.wall_s),
+            wall_columns(
+                wall_start,
+                s.env_steps - steps_at_start,
+                self.session_start.0
+            ),
         );
         if threshold.is_some_and(|t| r.eval_return_mean >= t) {
             s.stopped_early = true;
@@ -500,8 +526,8 @@ impl Run {
         let mut state = self.state.clone();
         state.agent = self.agent.state().clone();
         state.metrics_len = len;
-        state.wall_s += wall_start.elapsed().as_secs_f64();
-        state.cpu_s += cpu_seconds() - cpu_start;
+        state.wall_s = self.session_start.0 + wall_start.elapsed().as_secs_f64();
+        state.cpu_s = self.session_start.1 + cpu_seconds() - cpu_start;
         let bytes = postcard::to_stdvec(&state).expect("a TrainState always serialises");
         let ckpt = self.dir.join("checkpoint.bin");
         atomic::write(&ckpt, &bytes).map_err(io_err(&ckpt))?;

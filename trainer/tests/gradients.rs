@@ -4,7 +4,7 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use trainer::nn::{Mlp, Norm, Workspace};
+use trainer::nn::{Gradients, Mlp, Norm, Workspace};
 
 const BATCH: usize = 5;
 const H: f64 = 1e-6;
@@ -79,8 +79,10 @@ fn check(mlp: &Mlp, batch_stats: bool, seed: u64) {
         extra,
         &mut ws,
         &c,
-        Some(&mut grads),
-        Some(&mut d_extra),
+        Gradients {
+            params: Some(&mut grads),
+            extra: Some(&mut d_extra),
+        },
     );
 
     for i in 0..params.len() {
@@ -122,7 +124,17 @@ fn check(mlp: &Mlp, batch_stats: bool, seed: u64) {
         };
         mlp.forward(&params, norm, &x, extra, &mut ws);
         let mut only = vec![0.0; d_extra.len()];
-        mlp.backward(&params, &x, extra, &mut ws, &c, None, Some(&mut only));
+        mlp.backward(
+            &params,
+            &x,
+            extra,
+            &mut ws,
+            &c,
+            Gradients {
+                params: None,
+                extra: Some(&mut only),
+            },
+        );
         assert_eq!(only, d_extra);
     }
 }

@@ -82,6 +82,18 @@ pub struct Mlp {
     n_stats: usize,
 }
 
+/// What a backward pass writes.
+///
+/// With `params`, every parameter's gradient (overwriting). With `extra`, dLoss/dExtra for the
+/// extra input; without `params` the pass stops there, skipping the work that only parameter
+/// gradients need (the actor update's pass through the critic).
+pub struct Gradients<'a, T> {
+    /// Parameter gradients, laid out as the parameters.
+    pub params: Option<&'a mut [T]>,
+    /// Gradient with respect to the extra input (batch x extra width).
+    pub extra: Option<&'a mut [T]>,
+}
+
 /// How batch norm layers normalise in a forward pass.
 pub enum Norm<'a, T> {
     /// With the batch's own statistics (training); if `running` is given, the running
@@ -435,9 +447,7 @@ impl Mlp {
     }
 
     /// Back-propagates `d_out` (dLoss/dOutput, batch x output_dim) through the last forward
-    /// pass. With `grads`, writes every parameter's gradient (overwriting). With `d_extra`,
-    /// writes dLoss/dExtra; without `grads` it stops there, skipping the work that only
-    /// parameter gradients need (the actor update's pass through the critic).
+    /// pass, writing what `out` asks for (see [`Gradients`]).
     pub fn backward<T: Real>(
         &self,
         params: &[T],
@@ -445,9 +455,12 @@ impl Mlp {
         extra: Option<&[T]>,
         ws: &mut Workspace<T>,
         d_out: &[T],
-        mut grads: Option<&mut [T]>,
-        mut d_extra: Option<&mut [T]>,
+        out: Gradients<'_, T>,
     ) {
+        let Gradients {
+            params: mut grads,
+            extra: mut d_extra,
+        } = out;
         let batch = ws.batch;
         let n = self.layers.len();
         ws.layers[n - 1].dh.copy_from_slice(d_out);

@@ -1,0 +1,240 @@
+//! Replay buffer, exploration noise, observation normalisation, soft update, Adam and
+//! configuration checks.
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use trainer::config::{Config, ConfigError, Overrides};
+use trainer::nn::{Adam, soft_update};
+use trainer::noise::OrnsteinUhlenbeck;
+use trainer::replay::{Batch, ReplayBuffer};
+
+#[test]
+fn replay_overwrites_oldest_first_and_keeps_tuples_together() {
+    let mut buf = ReplayBuffer::new(5, 2, 1);
+    for i in 0..12 {
+        let x = i as f32;
+        buf.push(
+            &[x, -x],
+            &[x / 100.0],
+            f64::from(x) * 10.0,
+            &[x + 1.0, -x - 1.0],
+            i % 3 == 0,
+        );
+    }
+    assert_eq!(buf.len(), 5);
+    // Transitions 7..=11 remain.
+    let mut stored: Vec<f32> = buf.observations().chunks(2).map(|o| o[0]).collect();
+    stored.sort_by(f32::total_cmp);
+    assert_eq!(stored, vec![7.0, 8.0, 9.0, 10.0, 11.0]);
+    let mut batch = Batch::new(64, 2, 1);
+    buf.sample(&mut ChaCha8Rng::seed_from_u64(3), &mut batch);
+    for i in 0..64 {
+        let x = batch.obs[2 * i];
+        assert_eq!(batch.obs[2 * i + 1], -x);
+        assert_eq!(batch.actions[i], x / 100.0);
+        assert_eq!(batch.rewards[i], x * 10.0);
+        assert_eq!(batch.next_obs[2 * i], x + 1.0);
+        assert_eq!(
+            batch.terminated[i],
+            if (x as i32) % 3 == 0 { 1.0 } else { 0.0 }
+        );
+    }
+}
+
+#[test]
+fn replay_samples_uniformly() {
+    let n = 10;
+    let mut buf = ReplayBuffer::new(n, 1, 1);
+    for i in 0..n {
+        buf.push(&[i as f32], &[0.0], 0.0, &[0.0], false);
+    }
+    let mut counts = vec![0u32; n];
+    let mut batch = Batch::new(1000, 1, 1);
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    for _ in 0..100 {
+        buf.sample(&mut rng, &mut batch);
+        for o in &batch.obs {
+            counts[*o as usize] += 1;
+        }
+    }
+    // 100k draws over 10 slots: chi-square with 9 degrees of freedom; 27.9 is its 0.1% tail.
+    let expected = 10_000.0;
+    let chi2: f64 = counts
+        .iter()
+        .map(|c| (f64::from(*c) - expected).powi(2) / expected)
+        .sum();
+    assert!(chi2 < 27.9, "chi-square {chi2} for counts {counts:?}");
+}
+
+#[test]
+fn ornstein_uhlenbeck_matches_its_closed_form_statistics() {
+    for (theta, sigma, dt) in [(0.15, 0.2, 1.0), (0.15, 0.5, 0.01), (1.0, 0.3, 0.1)] {
+        let mut ou = OrnsteinUhlenbeck::new(1, theta, sigma, dt);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let burn_in = (20.0 / (theta * dt)) as usize;
+        let n = 400_000;
+        let mut x = [0.0];
+        let (mut sum, mut sum2, mut lag) = (0.0, 0.0, 0.0);
+        let mut prev = 0.0;
+        for i in 0..burn_in + n {
+            ou.sample(&mut rng, &mut x);
+            if i >= burn_in {
+                sum += x[0];
+                sum2 += x[0] * x[0];
+                lag += x[0] * prev;
+            }
+            prev = x[0];
+        }
+        let mean = sum / n as f64;
+        let var = sum2 / n as f64 - mean * mean;
+        let expected = ou.stationary_variance();
+        // Samples are correlated, so the effective count is about n theta dt / 2.
+        let rel = (var - expected).abs() / expected;
+        assert!(
+            rel < 0.08,
+            "theta {theta} dt {dt}: variance {var} vs {expected}"
+        );
+        assert!(mean.abs() < 0.1 * expected.sqrt(), "mean {mean}");
+        let autocorrelation = (lag / n as f64) / var;
+        assert!(
+            (autocorrelation - (1.0 - theta * dt)).abs() < 0.02,
+            "lag-1 correlation {autocorrelation}"
+        );
+    }
+    let mut ou = OrnsteinUhlenbeck::new(2, 0.15, 0.2, 1.0);
+    ou.sample(&mut ChaCha8Rng::seed_from_u64(1), &mut [0.0; 2]);
+    ou.reset();
+    assert_eq!(ou.state(), &[0.0, 0.0]);
+}
+
+#[test]
+fn soft_update_moves_targets_by_tau() {
+    let mut target = vec![1.0f32, -2.0, 0.0];
+    soft_update(&mut target, &[3.0, 2.0, 1.0], 0.25);
+    assert_eq!(target, vec![1.5, -1.0, 0.25]);
+    let mut same = vec![0.5f32; 3];
+    soft_update(&mut same, &[4.0; 3], 1.0);
+    assert_eq!(same, vec![4.0; 3]);
+}
+
+#[test]
+fn adam_matches_its_bias_corrected_formula_over_several_steps() {
+    let mut opt = Adam::<f64>::new(1, 0.01);
+    let mut p = vec![1.0f64];
+    let (mut m, mut v) = (0.0f64, 0.0f64);
+    let mut q = 1.0f64;
+    for t in 1..=5 {
+        let g = 2.0 * q; // gradient of q^2
+        m = 0.9 * m + 0.1 * g;
+        v = 0.999 * v + 0.001 * g * g;
+        let mhat = m / (1.0 - 0.9f64.powi(t));
+        let vhat = v / (1.0 - 0.999f64.powi(t));
+        q -= 0.01 * mhat / (vhat.sqrt() + 1e-8);
+        let grad = 2.0 * p[0];
+        opt.step(&mut p, &[grad]);
+        assert!((p[0] - q).abs() < 1e-12, "step {t}: {} vs {q}", p[0]);
+    }
+}
+
+fn refused(o: Overrides) -> String {
+    match Config::resolve("zoo", None, &o) {
+        Err(e) => e.to_string(),
+        Ok(_) => panic!("accepted {o:?}"),
+    }
+}
+
+#[test]
+fn bad_values_are_refused_naming_the_field() {
+    assert!(
+        refused(Overrides {
+            actor_lr: Some(-1e-3),
+            ..Default::default()
+        })
+        .contains("`actor_lr`")
+    );
+    assert!(
+        refused(Overrides {
+            critic_lr: Some(f64::NAN),
+            ..Default::default()
+        })
+        .contains("`critic_lr`")
+    );
+    assert!(
+        refused(Overrides {
+            env: Some("walker".into()),
+            ..Default::default()
+        })
+        .contains("`env`")
+    );
+    let msg = refused(Overrides {
+        batch_size: Some(300_000),
+        ..Default::default()
+    });
+    assert!(
+        msg.contains("`batch_size`") && msg.contains("buffer_size"),
+        "{msg}"
+    );
+    assert!(
+        refused(Overrides {
+            tau: Some(0.0),
+            ..Default::default()
+        })
+        .contains("`tau`")
+    );
+    assert!(
+        refused(Overrides {
+            gamma: Some(1.0),
+            ..Default::default()
+        })
+        .contains("`gamma`")
+    );
+    assert!(
+        refused(Overrides {
+            critic_hidden: Some(vec![64]),
+            ..Default::default()
+        })
+        .contains("`critic_hidden`")
+    );
+    assert!(matches!(
+        Config::resolve("fast", None, &Overrides::default()),
+        Err(ConfigError::UnknownPreset(_))
+    ));
+}
+
+#[test]
+fn toml_files_layer_over_presets_and_flags_over_files() {
+    let dir = std::env::temp_dir().join(format!("cfg-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("run.toml");
+    std::fs::write(&file, "algo = \"td3\"\nactor_lr = 3e-4\nbatch_size = 128\n").unwrap();
+    let cfg = Config::resolve(
+        "zoo",
+        Some(&file),
+        &Overrides {
+            batch_size: Some(64),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!((cfg.actor_lr, cfg.batch_size, cfg.gamma), (3e-4, 64, 0.98));
+    // algo = td3 switches on TD3's three fixes.
+    assert!(cfg.twin_critics && cfg.policy_delay == 2 && cfg.target_policy_noise == 0.2);
+    // The saved form reads back to the same configuration.
+    assert_eq!(Config::from_toml(&cfg.to_toml()).unwrap(), cfg);
+    std::fs::write(&file, "actor_lrr = 1.0\n").unwrap();
+    let err = Config::resolve("zoo", Some(&file), &Overrides::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("actor_lrr") && err.contains("run.toml"),
+        "{err}"
+    );
+    std::fs::write(&file, "batch_size = \"big\"\n").unwrap();
+    let err = Config::resolve("zoo", Some(&file), &Overrides::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("batch_size") || err.contains("invalid type"),
+        "{err}"
+    );
+}

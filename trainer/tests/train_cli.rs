@@ -1,0 +1,262 @@
+//! `trainer train` and `trainer eval` as a user runs them: the run folder, determinism,
+//! resuming after `kill -9`, and refusals of bad input.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn trainer(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_trainer"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("train-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+/// A small but real configuration: 64-64 nets, a short warm-up, frequent checkpoints.
+const SMALL: &[&str] = &[
+    "--preset",
+    "tiny",
+    "--steps",
+    "3000",
+    "--learning-starts",
+    "300",
+    "--eval-freq",
+    "1000",
+    "--eval-episodes",
+    "3",
+    "--checkpoint-freq",
+    "500",
+    "--quiet",
+];
+
+fn train(out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec!["train", "--out", out.to_str().unwrap()];
+    args.extend_from_slice(SMALL);
+    args.extend_from_slice(extra);
+    trainer(&args)
+}
+
+/// metrics.csv without its two wall-clock columns.
+fn metrics_without_wall_clock(dir: &Path) -> String {
+    std::fs::read_to_string(dir.join("metrics.csv"))
+        .unwrap()
+        .lines()
+        .map(|l| l.rsplitn(3, ',').nth(2).unwrap().to_string())
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+fn summary(dir: &Path) -> serde_json::Value {
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    for k in ["wall_s", "cpu_s", "steps_per_s"] {
+        v.as_object_mut().unwrap().remove(k);
+    }
+    v
+}
+
+#[test]
+fn a_run_folder_has_everything_and_the_same_seed_gives_the_same_metrics() {
+    let (a, b) = (scratch("det-a"), scratch("det-b"));
+    for dir in [&a, &b] {
+        let out = train(dir, &["--seed", "4"]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    for f in [
+        "config.toml",
+        "metrics.csv",
+        "summary.json",
+        "checkpoint.bin",
+        "learning_curve.png",
+    ] {
+        assert!(a.join(f).exists(), "missing {f}");
+    }
+    let png = std::fs::read(a.join("learning_curve.png")).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+    let metrics = metrics_without_wall_clock(&a);
+    assert_eq!(metrics, metrics_without_wall_clock(&b));
+    assert!(
+        metrics.starts_with("kind,step,episode,return,return_std,length,critic_loss,actor_loss")
+    );
+    assert_eq!(
+        metrics.lines().filter(|l| l.starts_with("eval,")).count(),
+        3
+    );
+    assert_eq!(
+        metrics
+            .lines()
+            .filter(|l| l.starts_with("episode,"))
+            .count(),
+        15
+    );
+    let s = summary(&a);
+    assert_eq!(s, summary(&b));
+    for key in [
+        "eval_return_mean",
+        "eval_return_std",
+        "env_steps",
+        "updates",
+        "seed",
+        "preset",
+        "env",
+    ] {
+        assert!(s.get(key).is_some(), "summary lacks {key}");
+    }
+    assert_eq!(s["env_steps"], 3000);
+    assert_eq!(s["updates"], 2700);
+    // The saved configuration is the resolved one.
+    let cfg = std::fs::read_to_string(a.join("config.toml")).unwrap();
+    assert!(cfg.contains("learning_starts = 300") && cfg.contains("seed = 4"));
+    // A different seed gives a different run.
+    let c = scratch("det-c");
+    train(&c, &["--seed", "5"]);
+    assert_ne!(metrics_without_wall_clock(&c), metrics);
+}
+
+#[test]
+fn resume_after_kill_9_ends_exactly_as_an_uninterrupted_run() {
+    let whole = scratch("whole");
+    assert!(train(&whole, &["--seed", "2"]).status.success());
+
+    let killed = scratch("killed");
+    let mut args = vec![
+        "train".to_string(),
+        "--out".into(),
+        killed.to_str().unwrap().into(),
+    ];
+    args.extend(SMALL.iter().map(|s| s.to_string()));
+    args.extend(["--seed".into(), "2".into()]);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_trainer"))
+        .args(&args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Kill the process as soon as its first checkpoint exists, mid-run.
+    let start = Instant::now();
+    while !killed.join("checkpoint.bin").exists() && start.elapsed() < Duration::from_secs(60) {
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let was_interrupted = !killed.join("summary.json").exists();
+
+    let out = trainer(&["train", "--resume", killed.to_str().unwrap(), "--quiet"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(
+        metrics_without_wall_clock(&killed),
+        metrics_without_wall_clock(&whole)
+    );
+    assert_eq!(summary(&killed), summary(&whole));
+    assert!(
+        was_interrupted,
+        "the run finished before it could be killed; the test proved nothing"
+    );
+}
+
+#[test]
+fn eval_prints_one_json_object_and_is_deterministic() {
+    let dir = scratch("eval");
+    assert!(train(&dir, &["--seed", "1"]).status.success());
+    let run = dir.to_str().unwrap();
+    let out = trainer(&["eval", "--run", run, "--episodes", "4", "--json"]);
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert_eq!(text.lines().count(), 1);
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(v["episodes"], 4);
+    assert!(v["eval_return_mean"].as_f64().unwrap() < 0.0);
+    assert!(v["eval_return_std"].as_f64().unwrap() >= 0.0);
+    let again = trainer(&["eval", "--run", run, "--episodes", "4", "--json"]);
+    assert_eq!(String::from_utf8(again.stdout).unwrap(), text);
+    // Evaluating at the training loop's own seeds reproduces its final evaluation.
+    let last = trainer(&["eval", "--run", run, "--episodes", "3", "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&last.stdout).unwrap();
+    assert_eq!(v["eval_return_mean"], summary(&dir)["eval_return_mean"]);
+    let other = trainer(&[
+        "eval",
+        "--run",
+        run,
+        "--episodes",
+        "4",
+        "--seed",
+        "7",
+        "--json",
+    ]);
+    assert_ne!(String::from_utf8(other.stdout).unwrap(), text);
+}
+
+#[test]
+fn bad_input_is_refused_with_exit_code_2_and_the_field_named() {
+    let dir = scratch("bad");
+    let d = dir.to_str().unwrap();
+    for (args, needle) in [
+        (
+            vec!["train", "--out", d, "--actor-lr", "-0.001"],
+            "`actor_lr`",
+        ),
+        (vec!["train", "--out", d, "--env", "walker"], "`env`"),
+        (
+            vec![
+                "train",
+                "--out",
+                d,
+                "--batch-size",
+                "500",
+                "--buffer-size",
+                "100",
+            ],
+            "`batch_size`",
+        ),
+        (
+            vec!["train", "--out", d, "--preset", "fast"],
+            "unknown preset",
+        ),
+        (vec!["eval", "--run", "/nonexistent/run"], "checkpoint.bin"),
+        (
+            vec!["train", "--resume", "/nonexistent/run"],
+            "checkpoint.bin",
+        ),
+    ] {
+        let out = trainer(&args);
+        let stderr = String::from_utf8(out.stderr).unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert_eq!(stderr.lines().count(), 1, "{args:?}: {stderr}");
+        assert!(stderr.contains(needle), "{args:?}: {stderr}");
+    }
+    assert!(
+        !dir.join("config.toml").exists(),
+        "a refused run left files behind"
+    );
+    // An existing run is never overwritten.
+    let quick = [
+        "train",
+        "--out",
+        d,
+        "--preset",
+        "tiny",
+        "--steps",
+        "400",
+        "--learning-starts",
+        "100",
+        "--quiet",
+    ];
+    assert!(trainer(&quick).status.success());
+    let out = trainer(&quick);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--resume"));
+}
