@@ -50,6 +50,10 @@ enum Command {
         /// No progress bar or log lines.
         #[arg(long)]
         quiet: bool,
+        /// Threads for the update step: 2 runs independent products side by side (worth it
+        /// for 400-300 nets, not for 64-64). Results are bit-identical for any count.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=64))]
+        threads: u16,
         #[command(flatten)]
         overrides: Overrides,
     },
@@ -135,9 +139,13 @@ fn run(cli: Cli) -> Result<(), (u8, String)> {
             out,
             resume,
             quiet,
+            threads,
             overrides,
         } => {
-            let options = RunOptions { quiet };
+            let options = RunOptions {
+                quiet,
+                threads: usize::from(threads),
+            };
             let run = match (resume, out) {
                 (Some(dir), _) => Run::resume(&dir),
                 (None, Some(out)) => Config::resolve(&preset, config.as_deref(), &overrides)

@@ -168,11 +168,22 @@ pub struct Summary {
     pub stopped_early: bool,
 }
 
-/// How the loop reports progress.
-#[derive(Clone, Debug, Default)]
+/// How the loop runs and reports: settings that never change the results.
+#[derive(Clone, Debug)]
 pub struct RunOptions {
     /// No progress bar or log lines.
     pub quiet: bool,
+    /// Threads for the update step (results are bit-identical for any count).
+    pub threads: usize,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        RunOptions {
+            quiet: false,
+            threads: 1,
+        }
+    }
 }
 
 /// A run: its folder, state and the live agent.
@@ -321,6 +332,7 @@ impl Run {
     /// checkpointing on schedule, and writes the summary and learning curve.
     pub fn train(mut self, options: &RunOptions) -> Result<Summary, TrainError> {
         let _ftz = crate::nn::flush_denormals();
+        self.agent.set_threads(options.threads);
         let cfg = self.state.config.clone();
         let spec = cfg.env_id().spec();
         let (act_dim, obs_dim) = (spec.act_dim, spec.obs_dim);

@@ -348,3 +348,33 @@ fn without_target_networks_the_online_networks_give_the_target() {
     // The (unused) target copies are not averaged.
     assert_eq!(agent.state().actor_target, before.actor_target);
 }
+
+#[test]
+fn two_threads_give_bit_identical_updates() {
+    for (twin, batch_norm, delay) in [
+        (false, false, 1),
+        (false, true, 1),
+        (true, true, 2),
+        (true, false, 2),
+    ] {
+        let mut cfg = config();
+        cfg.twin_critics = twin;
+        cfg.batch_norm = batch_norm;
+        cfg.policy_delay = delay;
+        cfg.target_policy_noise = if twin { 0.2 } else { 0.0 };
+        let mut serial = agent(&cfg);
+        let mut parallel = serial.clone();
+        parallel.set_threads(2);
+        for step in 0..6 {
+            let mut b = batch();
+            b.rewards[0] += step as f32;
+            let (s, p) = (serial.update(&b), parallel.update(&b));
+            assert_eq!(s, p, "twin {twin} bn {batch_norm} step {step}");
+        }
+        assert_eq!(
+            serial.state(),
+            parallel.state(),
+            "twin {twin} bn {batch_norm}"
+        );
+    }
+}

@@ -16,7 +16,10 @@ fn zoo_preset_learns_pendulum_within_20k_steps() {
     let cfg = Config::resolve("zoo", None, &overrides).unwrap();
     let summary = Run::create(&dir, cfg)
         .unwrap()
-        .train(&RunOptions { quiet: true })
+        .train(&RunOptions {
+            quiet: true,
+            threads: 1,
+        })
         .unwrap();
     println!(
         "zoo seed 0: eval return {:.1} +- {:.1} after {} steps, {:.1} s CPU",

@@ -147,6 +147,7 @@ struct LayerBuffers<T> {
 pub struct Workspace<T> {
     batch: usize,
     batch_stats: bool,
+    parallel: bool,
     input_bn: Option<BnBuffers<T>>,
     input_y: Vec<T>,
     d_input: Vec<T>,
@@ -161,6 +162,7 @@ impl<T: Real> Workspace<T> {
         Workspace {
             batch,
             batch_stats: false,
+            parallel: false,
             input_bn: input_bn.then(|| BnBuffers::new(batch, mlp.input_dim)),
             input_y: vec![T::zero(); n_in],
             d_input: vec![T::zero(); n_in],
@@ -174,6 +176,11 @@ impl<T: Real> Workspace<T> {
                 })
                 .collect(),
         }
+    }
+
+    /// Splits each layer's two backward products across the current rayon pool's threads.
+    pub fn set_parallel(&mut self, parallel: bool) {
+        self.parallel = parallel;
     }
 
     /// The batch size these buffers hold.
@@ -447,7 +454,9 @@ impl Mlp {
     }
 
     /// Back-propagates `d_out` (dLoss/dOutput, batch x output_dim) through the last forward
-    /// pass, writing what `out` asks for (see [`Gradients`]).
+    /// pass, writing what `out` asks for (see [`Gradients`]). With a parallel workspace, each
+    /// layer's weight-gradient and input-gradient products run on two threads; the result is
+    /// the same bit for bit.
     pub fn backward<T: Real>(
         &self,
         params: &[T],
@@ -462,6 +471,7 @@ impl Mlp {
             extra: mut d_extra,
         } = out;
         let batch = ws.batch;
+        let parallel = ws.parallel;
         let n = self.layers.len();
         ws.layers[n - 1].dh.copy_from_slice(d_out);
         for i in (0..n).rev() {
@@ -503,48 +513,15 @@ impl Mlp {
                     ws.batch_stats,
                 );
             }
-            let input: &[T] = match (i, before.last()) {
-                (0, _) if self.input_bn.is_some() => &ws.input_y,
-                (0, _) => x,
-                (_, Some(prev)) => &prev.h,
-                (_, None) => unreachable!("layer i > 0 has a predecessor"),
-            };
+            let dz: &[T] = &buf.dh;
             let w_main = &params[l.w..l.w + l.main_in * l.outputs];
             let w_extra = &params[l.w + l.main_in * l.outputs..l.b];
-            if let Some(g) = grads.as_deref_mut() {
-                let (gw, gb) =
-                    g[l.w..l.b + l.outputs].split_at_mut((l.main_in + l.extra_in) * l.outputs);
-                let (gw_main, gw_extra) = gw.split_at_mut(l.main_in * l.outputs);
-                matmul(
-                    gw_main,
-                    T::zero(),
-                    Op::T(input),
-                    Op::N(&buf.dh),
-                    (l.main_in, batch, l.outputs),
-                );
-                if l.extra_in > 0 {
-                    let e = extra.expect("forward checked the extra input");
-                    matmul(
-                        gw_extra,
-                        T::zero(),
-                        Op::T(e),
-                        Op::N(&buf.dh),
-                        (l.extra_in, batch, l.outputs),
-                    );
-                }
-                gb.fill(T::zero());
-                for row in buf.dh.chunks_exact(l.outputs) {
-                    for (g, d) in gb.iter_mut().zip(row) {
-                        *g += *d;
-                    }
-                }
-            }
             if l.extra_in > 0 {
                 if let Some(de) = d_extra.as_deref_mut() {
                     matmul(
                         de,
                         T::zero(),
-                        Op::N(&buf.dh),
+                        Op::N(dz),
                         Op::T(w_extra),
                         (batch, l.outputs, l.extra_in),
                     );
@@ -558,39 +535,82 @@ impl Mlp {
             if !needs_dx {
                 return;
             }
-            match before.last_mut() {
-                Some(prev) => matmul(
-                    &mut prev.dh,
+            let (input, d_input): (&[T], &mut [T]) = match before.last_mut() {
+                Some(prev) => (&prev.h, &mut prev.dh),
+                None if self.input_bn.is_some() => (&ws.input_y, &mut ws.d_input),
+                None => (x, &mut []),
+            };
+            let weight_grads = || {
+                let Some(g) = grads.as_deref_mut() else {
+                    return;
+                };
+                let (gw, gb) =
+                    g[l.w..l.b + l.outputs].split_at_mut((l.main_in + l.extra_in) * l.outputs);
+                let (gw_main, gw_extra) = gw.split_at_mut(l.main_in * l.outputs);
+                matmul(
+                    gw_main,
                     T::zero(),
-                    Op::N(&buf.dh),
-                    Op::T(w_main),
-                    (batch, l.outputs, l.main_in),
-                ),
-                None => {
-                    if let (Some((gi, bi, _)), Some(g)) = (self.input_bn, grads.as_deref_mut()) {
-                        matmul(
-                            &mut ws.d_input,
-                            T::zero(),
-                            Op::N(&buf.dh),
-                            Op::T(w_main),
-                            (batch, l.outputs, l.main_in),
-                        );
-                        let (a, b) = g.split_at_mut(bi);
-                        batch_norm_backward(
-                            &mut ws.d_input,
-                            ws.input_bn
-                                .as_mut()
-                                .expect("allocated with input batch norm"),
-                            &params[gi..gi + self.input_dim],
-                            Some(&mut a[gi..gi + self.input_dim]),
-                            Some(&mut b[..self.input_dim]),
-                            batch,
-                            ws.batch_stats,
-                        );
+                    Op::T(input),
+                    Op::N(dz),
+                    (l.main_in, batch, l.outputs),
+                );
+                if l.extra_in > 0 {
+                    let e = extra.expect("forward checked the extra input");
+                    matmul(
+                        gw_extra,
+                        T::zero(),
+                        Op::T(e),
+                        Op::N(dz),
+                        (l.extra_in, batch, l.outputs),
+                    );
+                }
+                gb.fill(T::zero());
+                for row in dz.chunks_exact(l.outputs) {
+                    for (g, d) in gb.iter_mut().zip(row) {
+                        *g += *d;
                     }
+                }
+            };
+            // dX for the previous layer, or for the input batch norm's own parameters.
+            let input_grads = || {
+                if !d_input.is_empty() {
+                    matmul(
+                        d_input,
+                        T::zero(),
+                        Op::N(dz),
+                        Op::T(w_main),
+                        (batch, l.outputs, l.main_in),
+                    );
+                }
+            };
+            join(parallel, weight_grads, input_grads);
+            if i == 0 {
+                if let (Some((gi, bi, _)), Some(g)) = (self.input_bn, grads.as_deref_mut()) {
+                    let (a, b) = g.split_at_mut(bi);
+                    batch_norm_backward(
+                        &mut ws.d_input,
+                        ws.input_bn
+                            .as_mut()
+                            .expect("allocated with input batch norm"),
+                        &params[gi..gi + self.input_dim],
+                        Some(&mut a[gi..gi + self.input_dim]),
+                        Some(&mut b[..self.input_dim]),
+                        batch,
+                        ws.batch_stats,
+                    );
                 }
             }
         }
+    }
+}
+
+/// Runs two independent tasks, on two threads of the current rayon pool when `parallel`.
+pub fn join<A: FnOnce() + Send, B: FnOnce() + Send>(parallel: bool, a: A, b: B) {
+    if parallel {
+        rayon::join(a, b);
+    } else {
+        a();
+        b();
     }
 }
 

@@ -10,4 +10,6 @@ mod mlp;
 pub use adam::{Adam, soft_update};
 pub use denormals::{DenormalGuard, flush_denormals};
 pub use gemm::Real;
-pub use mlp::{Activation, BN_EPS, FINAL_LAYER_INIT, Gradients, LayerSpec, Mlp, Norm, Workspace};
+pub use mlp::{
+    Activation, BN_EPS, FINAL_LAYER_INIT, Gradients, LayerSpec, Mlp, Norm, Workspace, join,
+};
