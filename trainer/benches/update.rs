@@ -57,15 +57,21 @@ fn update_step(c: &mut Criterion) {
         cfg.actor_hidden = hidden.to_vec();
         cfg.critic_hidden = hidden.to_vec();
         cfg.batch_size = batch;
-        let mut agent = Agent::new(&cfg, obs, act);
         let b = filled_batch(batch, obs, act);
         group.throughput(Throughput::Elements(
             update_flops(obs, act, &hidden, batch) as u64
         ));
-        let id = format!("obs{obs}_act{act}_{}-{}_batch{batch}", hidden[0], hidden[1]);
-        group.bench_function(BenchmarkId::from_parameter(id), |bench| {
-            bench.iter(|| black_box(agent.update(black_box(&b))))
-        });
+        for threads in [1, 2] {
+            let mut agent = Agent::new(&cfg, obs, act);
+            agent.set_threads(threads);
+            let id = format!(
+                "obs{obs}_act{act}_{}-{}_batch{batch}_threads{threads}",
+                hidden[0], hidden[1]
+            );
+            group.bench_function(BenchmarkId::from_parameter(id), |bench| {
+                bench.iter(|| black_box(agent.update(black_box(&b))))
+            });
+        }
     }
     group.finish();
 }

@@ -119,7 +119,13 @@ impl Agent {
     pub fn new(cfg: &Config, obs_dim: usize, act_dim: usize) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x6167_656e_7421);
         let actor = Mlp::actor(obs_dim, &cfg.actor_hidden, act_dim, cfg.batch_norm);
-        let critic = Mlp::critic(obs_dim, act_dim, &cfg.critic_hidden, cfg.batch_norm);
+        let critic = Mlp::critic(
+            obs_dim,
+            act_dim,
+            &cfg.critic_hidden,
+            cfg.critic_action_layer,
+            cfg.batch_norm,
+        );
         let actor_params: Vec<f32> = actor.init_params(&mut rng);
         let n_critics = if cfg.twin_critics { 2 } else { 1 };
         let critics = (0..n_critics)

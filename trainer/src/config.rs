@@ -5,7 +5,7 @@
 //! | --- | --- | --- | --- | --- | --- | --- | --- |
 //! | `paper` | Lillicrap et al. 2015, supplement 7 | 400-300, batch norm | 64 | OU 0.15 / 0.2 | 1e-4 / 1e-3, L2 1e-2 | 0.001 | 0.99 |
 //! | `zoo` | RL-Zoo `Pendulum-v1` DDPG | 400-300 | 256 | Gaussian 0.1 | 1e-3 / 1e-3 | 0.005 | 0.98 |
-//! | `tiny` | MCU-sized actors (RLtools' Pendulum setting) | 64-64 | 100 | Gaussian 0.1 | 1e-3 / 1e-3 | 0.005 | 0.99 |
+//! | `tiny` | MCU-sized actors (RLtools' Pendulum setting; action at the critic's input) | 64-64 | 100 | Gaussian 0.1 | 1e-3 / 1e-3 | 0.005 | 0.99 |
 //!
 //! ```
 //! use trainer::config::{Config, Overrides};
@@ -54,8 +54,10 @@ pub struct Config {
     pub steps: u64,
     /// Actor hidden layer widths.
     pub actor_hidden: Vec<usize>,
-    /// Critic hidden layer widths (the action enters at the second).
+    /// Critic hidden layer widths.
     pub critic_hidden: Vec<usize>,
+    /// Hidden layer the action enters the critic at: 1 (the second, as in the paper) or 0.
+    pub critic_action_layer: usize,
     /// Batch norm on the state input, the actor's layers and the critic's layers before the action.
     pub batch_norm: bool,
     /// Batch norm running-statistics momentum (PyTorch's convention).
@@ -138,6 +140,10 @@ pub struct Overrides {
     #[arg(long, value_delimiter = ',')]
     #[serde(skip_serializing_if = "Option::is_none")]
     pub critic_hidden: Option<Vec<usize>>,
+    /// Hidden layer the action enters the critic at (1: the paper's; 0: with the state).
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub critic_action_layer: Option<usize>,
     /// Batch norm (true/false).
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -287,6 +293,7 @@ impl Config {
             steps: 20_000,
             actor_hidden: vec![400, 300],
             critic_hidden: vec![400, 300],
+            critic_action_layer: 1,
             batch_norm: false,
             bn_momentum: 0.1,
             target_networks: true,
@@ -341,10 +348,13 @@ impl Config {
                 steps: 10_000,
                 actor_hidden: vec![64, 64],
                 critic_hidden: vec![64, 64],
+                // RLtools' Pendulum TD3 setting: the action enters with the state, and
+                // learning starts after one batch of random steps.
+                critic_action_layer: 0,
                 gamma: 0.99,
                 batch_size: 100,
-                buffer_size: 100_000,
-                learning_starts: 1_000,
+                buffer_size: 500_000,
+                learning_starts: 100,
                 ..zoo
             }),
             other => Err(ConfigError::UnknownPreset(other.to_string())),
@@ -471,7 +481,11 @@ impl Config {
         }
         for (field, hidden, min_layers) in [
             ("actor_hidden", &self.actor_hidden, 1),
-            ("critic_hidden", &self.critic_hidden, 2),
+            (
+                "critic_hidden",
+                &self.critic_hidden,
+                self.critic_action_layer + 1,
+            ),
         ] {
             if hidden.len() < min_layers || hidden.contains(&0) {
                 return bad(

@@ -156,16 +156,22 @@ fn actor_with_batch_norm_running_statistics() {
 
 #[test]
 fn critic_action_input_path_without_batch_norm() {
-    check(&Mlp::critic(3, 2, &[6, 5], false), true, 4);
+    check(&Mlp::critic(3, 2, &[6, 5], 1, false), true, 4);
 }
 
 #[test]
 fn critic_with_batch_norm_and_action_input() {
-    check(&Mlp::critic(3, 2, &[6, 5], true), true, 5);
-    check(&Mlp::critic(4, 1, &[7, 6, 5], true), true, 6);
+    check(&Mlp::critic(3, 2, &[6, 5], 1, true), true, 5);
+    check(&Mlp::critic(4, 1, &[7, 6, 5], 1, true), true, 6);
+}
+
+#[test]
+fn critic_with_the_action_at_its_input() {
+    check(&Mlp::critic(3, 2, &[6, 5], 0, false), true, 8);
+    check(&Mlp::critic(3, 2, &[6, 5], 0, true), true, 9);
 }
 
 #[test]
 fn critic_with_running_statistics() {
-    check(&Mlp::critic(3, 2, &[6, 5], true), false, 7);
+    check(&Mlp::critic(3, 2, &[6, 5], 1, true), false, 7);
 }

@@ -9,7 +9,7 @@
 //! ```
 //! use trainer::nn::{Mlp, Norm, Workspace};
 //! use rand::SeedableRng;
-//! let critic = Mlp::critic(3, 1, &[8, 8], true);
+//! let critic = Mlp::critic(3, 1, &[8, 8], 1, true);
 //! let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
 //! let params: Vec<f32> = critic.init_params(&mut rng);
 //! let mut ws = Workspace::new(&critic, 4);
@@ -273,26 +273,33 @@ impl Mlp {
         Self::build(obs_dim, &widths, batch_norm, None)
     }
 
-    /// The paper's critic: (batch norm on the state,) a first hidden layer on the state
-    /// (with batch norm), the action entering at the second hidden layer, further ReLU
-    /// layers without batch norm, and a linear scalar output. Needs two or more hidden layers.
+    /// The paper's critic: (batch norm on the state,) hidden ReLU layers, the action entering
+    /// at hidden layer `action_layer` (1 in the paper: the second; 0: with the state, as
+    /// RLtools and CleanRL do), batch norm on the layers before the action, and a linear
+    /// scalar output.
     ///
     /// ```
-    /// let q = trainer::nn::Mlp::critic(17, 6, &[400, 300], true);
+    /// let q = trainer::nn::Mlp::critic(17, 6, &[400, 300], 1, true);
     /// assert_eq!(q.layers[1].extra_in, 6);
     /// ```
-    pub fn critic(obs_dim: usize, act_dim: usize, hidden: &[usize], batch_norm: bool) -> Self {
+    pub fn critic(
+        obs_dim: usize,
+        act_dim: usize,
+        hidden: &[usize],
+        action_layer: usize,
+        batch_norm: bool,
+    ) -> Self {
         assert!(
-            hidden.len() >= 2,
-            "the critic takes the action at its second layer"
+            action_layer < hidden.len(),
+            "the action enters at a hidden layer"
         );
         let mut widths: Vec<_> = hidden
             .iter()
             .enumerate()
-            .map(|(i, &h)| (h, batch_norm && i == 0, Activation::Relu))
+            .map(|(i, &h)| (h, batch_norm && i < action_layer, Activation::Relu))
             .collect();
         widths.push((1, false, Activation::Identity));
-        Self::build(obs_dim, &widths, batch_norm, Some((1, act_dim)))
+        Self::build(obs_dim, &widths, batch_norm, Some((action_layer, act_dim)))
     }
 
     /// Number of trainable parameters.
