@@ -1,6 +1,8 @@
 //! Evaluating a deterministic policy: whole episodes on seeds kept apart from training's,
 //! as Stable-Baselines3's `evaluate_policy` does (10 episodes by default, no noise).
 
+use crate::agent::Agent;
+use crate::obs_norm::RunningMeanStd;
 use envs::{Env, EnvError, EnvId, MAX_ACT_DIM, MAX_OBS_DIM};
 use serde::Serialize;
 
@@ -80,5 +82,26 @@ pub fn evaluate(
         episodes: returns.len(),
         returns,
         seed,
+    })
+}
+
+/// Evaluates an agent's deterministic policy `mu(s)`, normalising observations with the
+/// run's statistics when it kept them: what the training loop's evaluations and
+/// `trainer eval --run` both do.
+pub fn evaluate_agent(
+    id: EnvId,
+    agent: &mut Agent,
+    obs_rms: Option<&RunningMeanStd>,
+    episodes: usize,
+    seed: u64,
+) -> Result<EvalResult, EnvError> {
+    let mut scratch = [0.0f32; MAX_OBS_DIM];
+    evaluate(id, episodes, seed, |obs, act| {
+        let x = &mut scratch[..obs.len()];
+        x.copy_from_slice(obs);
+        if let Some(rms) = obs_rms {
+            rms.normalize(x);
+        }
+        agent.act(x, act);
     })
 }

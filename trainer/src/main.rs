@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use trainer::agent::Agent;
 use trainer::config::{Config, Overrides};
-use trainer::eval::{EVAL_SEED_BASE, evaluate};
+use trainer::eval::{EVAL_SEED_BASE, evaluate_agent};
 use trainer::rollout::{Reset, RolloutError, parse_actions, parse_state, rollout};
 use trainer::train::{Run, RunOptions, TrainError, load_checkpoint};
 
@@ -179,16 +179,8 @@ fn run(cli: Cli) -> Result<(), (u8, String)> {
             let state = load_checkpoint(&run).map_err(train_error)?;
             let id = state.config.env_id();
             let mut agent = Agent::from_state(state.agent, 1);
-            let rms = state.obs_rms;
-            let mut scratch = vec![0.0f32; id.spec().obs_dim];
-            let result = evaluate(id, episodes, seed, |obs, act| {
-                scratch.copy_from_slice(obs);
-                if let Some(rms) = &rms {
-                    rms.normalize(&mut scratch);
-                }
-                agent.act(&scratch, act);
-            })
-            .map_err(|e| (EXIT_IO, e.to_string()))?;
+            let result = evaluate_agent(id, &mut agent, state.obs_rms.as_ref(), episodes, seed)
+                .map_err(|e| (EXIT_IO, e.to_string()))?;
             if json {
                 println!("{}", serde_json::to_string(&result).expect("serialisable"));
             } else {

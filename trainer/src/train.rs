@@ -17,7 +17,7 @@
 use crate::agent::{Agent, AgentState};
 use crate::atomic;
 use crate::config::{Config, ConfigError};
-use crate::eval::{EVAL_SEED_BASE, EvalResult, evaluate, scale_action};
+use crate::eval::{EVAL_SEED_BASE, EvalResult, evaluate_agent, scale_action};
 use crate::noise::ExplorationNoise;
 use crate::obs_norm::RunningMeanStd;
 use crate::plot::{EvalPoint, learning_curve};
@@ -316,16 +316,13 @@ impl Run {
     /// Evaluates the current deterministic policy.
     pub fn evaluate(&mut self, episodes: usize, seed: u64) -> Result<EvalResult, TrainError> {
         let id = self.state.config.env_id();
-        let rms = self.state.obs_rms.clone();
-        let agent = &mut self.agent;
-        let mut scratch = vec![0.0f32; id.spec().obs_dim];
-        Ok(evaluate(id, episodes, seed, |obs, act| {
-            scratch.copy_from_slice(obs);
-            if let Some(rms) = &rms {
-                rms.normalize(&mut scratch);
-            }
-            agent.act(&scratch, act);
-        })?)
+        Ok(evaluate_agent(
+            id,
+            &mut self.agent,
+            self.state.obs_rms.as_ref(),
+            episodes,
+            seed,
+        )?)
     }
 
     /// Trains until the configured number of steps (or the reward threshold), evaluating and

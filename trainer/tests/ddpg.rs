@@ -198,23 +198,14 @@ fn one_ddpg_update_on_two_samples_equals_the_definition() {
     assert!(stats.actor_loss.is_some());
 }
 
-#[test]
-fn the_bellman_target_bootstraps_unless_terminated() {
-    // With zero learning rates nothing moves, and the critic loss is the MSE against y.
-    let mut cfg = config();
-    cfg.critic_l2 = 0.0;
-    let mut agent = agent(&cfg);
-    let before = agent.state().clone();
-    let b = batch();
-    let a2 = forward(
-        &before.actor,
-        &f64s(&before.actor_target),
-        &f64s(&b.next_obs),
-        None,
-    );
+/// The critic loss the definition gives before any parameter moves: the mean of
+/// (Q(s, a) - y)^2 with y = r + gamma (1 - terminated) Q_t(s', mu_t(s')), for the given
+/// target actor and critic parameters.
+fn bellman_mse(before: &AgentState, b: &Batch, target_actor: &[f32], target_critic: &[f32]) -> f64 {
+    let a2 = forward(&before.actor, &f64s(target_actor), &f64s(&b.next_obs), None);
     let q2 = forward(
         &before.critic,
-        &f64s(&before.critics[0].target),
+        &f64s(target_critic),
         &f64s(&b.next_obs),
         Some(&a2),
     );
@@ -224,12 +215,25 @@ fn the_bellman_target_bootstraps_unless_terminated() {
         &f64s(&b.obs),
         Some(&f64s(&b.actions)),
     );
-    // Sample 0 bootstraps; sample 1 is terminal: y = r.
-    let y = [
-        f64::from(b.rewards[0]) + 0.9 * q2[0],
-        f64::from(b.rewards[1]),
-    ];
-    let mse = ((q[0] - y[0]).powi(2) + (q[1] - y[1]).powi(2)) / 2.0;
+    (0..N)
+        .map(|i| {
+            let y = f64::from(b.rewards[i]) + 0.9 * (1.0 - f64::from(b.terminated[i])) * q2[i];
+            (q[i] - y).powi(2)
+        })
+        .sum::<f64>()
+        / N as f64
+}
+
+#[test]
+fn the_bellman_target_bootstraps_unless_terminated() {
+    // The batch's second sample is terminal: its target is its reward alone.
+    let mut cfg = config();
+    cfg.critic_l2 = 0.0;
+    let mut agent = agent(&cfg);
+    let before = agent.state().clone();
+    let b = batch();
+    assert_eq!(b.terminated, vec![0.0, 1.0]);
+    let mse = bellman_mse(&before, &b, &before.actor_target, &before.critics[0].target);
     let stats = agent.update(&b);
     assert!(
         (stats.critic_loss - mse).abs() < 1e-5 * (1.0 + mse),
@@ -320,29 +324,7 @@ fn without_target_networks_the_online_networks_give_the_target() {
     let mut agent = agent(&cfg);
     let before = agent.state().clone();
     let b = batch();
-    let a2 = forward(
-        &before.actor,
-        &f64s(&before.actor_params),
-        &f64s(&b.next_obs),
-        None,
-    );
-    let q2 = forward(
-        &before.critic,
-        &f64s(&before.critics[0].params),
-        &f64s(&b.next_obs),
-        Some(&a2),
-    );
-    let q = forward(
-        &before.critic,
-        &f64s(&before.critics[0].params),
-        &f64s(&b.obs),
-        Some(&f64s(&b.actions)),
-    );
-    let y = [
-        f64::from(b.rewards[0]) + 0.9 * q2[0],
-        f64::from(b.rewards[1]),
-    ];
-    let mse = ((q[0] - y[0]).powi(2) + (q[1] - y[1]).powi(2)) / 2.0;
+    let mse = bellman_mse(&before, &b, &before.actor_params, &before.critics[0].params);
     let stats = agent.update(&b);
     assert!((stats.critic_loss - mse).abs() < 1e-5 * (1.0 + mse));
     // The (unused) target copies are not averaged.

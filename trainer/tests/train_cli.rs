@@ -260,3 +260,44 @@ fn bad_input_is_refused_with_exit_code_2_and_the_field_named() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--resume"));
 }
+
+#[test]
+fn a_reward_threshold_stops_training_at_the_evaluation_that_reaches_it() {
+    let dir = scratch("stop");
+    let out = train(&dir, &["--stop-reward-threshold", "-100000"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s = summary(&dir);
+    assert_eq!(s["stopped_early"], true);
+    assert_eq!(s["env_steps"], 1000, "the first evaluation is at step 1000");
+}
+
+#[test]
+fn observation_normalisation_travels_with_the_run() {
+    let dir = scratch("obsnorm");
+    let out = train(&dir, &["--obs-norm", "true", "--seed", "3"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // eval reads the statistics from the checkpoint and reproduces the run's last evaluation.
+    let r = trainer(&[
+        "eval",
+        "--run",
+        dir.to_str().unwrap(),
+        "--episodes",
+        "3",
+        "--json",
+    ]);
+    let v: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    assert_eq!(v["eval_return_mean"], summary(&dir)["eval_return_mean"]);
+    let state = trainer::train::load_checkpoint(&dir).unwrap();
+    let rms = state.obs_rms.expect("statistics saved");
+    // Pendulum's cos/sin observations have means inside [-1, 1] and positive variances.
+    assert!(rms.mean().iter().take(2).all(|m| m.abs() <= 1.0));
+    assert!(rms.var().iter().all(|v| *v > 0.0));
+}
