@@ -250,6 +250,20 @@ pub struct Overrides {
     pub stop_reward_threshold: Option<f64>,
 }
 
+impl Overrides {
+    /// The flags that were given, by field name.
+    ///
+    /// ```
+    /// let o = trainer::config::Overrides { seed: Some(3), ..Default::default() };
+    /// assert_eq!(o.given(), vec!["seed".to_string()]);
+    /// ```
+    pub fn given(&self) -> Vec<String> {
+        toml::Table::try_from(self)
+            .map(|t| t.keys().cloned().collect())
+            .unwrap_or_default()
+    }
+}
+
 /// Why a configuration was refused.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {

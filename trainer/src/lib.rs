@@ -1,15 +1,23 @@
-//! The host side: DDPG (with TD3's fixes as switches) trained on the `envs` plants, and the
-//! `trainer` command that trains, evaluates, exports and replays policies.
+//! The host side: DDPG (Lillicrap et al. 2015) with TD3's fixes as switches, trained on the
+//! `envs` plants, and the `trainer` command that trains, evaluates and replays policies.
 //!
 //! Not here: anything that runs on the microcontroller (`policy-core`, `firmware`), or the
 //! firmware simulator (`firmware-sim`).
 //!
+//! The pieces, in the order a run uses them: [`config`] (presets, TOML, flags), [`train`]
+//! (the loop, run folder, checkpoints), [`agent`] (the update, Algorithm 1), [`nn`] (layers
+//! with explicit backward passes, Adam, soft updates), [`replay`], [`noise`], [`obs_norm`],
+//! [`eval`], [`plot`], and [`rollout`] for replaying actions through an environment.
+//!
 //! ```
-//! use trainer::rollout::{Reset, rollout};
-//! let mut csv = Vec::new();
-//! rollout("pendulum".parse().unwrap(), Reset::Seed(0), &[vec![0.0]], &mut csv).unwrap();
-//! let text = String::from_utf8(csv).unwrap();
-//! assert!(text.starts_with("t,action0,obs0,obs1,obs2,reward,terminated,truncated\n-1,"));
+//! use trainer::{agent::Agent, config::Config, replay::Batch};
+//! let cfg = Config::preset("tiny").unwrap();
+//! let mut agent = Agent::new(&cfg, 3, 1);
+//! let stats = agent.update(&Batch::new(cfg.batch_size, 3, 1));
+//! assert!(stats.critic_loss.is_finite());
+//! let mut action = [0.0f32];
+//! agent.act(&[1.0, 0.0, 0.0], &mut action);
+//! assert!(action[0].abs() <= 1.0);
 //! ```
 
 pub mod agent;

@@ -147,7 +147,16 @@ fn run(cli: Cli) -> Result<(), (u8, String)> {
                 threads: usize::from(threads),
             };
             let run = match (resume, out) {
-                (Some(dir), _) => Run::resume(&dir),
+                (Some(dir), _) => {
+                    let given = overrides.given();
+                    if !given.is_empty() {
+                        return Err(bad(format!(
+                            "--resume continues a run with its saved settings; drop --{}",
+                            given.join(" --").replace('_', "-")
+                        )));
+                    }
+                    Run::resume(&dir)
+                }
                 (None, Some(out)) => Config::resolve(&preset, config.as_deref(), &overrides)
                     .map_err(TrainError::from)
                     .and_then(|cfg| Run::create(&out, cfg)),
