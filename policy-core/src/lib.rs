@@ -1,11 +1,49 @@
-//! The policy that runs on the microcontroller: the postcard policy file format and the
-//! fixed-size int8 inference that turns an observation into an action, with no heap, no
-//! panics and identical bits on x86-64 and Cortex-M.
+//! The policy that runs on the microcontroller: the policy file format and the fixed-size
+//! int8 inference that turns an observation into an action, with no heap, no panics and
+//! identical bits on x86-64 and Cortex-M.
 //!
-//! Not here: training, export and quantisation (the `trainer` crate writes policy files),
-//! the plant models (`envs`) and the safety filter (`firmware-sim`).
+//! Not here: training and quantisation (the `trainer` crate's export writes policy files),
+//! the plants (`envs`) and the safety filter (`firmware-sim`).
 //!
-//! The format and kernels arrive with the policy-core issue; until then this crate only fixes
-//! its place in the workspace and proves that it builds for `thumbv7em-none-eabihf`.
+//! A [`Policy`] borrows the file's bytes (in flash on the MCU) and is checked completely when
+//! loaded. Its capacities are const generics, `LAYERS` and `WIDTH`, and inference needs only a
+//! [`Scratch`] of `2 * WIDTH` bytes, so the RAM is known before flashing. The int8 path uses
+//! integer arithmetic (TFLite's scheme: per-output-channel int8 weights, int32 accumulators,
+//! Q31 requantisation); the last layer is dequantised and goes through `libm`'s `tanhf`, whose
+//! IEEE single-precision arithmetic gives the same bits on every target.
+//!
+//! ```
+//! use policy_core::{Policy, Scratch};
+//! # let bytes = policy_core::testing::tiny_policy_bytes();
+//! let policy = Policy::<4, 64>::load(&bytes).unwrap();
+//! let mut scratch = Scratch::new();
+//! let mut action = [0.0f32; 1];
+//! policy.act(&[1.0, 0.0, 0.5], &mut scratch, &mut action).unwrap();
+//! assert!((-2.0..=2.0).contains(&action[0]));
+//! assert!(policy.act(&[f32::NAN, 0.0, 0.5], &mut scratch, &mut action).is_err());
+//! ```
 #![no_std]
 #![forbid(unsafe_code)]
+#![warn(missing_docs)]
+
+pub mod format;
+mod policy;
+pub mod quant;
+#[doc(hidden)]
+pub mod testing;
+
+pub use policy::{ActError, LoadError, Policy, Scratch, ScratchF32};
+
+/// `tanh` of the output layer: libm's `tanhf` (bit-exact everywhere), or with the
+/// `micromath` feature `1 - 2 / (exp(2x) + 1)` over micromath's fast `exp`.
+pub fn tanh(x: f32) -> f32 {
+    #[cfg(feature = "micromath")]
+    {
+        use micromath::F32Ext;
+        1.0 - 2.0 / ((2.0 * x).exp() + 1.0)
+    }
+    #[cfg(not(feature = "micromath"))]
+    {
+        libm::tanhf(x)
+    }
+}

@@ -591,21 +591,21 @@ impl Mlp {
                 }
             };
             join(parallel, weight_grads, input_grads);
-            if i == 0 {
-                if let (Some((gi, bi, _)), Some(g)) = (self.input_bn, grads.as_deref_mut()) {
-                    let (a, b) = g.split_at_mut(bi);
-                    batch_norm_backward(
-                        &mut ws.d_input,
-                        ws.input_bn
-                            .as_mut()
-                            .expect("allocated with input batch norm"),
-                        &params[gi..gi + self.input_dim],
-                        Some(&mut a[gi..gi + self.input_dim]),
-                        Some(&mut b[..self.input_dim]),
-                        batch,
-                        ws.batch_stats,
-                    );
-                }
+            if i == 0
+                && let (Some((gi, bi, _)), Some(g)) = (self.input_bn, grads.as_deref_mut())
+            {
+                let (a, b) = g.split_at_mut(bi);
+                batch_norm_backward(
+                    &mut ws.d_input,
+                    ws.input_bn
+                        .as_mut()
+                        .expect("allocated with input batch norm"),
+                    &params[gi..gi + self.input_dim],
+                    Some(&mut a[gi..gi + self.input_dim]),
+                    Some(&mut b[..self.input_dim]),
+                    batch,
+                    ws.batch_stats,
+                );
             }
         }
     }

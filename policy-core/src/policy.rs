@@ -1,0 +1,584 @@
+//! Loading a policy file (every check up front) and running it: the int8 path the firmware
+//! uses, and the f32 reference path.
+//!
+//! `Policy<'a, LAYERS, WIDTH>` borrows the file's bytes; `Scratch<WIDTH>` holds the only RAM
+//! that inference needs, `2 * WIDTH` bytes, known at compile time.
+//!
+//! ```
+//! use policy_core::{LoadError, Policy};
+//! // A file that is not a policy is refused with a reason, never a panic.
+//! assert_eq!(Policy::<4, 64>::load(b"not a policy").unwrap_err(), LoadError::BadMagic);
+//! ```
+
+use crate::format::{Activation, CRC32, Header, LayerData, LayerShape, MAGIC, Payload, VERSION};
+use crate::quant::{multiply_by_quantized_multiplier, saturate_round_i8};
+
+/// Why a policy file was refused.
+///
+/// ```
+/// use policy_core::LoadError;
+/// assert_ne!(LoadError::Truncated, LoadError::BadMagic);
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LoadError {
+    /// The file does not start with `DPOL`.
+    BadMagic,
+    /// A format version this build does not read.
+    UnsupportedVersion(u16),
+    /// The file ends early.
+    Truncated,
+    /// The bytes do not decode as a policy.
+    Malformed,
+    /// The payload's CRC-32 does not match the header's.
+    BadCrc {
+        /// The header's value.
+        expected: u32,
+        /// The payload's.
+        found: u32,
+    },
+    /// More layers than this build's `LAYERS` capacity.
+    TooManyLayers {
+        /// In the file.
+        found: usize,
+        /// Compiled capacity.
+        capacity: usize,
+    },
+    /// A layer (or the observation or action) wider than this build's `WIDTH` capacity.
+    TooWide {
+        /// In the file.
+        found: usize,
+        /// Compiled capacity.
+        capacity: usize,
+    },
+    /// The header and payload disagree, or a value is out of range; says which part.
+    Inconsistent(&'static str),
+}
+
+impl core::fmt::Display for LoadError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            LoadError::BadMagic => f.write_str("not a policy file (bad magic)"),
+            LoadError::UnsupportedVersion(v) => write!(f, "unsupported policy format version {v}"),
+            LoadError::Truncated => f.write_str("policy file is truncated"),
+            LoadError::Malformed => f.write_str("policy file is malformed"),
+            LoadError::BadCrc { expected, found } => {
+                write!(
+                    f,
+                    "policy payload CRC mismatch: header {expected:#010x}, payload {found:#010x}"
+                )
+            }
+            LoadError::TooManyLayers { found, capacity } => {
+                write!(
+                    f,
+                    "policy has {found} layers; this build holds at most {capacity}"
+                )
+            }
+            LoadError::TooWide { found, capacity } => {
+                write!(
+                    f,
+                    "policy has a width of {found}; this build holds at most {capacity}"
+                )
+            }
+            LoadError::Inconsistent(what) => write!(f, "policy file is inconsistent: {what}"),
+        }
+    }
+}
+
+impl core::error::Error for LoadError {}
+
+/// Why an action could not be computed. The caller falls back to its safe action.
+///
+/// ```
+/// use policy_core::ActError;
+/// assert_eq!(ActError::NonFiniteObservation { index: 2 }, ActError::NonFiniteObservation { index: 2 });
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ActError {
+    /// Observation component `index` is NaN or infinite.
+    NonFiniteObservation {
+        /// Which component.
+        index: usize,
+    },
+    /// The observation slice has the wrong length.
+    ObservationLength {
+        /// The policy's observation dimension.
+        expected: usize,
+        /// The length given.
+        got: usize,
+    },
+    /// The action slice has the wrong length.
+    ActionLength {
+        /// The policy's action dimension.
+        expected: usize,
+        /// The length given.
+        got: usize,
+    },
+    /// The file carries no f32 weights for the reference path.
+    NoF32Weights,
+}
+
+impl core::fmt::Display for ActError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            ActError::NonFiniteObservation { index } => {
+                write!(f, "observation {index} is not finite")
+            }
+            ActError::ObservationLength { expected, got } => {
+                write!(
+                    f,
+                    "observation has {got} components, the policy takes {expected}"
+                )
+            }
+            ActError::ActionLength { expected, got } => {
+                write!(
+                    f,
+                    "action buffer has {got} slots, the policy gives {expected}"
+                )
+            }
+            ActError::NoF32Weights => f.write_str("policy file has no f32 weights"),
+        }
+    }
+}
+
+impl core::error::Error for ActError {}
+
+/// The int8 path's working memory: two activation buffers of `WIDTH` bytes.
+///
+/// ```
+/// let s = policy_core::Scratch::<64>::new();
+/// assert_eq!(core::mem::size_of_val(&s), 128);
+/// ```
+pub struct Scratch<const WIDTH: usize> {
+    a: [i8; WIDTH],
+    b: [i8; WIDTH],
+}
+
+impl<const WIDTH: usize> Scratch<WIDTH> {
+    /// Zeroed buffers.
+    pub const fn new() -> Self {
+        Scratch {
+            a: [0; WIDTH],
+            b: [0; WIDTH],
+        }
+    }
+}
+
+impl<const WIDTH: usize> Default for Scratch<WIDTH> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// The f32 path's working memory: two buffers of `WIDTH` floats.
+///
+/// ```
+/// let s = policy_core::ScratchF32::<64>::new();
+/// assert_eq!(core::mem::size_of_val(&s), 512);
+/// ```
+pub struct ScratchF32<const WIDTH: usize> {
+    a: [f32; WIDTH],
+    b: [f32; WIDTH],
+}
+
+impl<const WIDTH: usize> ScratchF32<WIDTH> {
+    /// Zeroed buffers.
+    pub const fn new() -> Self {
+        ScratchF32 {
+            a: [0.0; WIDTH],
+            b: [0.0; WIDTH],
+        }
+    }
+}
+
+impl<const WIDTH: usize> Default for ScratchF32<WIDTH> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// A validated policy, borrowing the file's bytes.
+#[derive(Clone, Debug)]
+pub struct Policy<'a, const LAYERS: usize, const WIDTH: usize> {
+    header: Header,
+    payload: Payload<'a>,
+}
+
+fn f32s(bytes: &[u8]) -> impl Iterator<Item = f32> + '_ {
+    bytes
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+}
+
+fn i32s(bytes: &[u8]) -> impl Iterator<Item = i32> + '_ {
+    bytes
+        .chunks_exact(4)
+        .map(|c| i32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+}
+
+fn require(ok: bool, what: &'static str) -> Result<(), LoadError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(LoadError::Inconsistent(what))
+    }
+}
+
+fn decode_error(e: postcard::Error) -> LoadError {
+    match e {
+        postcard::Error::DeserializeUnexpectedEnd => LoadError::Truncated,
+        _ => LoadError::Malformed,
+    }
+}
+
+impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
+    /// Checks a policy file completely: magic, version, capacity, CRC, and that every array
+    /// has the length and range its layer needs. After this, inference cannot fail on the
+    /// file's account.
+    pub fn load(bytes: &'a [u8]) -> Result<Self, LoadError> {
+        let (magic, rest) = bytes.split_at_checked(4).ok_or(LoadError::BadMagic)?;
+        if magic != MAGIC {
+            return Err(LoadError::BadMagic);
+        }
+        let (version, rest) = rest.split_at_checked(2).ok_or(LoadError::Truncated)?;
+        let version = u16::from_le_bytes([version[0], version[1]]);
+        if version != VERSION {
+            return Err(LoadError::UnsupportedVersion(version));
+        }
+        let (header, payload_bytes): (Header, &[u8]) =
+            postcard::take_from_bytes(rest).map_err(decode_error)?;
+        Self::check_architecture(&header)?;
+        let len = payload_bytes.len();
+        let declared = header.payload_len as usize;
+        if len < declared {
+            return Err(LoadError::Truncated);
+        }
+        require(len == declared, "bytes after the payload")?;
+        let found = CRC32.checksum(payload_bytes);
+        if found != header.payload_crc {
+            return Err(LoadError::BadCrc {
+                expected: header.payload_crc,
+                found,
+            });
+        }
+        let payload: Payload<'a> = postcard::from_bytes(payload_bytes).map_err(decode_error)?;
+        Self::check_payload(&header, &payload)?;
+        Ok(Policy { header, payload })
+    }
+
+    fn check_architecture(h: &Header) -> Result<(), LoadError> {
+        if h.layers.len() > LAYERS {
+            return Err(LoadError::TooManyLayers {
+                found: h.layers.len(),
+                capacity: LAYERS,
+            });
+        }
+        require(!h.layers.is_empty(), "no layers")?;
+        for w in [h.obs_dim, h.act_dim]
+            .into_iter()
+            .chain(h.layers.iter().map(|l| l.outputs))
+        {
+            if usize::from(w) > WIDTH {
+                return Err(LoadError::TooWide {
+                    found: usize::from(w),
+                    capacity: WIDTH,
+                });
+            }
+        }
+        require(
+            h.obs_dim > 0 && h.act_dim > 0,
+            "empty observation or action",
+        )?;
+        let mut width = h.obs_dim;
+        for l in &h.layers {
+            require(
+                l.inputs == width && l.outputs > 0,
+                "layer widths do not chain",
+            )?;
+            width = l.outputs;
+        }
+        require(width == h.act_dim, "last layer is not the action width")?;
+        let (last, hidden) = h
+            .layers
+            .split_last()
+            .ok_or(LoadError::Inconsistent("no layers"))?;
+        require(
+            hidden
+                .iter()
+                .all(|l| l.activation == Activation::Relu || l.activation == Activation::Identity),
+            "tanh on a hidden layer",
+        )?;
+        require(
+            last.activation != Activation::Relu,
+            "ReLU on the output layer",
+        )
+    }
+
+    fn check_payload(h: &Header, p: &Payload<'a>) -> Result<(), LoadError> {
+        let obs = usize::from(h.obs_dim);
+        let act = usize::from(h.act_dim);
+        let finite = |b: &[u8]| f32s(b).all(f32::is_finite);
+        let inp = &p.input;
+        require(
+            inp.scale.len() == 4 * obs && inp.offset.len() == 4 * obs,
+            "input transform length",
+        )?;
+        require(
+            finite(inp.scale) && finite(inp.offset),
+            "non-finite input transform",
+        )?;
+        require(!inp.clip.is_nan() && inp.clip > 0.0, "input clip")?;
+        require(
+            inp.quant_scale.is_finite() && inp.quant_scale > 0.0,
+            "input quantisation scale",
+        )?;
+        require(
+            p.action_low.len() == 4 * act && p.action_high.len() == 4 * act,
+            "action bounds length",
+        )?;
+        require(
+            finite(p.action_low) && finite(p.action_high),
+            "non-finite action bounds",
+        )?;
+        require(
+            f32s(p.action_low)
+                .zip(f32s(p.action_high))
+                .all(|(lo, hi)| lo <= hi),
+            "action bounds out of order",
+        )?;
+        require(p.layers.len() == h.layers.len(), "layer count")?;
+        let last = h.layers.len() - 1;
+        for (i, (shape, data)) in h.layers.iter().zip(&p.layers).enumerate() {
+            Self::check_layer(shape, data, i == last, h.has_f32)?;
+        }
+        Ok(())
+    }
+
+    fn check_layer(
+        shape: &LayerShape,
+        d: &LayerData<'_>,
+        is_output: bool,
+        has_f32: bool,
+    ) -> Result<(), LoadError> {
+        let out = usize::from(shape.outputs);
+        let n = shape.macs();
+        require(d.weights.len() == n, "weights length")?;
+        require(d.bias.len() == 4 * out, "bias length")?;
+        if is_output {
+            require(
+                d.multiplier.is_empty() && d.shift.is_empty(),
+                "requantisation on the output layer",
+            )?;
+            require(d.dequant.len() == 4 * out, "output dequantisation length")?;
+            require(
+                f32s(d.dequant).all(f32::is_finite),
+                "non-finite output dequantisation",
+            )?;
+        } else {
+            require(
+                d.multiplier.len() == 4 * out && d.shift.len() == out,
+                "requantisation length",
+            )?;
+            require(d.dequant.is_empty(), "dequantisation on a hidden layer")?;
+            require(i32s(d.multiplier).all(|m| m >= 0), "negative multiplier")?;
+            require(
+                d.shift.iter().all(|s| (-31..=30).contains(&(*s as i8))),
+                "shift out of range",
+            )?;
+        }
+        if has_f32 {
+            require(
+                d.f32_weights.len() == 4 * n && d.f32_bias.len() == 4 * out,
+                "f32 weights length",
+            )?;
+            require(
+                f32s(d.f32_weights).all(f32::is_finite) && f32s(d.f32_bias).all(f32::is_finite),
+                "non-finite f32 weights",
+            )?;
+        } else {
+            require(
+                d.f32_weights.is_empty() && d.f32_bias.is_empty(),
+                "f32 weights without the flag",
+            )?;
+        }
+        Ok(())
+    }
+
+    /// The header: architecture, environment name, sizes.
+    pub fn header(&self) -> &Header {
+        &self.header
+    }
+
+    /// The environment the policy was trained on.
+    pub fn env(&self) -> &str {
+        &self.header.env
+    }
+
+    /// Multiply-accumulates of one inference.
+    pub fn macs(&self) -> usize {
+        self.header.layers.iter().map(LayerShape::macs).sum()
+    }
+
+    fn check_io(&self, obs: &[f32], action: &[f32]) -> Result<(), ActError> {
+        let (od, ad) = (
+            usize::from(self.header.obs_dim),
+            usize::from(self.header.act_dim),
+        );
+        if obs.len() != od {
+            return Err(ActError::ObservationLength {
+                expected: od,
+                got: obs.len(),
+            });
+        }
+        if action.len() != ad {
+            return Err(ActError::ActionLength {
+                expected: ad,
+                got: action.len(),
+            });
+        }
+        match obs.iter().position(|x| !x.is_finite()) {
+            Some(index) => Err(ActError::NonFiniteObservation { index }),
+            None => Ok(()),
+        }
+    }
+
+    /// The normalised input `x_i` for observation component `i`.
+    fn normalized<'s>(&'s self, obs: &'s [f32]) -> impl Iterator<Item = f32> + 's {
+        let inp = &self.payload.input;
+        obs.iter()
+            .zip(f32s(inp.scale).zip(f32s(inp.offset)))
+            .map(move |(o, (s, b))| (o * s + b).clamp(-inp.clip, inp.clip))
+    }
+
+    fn write_action(
+        &self,
+        outputs: impl Iterator<Item = f32>,
+        activation: Activation,
+        action: &mut [f32],
+    ) {
+        let p = &self.payload;
+        for ((a, y), (lo, hi)) in action
+            .iter_mut()
+            .zip(outputs)
+            .zip(f32s(p.action_low).zip(f32s(p.action_high)))
+        {
+            let y = match activation {
+                Activation::Tanh => crate::tanh(y),
+                _ => y.clamp(-1.0, 1.0),
+            };
+            *a = lo + (y + 1.0) * 0.5 * (hi - lo);
+        }
+    }
+
+    /// The int8 path: quantise the observation, int8 x int8 layers with int32 accumulators
+    /// and integer requantisation, and the output layer's accumulators dequantised through
+    /// tanh onto the action bounds. Bit-identical on every target.
+    pub fn act(
+        &self,
+        obs: &[f32],
+        scratch: &mut Scratch<WIDTH>,
+        action: &mut [f32],
+    ) -> Result<(), ActError> {
+        self.check_io(obs, action)?;
+        let inp = &self.payload.input;
+        let inv = 1.0 / inp.quant_scale;
+        let Scratch { a, b } = scratch;
+        let (mut x, mut y) = (a, b);
+        for (q, v) in x.iter_mut().zip(self.normalized(obs)) {
+            *q = saturate_round_i8(v * inv + f32::from(inp.zero_point));
+        }
+        let n_layers = self.header.layers.len();
+        for (i, (shape, d)) in self
+            .header
+            .layers
+            .iter()
+            .zip(&self.payload.layers)
+            .enumerate()
+        {
+            let (n_in, n_out) = (usize::from(shape.inputs), usize::from(shape.outputs));
+            let input = x.get(..n_in).unwrap_or(&[]);
+            let rows = d.weights.chunks_exact(n_in).zip(i32s(d.bias));
+            if i + 1 == n_layers {
+                // Dequantise the accumulators straight into the action; the output buffer is
+                // not needed.
+                let outputs = rows
+                    .zip(f32s(d.dequant))
+                    .map(|((row, bias), scale)| dot_i8(row, input, bias) as f32 * scale);
+                self.write_action(outputs, shape.activation, action);
+                return Ok(());
+            }
+            let floor = if shape.activation == Activation::Relu {
+                d.output_zero_point
+            } else {
+                i8::MIN
+            };
+            let zp = i32::from(d.output_zero_point);
+            for ((o, (row, bias)), (m, s)) in y
+                .iter_mut()
+                .take(n_out)
+                .zip(rows)
+                .zip(i32s(d.multiplier).zip(d.shift.iter()))
+            {
+                let acc = dot_i8(row, input, bias);
+                let q = multiply_by_quantized_multiplier(acc, m, i32::from(*s as i8))
+                    .saturating_add(zp);
+                *o = q.clamp(i32::from(floor), 127) as i8;
+            }
+            core::mem::swap(&mut x, &mut y);
+        }
+        Ok(())
+    }
+
+    /// The f32 reference path: the same network in float (needs a file exported with f32
+    /// weights), for FPUs and for measuring the quantisation error.
+    pub fn act_f32(
+        &self,
+        obs: &[f32],
+        scratch: &mut ScratchF32<WIDTH>,
+        action: &mut [f32],
+    ) -> Result<(), ActError> {
+        self.check_io(obs, action)?;
+        if !self.header.has_f32 {
+            return Err(ActError::NoF32Weights);
+        }
+        let ScratchF32 { a, b } = scratch;
+        let (mut x, mut y) = (a, b);
+        for (q, v) in x.iter_mut().zip(self.normalized(obs)) {
+            *q = v;
+        }
+        let n_layers = self.header.layers.len();
+        for (i, (shape, d)) in self
+            .header
+            .layers
+            .iter()
+            .zip(&self.payload.layers)
+            .enumerate()
+        {
+            let (n_in, n_out) = (usize::from(shape.inputs), usize::from(shape.outputs));
+            let input = x.get(..n_in).unwrap_or(&[]);
+            let rows = d.f32_weights.chunks_exact(4 * n_in).zip(f32s(d.f32_bias));
+            let value = |(row, bias): (&[u8], f32)| {
+                f32s(row).zip(input).fold(bias, |acc, (w, v)| acc + w * v)
+            };
+            if i + 1 == n_layers {
+                self.write_action(rows.map(value), shape.activation, action);
+                return Ok(());
+            }
+            for (o, v) in y.iter_mut().take(n_out).zip(rows.map(value)) {
+                *o = if shape.activation == Activation::Relu {
+                    v.max(0.0)
+                } else {
+                    v
+                };
+            }
+            core::mem::swap(&mut x, &mut y);
+        }
+        Ok(())
+    }
+}
+
+/// `bias + sum(w_i * x_i)` over int8 weights (stored as bytes) and int8 inputs.
+fn dot_i8(row: &[u8], input: &[i8], bias: i32) -> i32 {
+    row.iter().zip(input).fold(bias, |acc, (w, x)| {
+        acc.wrapping_add(i32::from(*w as i8) * i32::from(*x))
+    })
+}

@@ -1,0 +1,101 @@
+//! Synthetic policies for documentation examples, property tests and the fuzzer: a valid
+//! 3-16-16-1 int8 network with f32 weights, built without a heap.
+
+use crate::format::{Activation, Header, Input, LayerData, LayerShape, Payload, encode};
+use crate::quant::quantize_multiplier;
+
+/// Capacity of [`tiny_policy_bytes`]' buffer.
+pub const TINY_CAPACITY: usize = 4096;
+const SIZES: [usize; 4] = [3, 16, 16, 1];
+
+/// A deterministic pseudo-random byte stream (a 32-bit LCG), for weights.
+fn lcg(state: &mut u32) -> u8 {
+    *state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+    (*state >> 24) as u8
+}
+
+/// Encoded bytes of a valid 3-16-16-1 policy with `tanh` output onto `[-2, 2]`.
+pub fn tiny_policy_bytes() -> heapless::Vec<u8, TINY_CAPACITY> {
+    let mut seed = 12_345u32;
+    let mut weights = [[0u8; 256]; 3];
+    let mut f32_weights = [[0u8; 1024]; 3];
+    let mut bias = [[0u8; 64]; 3];
+    let mut f32_bias = [[0u8; 64]; 3];
+    let mut mult = [[0u8; 64]; 2];
+    let mut shift = [[0u8; 16]; 2];
+    let mut dequant = [0u8; 4];
+    let mut layers = heapless::Vec::new();
+    let mut shapes = heapless::Vec::new();
+    for l in 0..3 {
+        let (n_in, n_out) = (SIZES[l], SIZES[l + 1]);
+        for i in 0..n_in * n_out {
+            let w = (lcg(&mut seed) as i8) / 2;
+            weights[l][i] = w as u8;
+            f32_weights[l][4 * i..4 * i + 4].copy_from_slice(&(f32::from(w) / 64.0).to_le_bytes());
+        }
+        for j in 0..n_out {
+            let b = i32::from(lcg(&mut seed) as i8) * 4;
+            bias[l][4 * j..4 * j + 4].copy_from_slice(&b.to_le_bytes());
+            f32_bias[l][4 * j..4 * j + 4].copy_from_slice(&(b as f32 / 640.0).to_le_bytes());
+            if l < 2 {
+                let (m, s) = quantize_multiplier(0.004 + f64::from(lcg(&mut seed)) * 1e-5);
+                mult[l][4 * j..4 * j + 4].copy_from_slice(&m.to_le_bytes());
+                shift[l][j] = s as i8 as u8;
+            }
+        }
+        let activation = if l == 2 {
+            Activation::Tanh
+        } else {
+            Activation::Relu
+        };
+        let _ = shapes.push(LayerShape {
+            inputs: n_in as u16,
+            outputs: n_out as u16,
+            activation,
+        });
+    }
+    dequant.copy_from_slice(&0.002f32.to_le_bytes());
+    for l in 0..3 {
+        let (n_in, n_out) = (SIZES[l], SIZES[l + 1]);
+        let hidden = l < 2;
+        let _ = layers.push(LayerData {
+            weights: &weights[l][..n_in * n_out],
+            bias: &bias[l][..4 * n_out],
+            multiplier: if hidden { &mult[l][..4 * n_out] } else { &[] },
+            shift: if hidden { &shift[l][..n_out] } else { &[] },
+            output_zero_point: if hidden { -128 } else { 0 },
+            dequant: if hidden { &[] } else { &dequant },
+            f32_weights: &f32_weights[l][..4 * n_in * n_out],
+            f32_bias: &f32_bias[l][..4 * n_out],
+        });
+    }
+    let scale = [0u8; 12];
+    let mut ones = [0u8; 12];
+    for c in ones.chunks_exact_mut(4) {
+        c.copy_from_slice(&1.0f32.to_le_bytes());
+    }
+    let payload = Payload {
+        input: Input {
+            scale: &ones,
+            offset: &scale,
+            clip: f32::INFINITY,
+            quant_scale: 1.0 / 32.0,
+            zero_point: 0,
+        },
+        layers,
+        action_low: &(-2.0f32).to_le_bytes(),
+        action_high: &2.0f32.to_le_bytes(),
+    };
+    let header = Header {
+        obs_dim: 3,
+        act_dim: 1,
+        layers: shapes,
+        env: heapless::String::try_from("pendulum").unwrap_or_default(),
+        has_f32: true,
+        payload_len: 0,
+        payload_crc: 0,
+    };
+    let mut buf = [0u8; TINY_CAPACITY];
+    let n = encode(&header, &payload, &mut buf).unwrap_or(0);
+    heapless::Vec::from_slice(&buf[..n]).unwrap_or_default()
+}
