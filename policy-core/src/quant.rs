@@ -9,13 +9,16 @@
 //! assert_eq!(multiply_by_quantized_multiplier(1000, m, shift), 250);
 //! ```
 
-/// `round(a * b / 2^31)` with ties away from zero, saturating the one overflowing case
-/// (`i32::MIN * i32::MIN`): gemmlowp's `SaturatingRoundingDoublingHighMul`.
+/// `round(a * b / 2^31)` with ties towards +infinity, `floor((a b + 2^30) / 2^31)`,
+/// saturating the one overflowing case (`i32::MIN * i32::MIN`): gemmlowp's
+/// `SaturatingRoundingDoublingHighMul`. (Its nudge makes negative ties round towards zero,
+/// so this is not ties-away-from-zero; TFLite and CMSIS-NN share the behaviour.)
 ///
 /// ```
 /// use policy_core::quant::saturating_rounding_doubling_high_mul as srdhm;
 /// assert_eq!(srdhm(i32::MIN, i32::MIN), i32::MAX);
 /// assert_eq!(srdhm(1 << 30, 1 << 30), 1 << 29);
+/// assert_eq!((srdhm(1, 1 << 30), srdhm(-1, 1 << 30)), (1, 0)); // +0.5 -> 1, -0.5 -> 0
 /// ```
 pub fn saturating_rounding_doubling_high_mul(a: i32, b: i32) -> i32 {
     if a == i32::MIN && b == i32::MIN {

@@ -1,0 +1,168 @@
+//! Loading: the round trip, every typed refusal, and a property test that corrupts, truncates
+//! and bit-flips policy files and requires an error or a valid policy, never a panic, and
+//! that every policy that loads acts without panicking on any finite observation.
+
+use policy_core::format::{Header, MAGIC};
+use policy_core::testing::tiny_policy_bytes;
+use policy_core::{ActError, LoadError, Policy, Scratch, ScratchF32};
+use proptest::prelude::*;
+
+type Tiny<'a> = Policy<'a, 4, 64>;
+
+#[test]
+fn a_written_policy_loads_with_its_header() {
+    let bytes = tiny_policy_bytes();
+    let p = Tiny::load(&bytes).unwrap();
+    let h: &Header = p.header();
+    assert_eq!((h.obs_dim, h.act_dim, h.layers.len()), (3, 1, 3));
+    assert_eq!(p.env(), "pendulum");
+    assert_eq!(p.macs(), 3 * 16 + 16 * 16 + 16);
+    let mut a = [0.0f32];
+    p.act(&[0.5, -0.5, 1.0], &mut Scratch::new(), &mut a)
+        .unwrap();
+    let mut b = [0.0f32];
+    p.act_f32(&[0.5, -0.5, 1.0], &mut ScratchF32::new(), &mut b)
+        .unwrap();
+    assert!(a[0].abs() <= 2.0 && b[0].abs() <= 2.0);
+    // Deterministic: the same observation, the same bits.
+    let mut again = [0.0f32];
+    p.act(&[0.5, -0.5, 1.0], &mut Scratch::new(), &mut again)
+        .unwrap();
+    assert_eq!(a[0].to_bits(), again[0].to_bits());
+}
+
+#[test]
+fn each_kind_of_bad_file_gets_its_own_error() {
+    let good = tiny_policy_bytes();
+    assert_eq!(Tiny::load(b"").unwrap_err(), LoadError::BadMagic);
+    assert_eq!(Tiny::load(b"PNG\x89rest").unwrap_err(), LoadError::BadMagic);
+    let mut v = good.clone();
+    v[4] = 9;
+    assert_eq!(
+        Tiny::load(&v).unwrap_err(),
+        LoadError::UnsupportedVersion(9)
+    );
+    assert_eq!(Tiny::load(&good[..5]).unwrap_err(), LoadError::Truncated);
+    assert_eq!(
+        Tiny::load(&good[..good.len() - 1]).unwrap_err(),
+        LoadError::Truncated
+    );
+    let mut flipped = good.clone();
+    let last = flipped.len() - 10;
+    flipped[last] ^= 0x40;
+    assert!(matches!(
+        Tiny::load(&flipped).unwrap_err(),
+        LoadError::BadCrc { .. }
+    ));
+    let mut longer = good.clone();
+    longer.push(0).unwrap();
+    assert!(matches!(
+        Tiny::load(&longer).unwrap_err(),
+        LoadError::Inconsistent(_)
+    ));
+    assert_eq!(
+        Policy::<4, 8>::load(&good).unwrap_err(),
+        LoadError::TooWide {
+            found: 16,
+            capacity: 8
+        }
+    );
+    assert_eq!(
+        Policy::<2, 64>::load(&good).unwrap_err(),
+        LoadError::TooManyLayers {
+            found: 3,
+            capacity: 2
+        }
+    );
+    assert_eq!(&good[..4], &MAGIC);
+}
+
+#[test]
+fn bad_observations_are_errors_the_caller_can_act_on() {
+    let bytes = tiny_policy_bytes();
+    let p = Tiny::load(&bytes).unwrap();
+    let mut s = Scratch::new();
+    let mut a = [0.0f32];
+    assert_eq!(
+        p.act(&[0.0, f32::INFINITY, 0.0], &mut s, &mut a),
+        Err(ActError::NonFiniteObservation { index: 1 })
+    );
+    assert_eq!(
+        p.act(&[f32::NAN, 0.0, 0.0], &mut s, &mut a),
+        Err(ActError::NonFiniteObservation { index: 0 })
+    );
+    assert_eq!(
+        p.act(&[0.0, 0.0], &mut s, &mut a),
+        Err(ActError::ObservationLength {
+            expected: 3,
+            got: 2
+        })
+    );
+    assert_eq!(
+        p.act(&[0.0; 3], &mut s, &mut [0.0; 2]),
+        Err(ActError::ActionLength {
+            expected: 1,
+            got: 2
+        })
+    );
+}
+
+fn exercise(bytes: &[u8]) {
+    if let Ok(p) = Tiny::load(bytes) {
+        let obs_dim = usize::from(p.header().obs_dim);
+        let act_dim = usize::from(p.header().act_dim);
+        let obs = [1e30f32, -1e30, 0.0, 3.0, -7.5, 1e-30, 2.0, -2.0];
+        let mut action = [0.0f32; 64];
+        let _ = p.act(
+            &obs[..obs_dim.min(8)],
+            &mut Scratch::new(),
+            &mut action[..act_dim],
+        );
+        let _ = p.act_f32(
+            &obs[..obs_dim.min(8)],
+            &mut ScratchF32::new(),
+            &mut action[..act_dim],
+        );
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(3000))]
+
+    #[test]
+    fn bit_flips_never_panic(flips in prop::collection::vec((any::<prop::sample::Index>(), 0u8..8), 1..8)) {
+        let mut bytes = tiny_policy_bytes();
+        for (i, bit) in flips {
+            let i = i.index(bytes.len());
+            bytes[i] ^= 1 << bit;
+        }
+        exercise(&bytes);
+    }
+
+    #[test]
+    fn truncations_are_refused(cut in any::<prop::sample::Index>()) {
+        let bytes = tiny_policy_bytes();
+        let cut = cut.index(bytes.len());
+        prop_assert!(Tiny::load(&bytes[..cut]).is_err());
+    }
+
+    #[test]
+    fn random_bytes_never_panic(mut bytes in prop::collection::vec(any::<u8>(), 0..600), with_magic in any::<bool>()) {
+        if with_magic && bytes.len() >= 6 {
+            bytes[..4].copy_from_slice(&MAGIC);
+            bytes[4..6].copy_from_slice(&1u16.to_le_bytes());
+        }
+        exercise(&bytes);
+    }
+
+    #[test]
+    fn any_finite_observation_gives_a_bounded_action(obs in prop::array::uniform3(-1e30f32..1e30)) {
+        let bytes = tiny_policy_bytes();
+        let p = Tiny::load(&bytes).unwrap();
+        let mut a = [0.0f32];
+        p.act(&obs, &mut Scratch::new(), &mut a).unwrap();
+        prop_assert!((-2.0..=2.0).contains(&a[0]));
+        p.act_f32(&obs, &mut ScratchF32::new(), &mut a).unwrap();
+        prop_assert!((-2.0..=2.0).contains(&a[0]));
+    }
+}
