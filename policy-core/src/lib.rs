@@ -27,6 +27,7 @@
 #![warn(missing_docs)]
 
 pub mod format;
+pub mod golden;
 mod policy;
 pub mod quant;
 #[doc(hidden)]

@@ -24,6 +24,7 @@ pub mod agent;
 pub mod atomic;
 pub mod config;
 pub mod eval;
+pub mod export;
 pub mod nn;
 pub mod noise;
 pub mod obs_norm;

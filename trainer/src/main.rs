@@ -8,6 +8,7 @@ use std::process::ExitCode;
 use trainer::agent::Agent;
 use trainer::config::{Config, Overrides};
 use trainer::eval::{EVAL_SEED_BASE, evaluate_agent};
+use trainer::export::{ExportOptions, HostPolicy, evaluate_policy, export_run};
 use trainer::rollout::{Reset, RolloutError, parse_actions, parse_state, rollout};
 use trainer::train::{Run, RunOptions, TrainError, load_checkpoint};
 
@@ -57,17 +58,25 @@ enum Command {
         #[command(flatten)]
         overrides: Overrides,
     },
-    /// Evaluate a trained run's deterministic policy (no exploration noise).
+    /// Evaluate a deterministic policy (no exploration noise): a run's float actor, or a
+    /// policy file through policy-core exactly as the firmware runs it.
     ///
     /// Episodes start from reset(seed), reset(seed+1), ...; the default seed keeps them apart
-    /// from every training seed. Example:
+    /// from every training seed. Examples:
     ///
     ///   trainer eval --run runs/pendulum --episodes 10 --json
+    ///   trainer eval --policy pendulum.policy --episodes 10
     #[command(verbatim_doc_comment)]
     Eval {
         /// The run folder.
+        #[arg(long, required_unless_present = "policy", conflicts_with = "policy")]
+        run: Option<PathBuf>,
+        /// A policy file from `trainer export` (its environment is recorded in the file).
         #[arg(long)]
-        run: PathBuf,
+        policy: Option<PathBuf>,
+        /// With --policy: use the f32 reference path instead of int8.
+        #[arg(long, requires = "policy")]
+        f32: bool,
         /// Episodes to run.
         #[arg(long, default_value_t = 10)]
         episodes: usize,
@@ -77,6 +86,30 @@ enum Command {
         /// Print one JSON object (eval_return_mean, eval_return_std, episodes, returns, seed).
         #[arg(long)]
         json: bool,
+    },
+    /// Export a run's actor as a policy-core int8 policy file.
+    ///
+    /// Folds batch norm and observation normalisation into the layers, calibrates activation
+    /// ranges on replay states, quantises per output channel, and writes OUT (atomically),
+    /// OUT.golden (observations and exact int8 actions, for bit-exactness checks on the
+    /// target) and OUT.parity.json (int8 against float: action errors and evaluation returns),
+    /// whose figures it also prints. Example:
+    ///
+    ///   trainer export --run runs/pendulum --out pendulum.policy
+    #[command(verbatim_doc_comment)]
+    Export {
+        /// The run folder.
+        #[arg(long)]
+        run: PathBuf,
+        /// The policy file to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Leave out the f32 weights of the reference path (a smaller file).
+        #[arg(long)]
+        int8_only: bool,
+        /// Evaluation episodes for the parity report.
+        #[arg(long, default_value_t = 10)]
+        episodes: usize,
     },
     /// Replay an action sequence through an environment and print the trajectory as CSV.
     ///
@@ -175,8 +208,42 @@ fn run(cli: Cli) -> Result<(), (u8, String)> {
             );
             Ok(())
         }
+        Command::Export {
+            run,
+            out,
+            int8_only,
+            episodes,
+        } => {
+            if episodes == 0 {
+                return Err(bad("--episodes must be at least 1".into()));
+            }
+            let options = ExportOptions {
+                int8_only,
+                episodes,
+                ..ExportOptions::default()
+            };
+            let r = export_run(&run, &out, &options).map_err(train_error)?;
+            println!(
+                "{}: {} bytes ({} MACs); held-out |int8 - float| max {:.4} mean {:.4}; return float {:.2}, int8 {:.2} ({:+.2}%){}",
+                out.display(),
+                r.file_bytes,
+                r.macs,
+                r.max_abs_error,
+                r.mean_abs_error,
+                r.float_actor.eval_return_mean,
+                r.int8_path.eval_return_mean,
+                100.0 * r.int8_return_change,
+                r.f32_path
+                    .as_ref()
+                    .map(|f| format!(", f32 path {:.2}", f.eval_return_mean))
+                    .unwrap_or_default()
+            );
+            Ok(())
+        }
         Command::Eval {
             run,
+            policy,
+            f32,
             episodes,
             seed,
             json,
@@ -185,17 +252,32 @@ fn run(cli: Cli) -> Result<(), (u8, String)> {
                 return Err(bad("--episodes must be at least 1".into()));
             }
             let _ftz = trainer::nn::flush_denormals();
-            let state = load_checkpoint(&run).map_err(train_error)?;
-            let id = state.config.env_id();
-            let mut agent = Agent::from_state(state.agent, 1);
-            let result = evaluate_agent(id, &mut agent, state.obs_rms.as_ref(), episodes, seed)
-                .map_err(|e| (EXIT_IO, e.to_string()))?;
+            let (name, result) = match (run, policy) {
+                (Some(run), _) => {
+                    let state = load_checkpoint(&run).map_err(train_error)?;
+                    let id = state.config.env_id();
+                    let mut agent = Agent::from_state(state.agent, 1);
+                    let r = evaluate_agent(id, &mut agent, state.obs_rms.as_ref(), episodes, seed)
+                        .map_err(|e| (EXIT_IO, e.to_string()))?;
+                    (id.name().to_string(), r)
+                }
+                (None, Some(path)) => {
+                    let bytes = std::fs::read(&path)
+                        .map_err(|e| bad(format!("{}: {e}", path.display())))?;
+                    let policy = HostPolicy::load(&bytes)
+                        .map_err(|e| bad(format!("{}: {e}", path.display())))?;
+                    let r = evaluate_policy(&policy, episodes, seed, f32).map_err(train_error)?;
+                    (policy.env().to_string(), r)
+                }
+                (None, None) => unreachable!("clap requires --run or --policy"),
+            };
+            let id = name;
             if json {
                 println!("{}", serde_json::to_string(&result).expect("serialisable"));
             } else {
                 println!(
                     "{}: eval return {:.2} ± {:.2} over {} episodes (seeds {}..{})",
-                    id.name(),
+                    id,
                     result.eval_return_mean,
                     result.eval_return_std,
                     result.episodes,

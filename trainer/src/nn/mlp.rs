@@ -82,6 +82,16 @@ pub struct Mlp {
     n_stats: usize,
 }
 
+/// Offsets of an MLP's batch norms: `(gamma, beta, statistics)` for the input batch norm
+/// and for each layer that has one. Statistics hold the means, then the variances.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BatchNormOffsets {
+    /// The input batch norm.
+    pub input: Option<(usize, usize, usize)>,
+    /// Each layer's batch norm, if it has one.
+    pub layers: Vec<Option<(usize, usize, usize)>>,
+}
+
 /// What a backward pass writes.
 ///
 /// With `params`, every parameter's gradient (overwriting). With `extra`, dLoss/dExtra for the
@@ -300,6 +310,24 @@ impl Mlp {
             .collect();
         widths.push((1, false, Activation::Identity));
         Self::build(obs_dim, &widths, batch_norm, Some((action_layer, act_dim)))
+    }
+
+    /// Where each batch norm's gamma, beta and running statistics live in the flat vectors.
+    pub fn batch_norm_offsets(&self) -> BatchNormOffsets {
+        BatchNormOffsets {
+            input: self.input_bn,
+            layers: self
+                .layers
+                .iter()
+                .map(|l| l.batch_norm.then_some((l.gamma, l.beta, l.stats)))
+                .collect(),
+        }
+    }
+
+    /// Offsets of layer `i`'s weights (`inputs x outputs`, row-major, main rows first) and
+    /// bias in the parameter vector.
+    pub fn linear_offsets(&self, i: usize) -> (usize, usize) {
+        (self.layers[i].w, self.layers[i].b)
     }
 
     /// Number of trainable parameters.
