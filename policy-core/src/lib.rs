@@ -36,7 +36,9 @@ pub mod testing;
 pub use policy::{ActError, LoadError, Policy, Scratch, ScratchF32};
 
 /// `tanh` of the output layer: libm's `tanhf` (bit-exact everywhere), or with the
-/// `micromath` feature `1 - 2 / (exp(2x) + 1)` over micromath's fast `exp`.
+/// `micromath` feature `1 - 2 / (exp(2x) + 1)` over micromath's fast `exp`. Measured over
+/// `[-10, 10]` (`tests/fast_math.rs`), micromath's is within 1.06e-3 of libm's (worst near
+/// x = -0.35): 2.1e-3 N·m on pendulum's ±2 N·m torque. It is not bit-exact with the host.
 pub fn tanh(x: f32) -> f32 {
     #[cfg(feature = "micromath")]
     {
