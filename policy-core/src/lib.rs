@@ -33,7 +33,7 @@ pub mod quant;
 #[doc(hidden)]
 pub mod testing;
 
-pub use policy::{ActError, LoadError, Policy, Scratch, ScratchF32};
+pub use policy::{ActError, Buffers, LoadError, Policy, Scratch, ScratchF32};
 
 /// `tanh` of the output layer: libm's `tanhf` (bit-exact everywhere), or with the
 /// `micromath` feature `1 - 2 / (exp(2x) + 1)` over micromath's fast `exp`. Measured over

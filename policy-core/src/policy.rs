@@ -142,57 +142,55 @@ impl core::fmt::Display for ActError {
 
 impl core::error::Error for ActError {}
 
-/// The int8 path's working memory: two activation buffers of `WIDTH` bytes.
+/// Working memory of one inference: two activation buffers of `WIDTH` elements, one being
+/// read while the next layer writes the other.
+pub struct Buffers<T, const WIDTH: usize> {
+    a: [T; WIDTH],
+    b: [T; WIDTH],
+}
+
+/// The int8 path's working memory: `2 * WIDTH` bytes.
 ///
 /// ```
 /// let s = policy_core::Scratch::<64>::new();
 /// assert_eq!(core::mem::size_of_val(&s), 128);
 /// ```
-pub struct Scratch<const WIDTH: usize> {
-    a: [i8; WIDTH],
-    b: [i8; WIDTH],
-}
+pub type Scratch<const WIDTH: usize> = Buffers<i8, WIDTH>;
 
-impl<const WIDTH: usize> Scratch<WIDTH> {
+/// The f32 path's working memory: `2 * WIDTH` floats.
+///
+/// ```
+/// let s = policy_core::ScratchF32::<64>::new();
+/// assert_eq!(core::mem::size_of_val(&s), 512);
+/// ```
+pub type ScratchF32<const WIDTH: usize> = Buffers<f32, WIDTH>;
+
+impl<const WIDTH: usize> Buffers<i8, WIDTH> {
     /// Zeroed buffers.
     pub const fn new() -> Self {
-        Scratch {
+        Buffers {
             a: [0; WIDTH],
             b: [0; WIDTH],
         }
     }
 }
 
-impl<const WIDTH: usize> Default for Scratch<WIDTH> {
-    fn default() -> Self {
-        Self::new()
-    }
-}
-
-/// The f32 path's working memory: two buffers of `WIDTH` floats.
-///
-/// ```
-/// let s = policy_core::ScratchF32::<64>::new();
-/// assert_eq!(core::mem::size_of_val(&s), 512);
-/// ```
-pub struct ScratchF32<const WIDTH: usize> {
-    a: [f32; WIDTH],
-    b: [f32; WIDTH],
-}
-
-impl<const WIDTH: usize> ScratchF32<WIDTH> {
+impl<const WIDTH: usize> Buffers<f32, WIDTH> {
     /// Zeroed buffers.
     pub const fn new() -> Self {
-        ScratchF32 {
+        Buffers {
             a: [0.0; WIDTH],
             b: [0.0; WIDTH],
         }
     }
 }
 
-impl<const WIDTH: usize> Default for ScratchF32<WIDTH> {
+impl<T: Copy + Default, const WIDTH: usize> Default for Buffers<T, WIDTH> {
     fn default() -> Self {
-        Self::new()
+        Buffers {
+            a: [T::default(); WIDTH],
+            b: [T::default(); WIDTH],
+        }
     }
 }
 
@@ -481,7 +479,7 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
         self.check_io(obs, action)?;
         let inp = &self.payload.input;
         let inv = 1.0 / inp.quant_scale;
-        let Scratch { a, b } = scratch;
+        let Buffers { a, b } = scratch;
         let (mut x, mut y) = (a, b);
         for (q, v) in x.iter_mut().zip(self.normalized(obs)) {
             *q = saturate_round_i8(v * inv + f32::from(inp.zero_point));
@@ -540,7 +538,7 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
         if !self.header.has_f32 {
             return Err(ActError::NoF32Weights);
         }
-        let ScratchF32 { a, b } = scratch;
+        let Buffers { a, b } = scratch;
         let (mut x, mut y) = (a, b);
         for (q, v) in x.iter_mut().zip(self.normalized(obs)) {
             *q = v;

@@ -10,6 +10,15 @@ const BATCH: usize = 5;
 const H: f64 = 1e-6;
 const TOL: f64 = 1e-6;
 
+/// Batch statistics (training) or the given running statistics (eval mode).
+fn norm_mode(batch_stats: bool, stats: &[f64]) -> Norm<'_, f64> {
+    if batch_stats {
+        Norm::Batch { running: None }
+    } else {
+        Norm::Running(stats)
+    }
+}
+
 /// A scalar loss of the network's output: sum of c * out, with fixed random c.
 fn loss(
     mlp: &Mlp,
@@ -21,11 +30,7 @@ fn loss(
     c: &[f64],
 ) -> f64 {
     let mut ws = Workspace::new(mlp, BATCH);
-    let norm = if batch_stats {
-        Norm::Batch { running: None }
-    } else {
-        Norm::Running(stats)
-    };
+    let norm = norm_mode(batch_stats, stats);
     let out = mlp.forward(params, norm, x, extra, &mut ws);
     out.iter().zip(c).map(|(o, c)| o * c).sum()
 }
@@ -65,11 +70,7 @@ fn check(mlp: &Mlp, batch_stats: bool, seed: u64) {
         .collect();
 
     let mut ws = Workspace::new(mlp, BATCH);
-    let norm = if batch_stats {
-        Norm::Batch { running: None }
-    } else {
-        Norm::Running(&stats)
-    };
+    let norm = norm_mode(batch_stats, &stats);
     mlp.forward(&params, norm, &x, extra, &mut ws);
     let mut grads = vec![0.0; mlp.n_params()];
     let mut d_extra = vec![0.0; BATCH * mlp.extra_dim()];
@@ -117,11 +118,7 @@ fn check(mlp: &Mlp, batch_stats: bool, seed: u64) {
         }
         // The input-gradient-only pass (the actor update's) gives the same action gradient.
         let mut ws = Workspace::new(mlp, BATCH);
-        let norm = if batch_stats {
-            Norm::Batch { running: None }
-        } else {
-            Norm::Running(&stats)
-        };
+        let norm = norm_mode(batch_stats, &stats);
         mlp.forward(&params, norm, &x, extra, &mut ws);
         let mut only = vec![0.0; d_extra.len()];
         mlp.backward(
