@@ -92,9 +92,10 @@ pub struct Header {
     pub payload_crc: u32,
 }
 
-/// The input transform: `x = clamp(obs * scale + offset, -clip, clip)` (observation
-/// normalisation and the actor's input batch norm folded together), then for the int8 path
-/// `q = saturate(round(x / input_scale) + input_zero_point)`.
+/// The input transform: `x = clamp(obs * scale + offset, low, high)` per component
+/// (observation normalisation, the actor's input batch norm and the per-component range
+/// folded together), then for the int8 path
+/// `q = saturate(round(x / quant_scale) + zero_point)`.
 ///
 /// ```
 /// let i = policy_core::format::Input::default();
@@ -108,8 +109,12 @@ pub struct Input<'a> {
     /// f32 per observation component.
     #[serde(borrow)]
     pub offset: &'a [u8],
-    /// Clip of the normalised input (infinite when there is none).
-    pub clip: f32,
+    /// f32 per component: lower clamp of the transformed value (may be -inf).
+    #[serde(borrow)]
+    pub low: &'a [u8],
+    /// f32 per component: upper clamp (may be +inf).
+    #[serde(borrow)]
+    pub high: &'a [u8],
     /// Quantisation scale of the first layer's input.
     pub quant_scale: f32,
     /// Quantisation zero point of the first layer's input.

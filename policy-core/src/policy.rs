@@ -317,14 +317,19 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
         let finite = |b: &[u8]| f32s(b).all(f32::is_finite);
         let inp = &p.input;
         require(
-            inp.scale.len() == 4 * obs && inp.offset.len() == 4 * obs,
+            [inp.scale, inp.offset, inp.low, inp.high]
+                .iter()
+                .all(|b| b.len() == 4 * obs),
             "input transform length",
         )?;
         require(
             finite(inp.scale) && finite(inp.offset),
             "non-finite input transform",
         )?;
-        require(!inp.clip.is_nan() && inp.clip > 0.0, "input clip")?;
+        require(
+            f32s(inp.low).zip(f32s(inp.high)).all(|(lo, hi)| lo <= hi),
+            "input clamp bounds (NaN or out of order)",
+        )?;
         require(
             inp.quant_scale.is_finite() && inp.quant_scale > 0.0,
             "input quantisation scale",
@@ -444,7 +449,8 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
         let inp = &self.payload.input;
         obs.iter()
             .zip(f32s(inp.scale).zip(f32s(inp.offset)))
-            .map(move |(o, (s, b))| (o * s + b).clamp(-inp.clip, inp.clip))
+            .zip(f32s(inp.low).zip(f32s(inp.high)))
+            .map(|((o, (s, b)), (lo, hi))| (o * s + b).max(lo).min(hi))
     }
 
     fn write_action(
@@ -463,6 +469,9 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
                 Activation::Tanh => crate::tanh(y),
                 _ => y.clamp(-1.0, 1.0),
             };
+            // Only the f32 path can meet a NaN (infinities from extreme observations); the
+            // action stays inside its bounds regardless, at their centre.
+            let y = if y.is_nan() { 0.0 } else { y };
             *a = lo + (y + 1.0) * 0.5 * (hi - lo);
         }
     }

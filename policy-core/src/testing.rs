@@ -74,11 +74,18 @@ pub fn tiny_policy_bytes() -> heapless::Vec<u8, TINY_CAPACITY> {
     for c in ones.chunks_exact_mut(4) {
         c.copy_from_slice(&1.0f32.to_le_bytes());
     }
+    let mut low = [0u8; 12];
+    let mut high = [0u8; 12];
+    for (l, h) in low.chunks_exact_mut(4).zip(high.chunks_exact_mut(4)) {
+        l.copy_from_slice(&f32::NEG_INFINITY.to_le_bytes());
+        h.copy_from_slice(&f32::INFINITY.to_le_bytes());
+    }
     let payload = Payload {
         input: Input {
             scale: &ones,
             offset: &scale,
-            clip: f32::INFINITY,
+            low: &low,
+            high: &high,
             quant_scale: 1.0 / 32.0,
             zero_point: 0,
         },

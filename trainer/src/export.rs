@@ -55,12 +55,14 @@ pub struct FloatLayer {
 /// The actor with batch norm folded away, and its observation transform.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FoldedActor {
-    /// Per observation component: `x = clamp(obs * scale + offset, -clip, clip)`.
+    /// Per observation component: `x = clamp(obs * scale + offset, low, high)`.
     pub input_scale: Vec<f64>,
     /// See `input_scale`.
     pub input_offset: Vec<f64>,
-    /// Clip of the normalised input.
-    pub clip: f64,
+    /// Lower clamp per component (may be -inf).
+    pub input_low: Vec<f64>,
+    /// Upper clamp per component (may be +inf).
+    pub input_high: Vec<f64>,
     /// The layers.
     pub layers: Vec<FloatLayer>,
 }
@@ -72,7 +74,7 @@ impl FoldedActor {
         let p: Vec<f64> = state.actor_params.iter().map(|v| f64::from(*v)).collect();
         let s: Vec<f64> = state.actor_stats.iter().map(|v| f64::from(*v)).collect();
         let obs_dim = mlp.input_dim;
-        let (input_scale, input_offset, clip) = match obs_rms {
+        let (input_scale, input_offset, clip): (Vec<f64>, Vec<f64>, f64) = match obs_rms {
             Some(rms) => (
                 rms.var()
                     .iter()
@@ -131,8 +133,43 @@ impl FoldedActor {
         FoldedActor {
             input_scale,
             input_offset,
-            clip,
+            input_low: vec![-clip; obs_dim],
+            input_high: vec![clip; obs_dim],
             layers,
+        }
+    }
+
+    /// Maps each input component's range over `calibration` onto `[-1, 1]`, folding the map
+    /// into the input transform and the first layer (the network computes the same function).
+    /// Then one int8 scale serves every component: an angle's cosine in `[-1, 1]` and an
+    /// angular rate in `[-8, 8]` each get the full 255 levels.
+    pub fn rescale_inputs(&mut self, calibration: &[Vec<f32>]) {
+        let n = self.input_scale.len();
+        let mut lo = vec![f64::INFINITY; n];
+        let mut hi = vec![f64::NEG_INFINITY; n];
+        for obs in calibration {
+            for (i, x) in self.normalize(obs).into_iter().enumerate() {
+                lo[i] = lo[i].min(x);
+                hi[i] = hi[i].max(x);
+            }
+        }
+        let first = &mut self.layers[0];
+        for i in 0..n {
+            if !(lo[i].is_finite() && hi[i].is_finite()) {
+                continue;
+            }
+            let centre = (hi[i] + lo[i]) / 2.0;
+            let half = ((hi[i] - lo[i]) / 2.0).max(1e-6);
+            // x' = (x - centre) / half, and W x = (W half) x' + W centre.
+            self.input_scale[i] /= half;
+            self.input_offset[i] = (self.input_offset[i] - centre) / half;
+            self.input_low[i] = (self.input_low[i] - centre) / half;
+            self.input_high[i] = (self.input_high[i] - centre) / half;
+            for j in 0..first.outputs {
+                let w = &mut first.weights[j * first.inputs + i];
+                first.bias[j] += *w * centre;
+                *w *= half;
+            }
         }
     }
 
@@ -140,7 +177,8 @@ impl FoldedActor {
     pub fn normalize(&self, obs: &[f32]) -> Vec<f64> {
         obs.iter()
             .zip(self.input_scale.iter().zip(&self.input_offset))
-            .map(|(o, (s, b))| (f64::from(*o) * s + b).clamp(-self.clip, self.clip))
+            .zip(self.input_low.iter().zip(&self.input_high))
+            .map(|((o, (s, b)), (lo, hi))| (f64::from(*o) * s + b).max(*lo).min(*hi))
             .collect()
     }
 
@@ -374,6 +412,8 @@ pub fn quantize(
     }
     let input_scale = le_f32(actor.input_scale.iter().copied());
     let input_offset = le_f32(actor.input_offset.iter().copied());
+    let input_low = le_f32(actor.input_low.iter().copied());
+    let input_high = le_f32(actor.input_high.iter().copied());
     let low = le_f32(action_low.iter().map(|v| f64::from(*v)));
     let high = le_f32(action_high.iter().map(|v| f64::from(*v)));
     let mut layers = heapless::Vec::new();
@@ -404,7 +444,8 @@ pub fn quantize(
         input: Input {
             scale: &input_scale,
             offset: &input_offset,
-            clip: actor.clip as f32,
+            low: &input_low,
+            high: &input_high,
             quant_scale: quant[0].0 as f32,
             zero_point: quant[0].1,
         },
@@ -512,7 +553,7 @@ pub fn export_run(
     let state = load_checkpoint(run)?;
     let id = state.config.env_id();
     let spec = id.spec();
-    let actor = FoldedActor::from_agent(&state.agent, state.obs_rms.as_ref());
+    let mut actor = FoldedActor::from_agent(&state.agent, state.obs_rms.as_ref());
     // Calibration and held-out states: alternate replay rows, so both span the whole run.
     let obs_all = state.replay.observations();
     let rows = obs_all.len() / spec.obs_dim;
@@ -533,6 +574,7 @@ pub fn export_run(
             reason: "the replay buffer is empty; train before exporting".into(),
         });
     }
+    actor.rescale_inputs(&calibration);
     let bytes = quantize(
         &actor,
         &calibration,
