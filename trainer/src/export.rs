@@ -249,7 +249,7 @@ fn layer_params<'p>(mlp: &Mlp, p: &'p [f64], i: usize) -> (&'p [f64], &'p [f64])
 pub struct ExportOptions {
     /// Leave out the f32 weights (a smaller file for int8-only firmware).
     pub int8_only: bool,
-    /// Replay states used to calibrate activation ranges (the rest, up to as many again,
+    /// Newest replay states used to calibrate activation ranges (as many again, interleaved,
     /// are held out for the parity report).
     pub calibration_states: usize,
     /// Evaluation episodes in the parity report.
@@ -554,18 +554,15 @@ pub fn export_run(
     let id = state.config.env_id();
     let spec = id.spec();
     let mut actor = FoldedActor::from_agent(&state.agent, state.obs_rms.as_ref());
-    // Calibration and held-out states: alternate replay rows, so both span the whole run.
-    let obs_all = state.replay.observations();
-    let rows = obs_all.len() / spec.obs_dim;
-    let stride = (rows / (2 * options.calibration_states.max(1))).max(1);
-    let mut calibration = Vec::new();
-    let mut held_out = Vec::new();
-    for (k, r) in (0..rows).step_by(stride).enumerate() {
-        let o = obs_all[r * spec.obs_dim..(r + 1) * spec.obs_dim].to_vec();
+    // Calibration and held-out states: alternate rows among the newest in the replay buffer,
+    // the states the final policy visits (early random exploration would widen every range).
+    let recent = state.replay.recent(2 * options.calibration_states);
+    let (mut calibration, mut held_out) = (Vec::new(), Vec::new());
+    for (k, o) in recent.into_iter().enumerate() {
         if k % 2 == 0 {
-            calibration.push(o)
+            calibration.push(o.to_vec())
         } else {
-            held_out.push(o)
+            held_out.push(o.to_vec())
         }
     }
     if calibration.is_empty() {

@@ -132,9 +132,31 @@ impl ReplayBuffer {
         }
     }
 
-    /// The stored states, len x obs_dim (e.g. for calibrating quantisation ranges).
+    /// The stored states, len x obs_dim, in storage order.
     pub fn observations(&self) -> &[f32] {
         &self.obs
+    }
+
+    /// The `n` most recently stored states, oldest first: the states the latest policy
+    /// visits (for calibrating quantisation ranges).
+    ///
+    /// ```
+    /// let mut buf = trainer::replay::ReplayBuffer::new(3, 1, 1);
+    /// for i in 0..5 {
+    ///     buf.push(&[i as f32], &[0.0], 0.0, &[0.0], false);
+    /// }
+    /// assert_eq!(buf.recent(2), vec![&[3.0][..], &[4.0][..]]);
+    /// ```
+    pub fn recent(&self, n: usize) -> Vec<&[f32]> {
+        let len = self.len();
+        let n = n.min(len);
+        // Slot `next - 1` holds the newest transition (the ring wraps once full).
+        (0..n)
+            .map(|k| {
+                let i = (self.next + self.capacity - n + k) % self.capacity % len.max(1);
+                &self.obs[i * self.obs_dim..(i + 1) * self.obs_dim]
+            })
+            .collect()
     }
 
     /// Restores the reserved capacity after deserialising (serde keeps only what is stored).
