@@ -4,9 +4,11 @@
 //!    actor's input batch norm into its first layer. Observation normalisation becomes the
 //!    file's input transform. What remains is a plain float MLP: ReLU hidden layers and a tanh
 //!    output.
-//! 2. **Calibrate.** States from the replay buffer run through the folded network; every
-//!    activation tensor's range (its minimum and maximum, always including 0) sets its int8
-//!    scale and zero point, asymmetric per tensor as in TFLite.
+//! 2. **Calibrate.** The newest states in the replay buffer, the ones the final policy
+//!    visits, run through the folded network. Each input component's range is mapped onto
+//!    `[-1, 1]` (folded into the first layer), and every activation tensor's range (its minimum
+//!    and maximum, always including 0) sets its int8 scale and zero point, asymmetric per tensor
+//!    as in TFLite.
 //! 3. **Quantise.** Weights are symmetric int8 per output channel (`[-127, 127]`). Biases are
 //!    int32 in accumulator units, with the input zero point folded in. The hidden layers
 //!    requantise with a Q31 multiplier and shift (`policy_core::quant::quantize_multiplier`),
