@@ -38,7 +38,8 @@ pub fn scale_action(action: &mut [f32], low: &[f32], high: &[f32]) {
     }
 }
 
-/// Runs `episodes` episodes with `policy(observation, action_in_minus1_1)`.
+/// Runs `episodes` episodes with `policy(observation, action)`; the policy writes actions in
+/// the environment's own units, and they reach the plant unchanged.
 ///
 /// ```
 /// use trainer::eval::evaluate;
@@ -64,7 +65,6 @@ pub fn evaluate(
         let mut total = 0.0;
         loop {
             policy(obs, act);
-            scale_action(act, spec.action_low, spec.action_high);
             let step = env.step(act, obs)?;
             total += step.reward;
             if step.done() {
@@ -95,6 +95,7 @@ pub fn evaluate_agent(
     episodes: usize,
     seed: u64,
 ) -> Result<EvalResult, EnvError> {
+    let spec = id.spec();
     let mut scratch = [0.0f32; MAX_OBS_DIM];
     evaluate(id, episodes, seed, |obs, act| {
         let x = &mut scratch[..obs.len()];
@@ -103,5 +104,6 @@ pub fn evaluate_agent(
             rms.normalize(x);
         }
         agent.act(x, act);
+        scale_action(act, spec.action_low, spec.action_high);
     })
 }

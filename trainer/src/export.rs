@@ -521,26 +521,18 @@ pub fn evaluate_policy(
     let spec = id.spec();
     let mut scratch = Box::new(Scratch::<HOST_WIDTH>::new());
     let mut scratch_f32 = Box::new(ScratchF32::<HOST_WIDTH>::new());
-    let mut env_action = vec![0.0f32; spec.act_dim];
     Ok(evaluate(id, episodes, seed, |obs, act| {
-        // The policy writes actions in the environment's units; evaluate() expects [-1, 1].
+        // The policy writes the environment's units, which go to the plant unchanged.
         let r = if f32_path {
-            policy.act_f32(obs, &mut scratch_f32, &mut env_action)
+            policy.act_f32(obs, &mut scratch_f32, act)
         } else {
-            policy.act(obs, &mut scratch, &mut env_action)
+            policy.act(obs, &mut scratch, act)
         };
-        match r {
-            Ok(()) => {
-                for ((a, e), (lo, hi)) in act
-                    .iter_mut()
-                    .zip(&env_action)
-                    .zip(spec.action_low.iter().zip(spec.action_high))
-                {
-                    *a = 2.0 * (e - lo) / (hi - lo) - 1.0;
-                }
-            }
+        if r.is_err() {
             // A refused observation gets the safe action: the middle of the bounds.
-            Err(_) => act.fill(0.0),
+            for ((a, lo), hi) in act.iter_mut().zip(spec.action_low).zip(spec.action_high) {
+                *a = 0.5 * (lo + hi);
+            }
         }
     })?)
 }
