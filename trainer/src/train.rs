@@ -532,16 +532,16 @@ impl Run {
     fn checkpoint(&mut self, wall_start: Instant, cpu_start: f64) -> Result<(), TrainError> {
         let path = self.dir.join("metrics.csv");
         let len = std::fs::metadata(&path).map_err(io_err(&path))?.len();
-        let mut state = self.state.clone();
+        // The live agent is the authority; its slot in the state is refreshed only here, and
+        // the state is serialised in place (no copy of the replay buffer).
+        let state = &mut self.state;
         state.agent = self.agent.state().clone();
         state.metrics_len = len;
         state.wall_s = self.session_start.0 + wall_start.elapsed().as_secs_f64();
         state.cpu_s = self.session_start.1 + cpu_seconds() - cpu_start;
-        let bytes = postcard::to_stdvec(&state).expect("a TrainState always serialises");
+        let bytes = postcard::to_stdvec(&*state).expect("a TrainState always serialises");
         let ckpt = self.dir.join("checkpoint.bin");
         atomic::write(&ckpt, &bytes).map_err(io_err(&ckpt))?;
-        self.state.wall_s = state.wall_s;
-        self.state.cpu_s = state.cpu_s;
         Ok(())
     }
 }
