@@ -1,0 +1,305 @@
+//! The closed-form one-input CBF filter.
+
+use envs::ControlAffine;
+use heapless::Vec;
+
+use crate::barrier::{Barrier, Constraint, MAX_BARRIERS};
+
+/// Weight of the slack's square when the hard problem is infeasible (safe-control-gym's 1e4).
+const DEFAULT_SLACK_WEIGHT: f64 = 1e4;
+
+/// Why the filter could not produce an action. The firmware then applies its safe action.
+///
+/// ```
+/// use safety_filter::{BarrierFilter, FilterError, LinearBarrier};
+/// let f = BarrierFilter::new(&[LinearBarrier::upper(1, 6.0, 2)], 2, 5.0, [-2.0, 2.0]).unwrap();
+/// let plant = envs::pendulum::Pendulum::default();
+/// assert_eq!(f.filter(&plant, &[f64::NAN, 0.0], 0.0), Err(FilterError::NonFiniteState));
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FilterError {
+    /// A state component is NaN or infinite.
+    NonFiniteState,
+    /// The policy's action is NaN or infinite.
+    NonFiniteAction,
+    /// The barrier conditions came out non-finite (the model overflowed at this state).
+    NonFiniteCondition,
+    /// More than [`MAX_BARRIERS`] barriers.
+    TooManyBarriers,
+    /// The state's length is not the filter's `state_dim`.
+    StateLength,
+    /// No barriers, a state dimension outside `1..=MAX_STATE_DIM`, a non-positive or
+    /// non-finite `alpha` or slack weight, or input bounds that are not finite with
+    /// `low <= high`.
+    BadSettings,
+}
+
+/// The filter's answer for one tick.
+///
+/// ```
+/// let out = safety_filter::solve(&[], 0.5, [-1.0, 1.0], 1e4);
+/// assert_eq!((out.u, out.slack, out.feasible, out.intervened), (0.5, 0.0, true, false));
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Filtered {
+    /// The action to apply.
+    pub u: f64,
+    /// The slack used, in normalised units (0 when the hard problem is feasible).
+    pub slack: f64,
+    /// Whether the hard problem (every CBF condition and the input bounds) was feasible.
+    pub feasible: bool,
+    /// Whether `u` differs from the policy's action clipped to the input bounds.
+    pub intervened: bool,
+}
+
+/// Solves `min (u - u_policy)^2` subject to every `a_i u >= b_i` and `low <= u <= high`; if no
+/// `u` satisfies them all, solves `min (u - u_policy)^2 + slack_weight s^2` subject to
+/// `(a_i u - b_i) / n_i + s >= 0`, `s >= 0` and the bounds instead, where
+/// `n_i = max(|a_i|, |b_i|)` ([`Constraint::normalized`]): the slack is unit-free, so one weight
+/// serves conditions whose sizes differ by orders of magnitude (a rate bound's against a
+/// position's), and the problem stays well scaled for an interior-point solver. Both are exact: the first is a clamp to
+/// an interval; the second minimises a convex piecewise-quadratic function of `u` whose
+/// minimiser is one of at most `2 + MAX_BARRIERS * (MAX_BARRIERS + 1) / 2` candidates.
+///
+/// Inputs are assumed finite, `low <= high`, `slack_weight > 0` ([`BarrierFilter`] checks).
+///
+/// ```
+/// use safety_filter::{Constraint, solve};
+/// // u >= 0.5 and u <= -0.5 cannot both hold: the slack splits the difference.
+/// let k = [Constraint { a: 1.0, b: 0.5 }, Constraint { a: -1.0, b: 0.5 }];
+/// let out = solve(&k, 0.2, [-1.0, 1.0], 1e4);
+/// // Normalised, the conditions read (u - 0.5) / 1 + s >= 0 and (-u - 0.5) / 1 + s >= 0.
+/// assert!(!out.feasible && out.u.abs() < 1e-4 && (out.slack - 0.5).abs() < 1e-4);
+/// ```
+pub fn solve(
+    constraints: &[Constraint],
+    u_policy: f64,
+    bounds: [f64; 2],
+    slack_weight: f64,
+) -> Filtered {
+    let mut normalized: Vec<Constraint, MAX_BARRIERS> = Vec::new();
+    for k in constraints.iter().take(MAX_BARRIERS) {
+        // Capacity is MAX_BARRIERS, and no more are taken.
+        let _ = normalized.push(k.normalized());
+    }
+    let constraints = &normalized[..];
+    let [low, high] = bounds;
+    let clipped = u_policy.clamp(low, high);
+    let (mut lo, mut hi) = (low, high);
+    for k in constraints {
+        if k.a > 0.0 {
+            lo = lo.max(k.b / k.a);
+        } else if k.a < 0.0 {
+            hi = hi.min(k.b / k.a);
+        } else if k.b > 0.0 {
+            // 0 * u >= b > 0: no u helps.
+            hi = f64::NEG_INFINITY;
+        }
+    }
+    if lo <= hi {
+        let u = clipped.clamp(lo, hi);
+        return Filtered {
+            u,
+            slack: 0.0,
+            feasible: true,
+            intervened: u != clipped,
+        };
+    }
+
+    // phi(u) = (u - u_p)^2 + w * max(0, max_i (b_i - a_i u))^2 is convex; its minimiser over
+    // [low, high] is the clamp of its global minimiser, which is u_p (if no condition is
+    // violated there), a stationary point of one active piece, or a kink between two pieces.
+    let violation = |u: f64| {
+        constraints
+            .iter()
+            .map(|k| k.b - k.a * u)
+            .fold(0.0f64, f64::max)
+    };
+    let cost = |u: f64| {
+        let s = violation(u);
+        (u - u_policy) * (u - u_policy) + slack_weight * s * s
+    };
+    let mut candidates: Vec<f64, { 3 + MAX_BARRIERS * (MAX_BARRIERS + 1) / 2 }> = Vec::new();
+    let mut push = |u: f64| {
+        if u.is_finite() {
+            // Capacity covers every candidate below; a full vector only drops duplicates' room.
+            let _ = candidates.push(u.clamp(low, high));
+        }
+    };
+    push(u_policy);
+    push(low);
+    push(high);
+    for (i, ki) in constraints.iter().enumerate().take(MAX_BARRIERS) {
+        push((u_policy + slack_weight * ki.a * ki.b) / (1.0 + slack_weight * ki.a * ki.a));
+        for kj in constraints.iter().take(MAX_BARRIERS).skip(i + 1) {
+            if ki.a != kj.a {
+                push((ki.b - kj.b) / (ki.a - kj.a));
+            }
+        }
+    }
+    let mut best = clipped;
+    let mut best_cost = cost(best);
+    for &u in &candidates {
+        let c = cost(u);
+        if c < best_cost {
+            best = u;
+            best_cost = c;
+        }
+    }
+    Filtered {
+        u: best,
+        slack: violation(best),
+        feasible: false,
+        intervened: best != clipped,
+    }
+}
+
+/// A CBF safety filter for a plant with one input: a set of [`LinearBarrier`]s, the class-K
+/// gain `alpha` (1/s) and the input bounds.
+///
+/// ```
+/// use safety_filter::{BarrierFilter, LinearBarrier};
+/// let f = BarrierFilter::new(&[LinearBarrier::upper(1, 6.0, 2)], 2, 5.0, [-2.0, 2.0]).unwrap();
+/// let plant = envs::pendulum::Pendulum::default();
+/// // Far from the bound, the policy's action passes unchanged.
+/// let out = f.filter(&plant, &[0.0, 0.0], 1.5).unwrap();
+/// assert_eq!((out.u, out.intervened), (1.5, false));
+/// ```
+#[derive(Clone, Debug, PartialEq)]
+pub struct BarrierFilter {
+    barriers: Vec<Barrier, MAX_BARRIERS>,
+    state_dim: usize,
+    /// Class-K gain, 1/s.
+    pub alpha: f64,
+    /// Input bounds `[low, high]`, in the plant's action units.
+    pub bounds: [f64; 2],
+    /// Weight of the slack's square when the hard problem is infeasible.
+    pub slack_weight: f64,
+}
+
+impl BarrierFilter {
+    /// A filter over a plant with `state_dim` states, with the default slack weight (1e4,
+    /// safe-control-gym's).
+    ///
+    /// ```
+    /// use safety_filter::{BarrierFilter, FilterError};
+    /// let none: [safety_filter::Barrier; 0] = [];
+    /// assert_eq!(BarrierFilter::new(&none, 2, 1.0, [-1.0, 1.0]), Err(FilterError::BadSettings));
+    /// ```
+    pub fn new(
+        barriers: &[impl Into<Barrier> + Copy],
+        state_dim: usize,
+        alpha: f64,
+        bounds: [f64; 2],
+    ) -> Result<Self, FilterError> {
+        let mut list = Vec::new();
+        for b in barriers {
+            list.push((*b).into())
+                .map_err(|_| FilterError::TooManyBarriers)?;
+        }
+        let filter = BarrierFilter {
+            barriers: list,
+            state_dim,
+            alpha,
+            bounds,
+            slack_weight: DEFAULT_SLACK_WEIGHT,
+        };
+        filter.check()?;
+        Ok(filter)
+    }
+
+    /// Replaces the slack weight.
+    ///
+    /// ```
+    /// let f = safety_filter::BarrierFilter::new(
+    ///     &[safety_filter::LinearBarrier::upper(1, 6.0, 2)], 2, 5.0, [-2.0, 2.0],
+    /// ).unwrap();
+    /// assert!(f.with_slack_weight(-1.0).is_err());
+    /// ```
+    pub fn with_slack_weight(mut self, weight: f64) -> Result<Self, FilterError> {
+        self.slack_weight = weight;
+        self.check()?;
+        Ok(self)
+    }
+
+    fn check(&self) -> Result<(), FilterError> {
+        let [low, high] = self.bounds;
+        let ok = !self.barriers.is_empty()
+            && (1..=envs::MAX_STATE_DIM).contains(&self.state_dim)
+            && self.alpha.is_finite()
+            && self.alpha > 0.0
+            && self.slack_weight.is_finite()
+            && self.slack_weight > 0.0
+            && low.is_finite()
+            && high.is_finite()
+            && low <= high;
+        if ok {
+            Ok(())
+        } else {
+            Err(FilterError::BadSettings)
+        }
+    }
+
+    /// The barriers.
+    ///
+    /// ```
+    /// let b = safety_filter::LinearBarrier::upper(1, 6.0, 2);
+    /// let f = safety_filter::BarrierFilter::new(&[b], 2, 5.0, [-2.0, 2.0]).unwrap();
+    /// assert_eq!(f.barriers(), &[b.into()]);
+    /// ```
+    pub fn barriers(&self) -> &[Barrier] {
+        &self.barriers
+    }
+
+    /// The CBF conditions at state `x`, one per barrier.
+    ///
+    /// ```
+    /// let b = safety_filter::LinearBarrier::upper(1, 6.0, 2);
+    /// let f = safety_filter::BarrierFilter::new(&[b], 2, 5.0, [-2.0, 2.0]).unwrap();
+    /// let k = f.conditions(&envs::pendulum::Pendulum::default(), &[0.0, 0.0]).unwrap();
+    /// assert_eq!(k[0].b, -30.0); // -alpha * h = -5 * 6
+    /// ```
+    pub fn conditions(
+        &self,
+        model: &dyn ControlAffine,
+        x: &[f64],
+    ) -> Result<Vec<Constraint, MAX_BARRIERS>, FilterError> {
+        if x.len() != self.state_dim {
+            return Err(FilterError::StateLength);
+        }
+        if !x.iter().all(|v| v.is_finite()) {
+            return Err(FilterError::NonFiniteState);
+        }
+        let mut out = Vec::new();
+        for barrier in &self.barriers {
+            let k = barrier.condition(model, x, self.state_dim, self.alpha);
+            if !(k.a.is_finite() && k.b.is_finite()) {
+                return Err(FilterError::NonFiniteCondition);
+            }
+            out.push(k).map_err(|_| FilterError::TooManyBarriers)?;
+        }
+        Ok(out)
+    }
+
+    /// The filtered action at state `x` for the policy's action `u_policy`.
+    ///
+    /// ```
+    /// let b = safety_filter::LinearBarrier::upper(1, 6.0, 2);
+    /// let f = safety_filter::BarrierFilter::new(&[b], 2, 5.0, [-2.0, 2.0]).unwrap();
+    /// let plant = envs::pendulum::Pendulum::default();
+    /// // At the bound, upright: omega may not grow, so u <= 0.
+    /// assert_eq!(f.filter(&plant, &[0.0, 6.0], 1.0).unwrap().u, 0.0);
+    /// ```
+    pub fn filter(
+        &self,
+        model: &dyn ControlAffine,
+        x: &[f64],
+        u_policy: f64,
+    ) -> Result<Filtered, FilterError> {
+        if !u_policy.is_finite() {
+            return Err(FilterError::NonFiniteAction);
+        }
+        let conditions = self.conditions(model, x)?;
+        Ok(solve(&conditions, u_policy, self.bounds, self.slack_weight))
+    }
+}
