@@ -1,8 +1,27 @@
 //! The simulated firmware: a fixed-period control loop that owns a policy exactly as the
-//! microcontroller would, with sensor and actuator models, a timing budget, safety bounds, the
-//! clarabel CBF-QP safety filter and fault injection.
+//! microcontroller would (loaded from the policy file's bytes), with sensor and actuator
+//! models, a modelled timing budget, safety bounds checked on the true state, the clarabel
+//! CBF-QP safety filter beside the embedded closed form, and fault injection.
 //!
-//! Not here: the policy arithmetic (`policy-core`), the plants (`envs`), training (`trainer`).
+//! Not here: the policy arithmetic (`policy-core`), the plants (`envs`), the embedded filter
+//! (`safety-filter`), training (`trainer`).
 //!
-//! The control loop arrives with the firmware-sim issue; until then this crate only fixes its
-//! place in the workspace.
+//! ```no_run
+//! use firmware_sim::{firmware::FilterKind, scenario::Scenario, sim::{run, RunOptions}};
+//! let scenario = Scenario::load("pendulum").unwrap().resolve().unwrap();
+//! let bytes = std::fs::read("runs/pendulum.policy").unwrap();
+//! let options = RunOptions { episodes: 100, filter: FilterKind::CbfQp, seed: 0 };
+//! let report = run(&scenario, &bytes, &options).unwrap();
+//! assert!(report.passed, "{:?}", report.failures);
+//! report.write(std::path::Path::new("out")).unwrap();
+//! ```
+#![forbid(unsafe_code)]
+#![warn(missing_docs)]
+
+pub mod estimator;
+pub mod firmware;
+pub mod qp;
+pub mod report;
+pub mod scenario;
+pub mod sim;
+pub mod timing;

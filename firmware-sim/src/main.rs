@@ -1,0 +1,189 @@
+//! `firmware-sim`: run a policy file through the simulated firmware and check its safety
+//! bounds and timing.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use firmware_sim::firmware::FilterKind;
+use firmware_sim::scenario::Scenario;
+use firmware_sim::sim::{RunOptions, run};
+
+/// Exit status: every check held.
+const EXIT_PASSED: u8 = 0;
+/// Exit status: a bound was violated, a deadline missed, or a corrupted policy booted.
+const EXIT_CHECK_FAILED: u8 = 1;
+/// Exit status: bad input (arguments, scenario, policy file) or an I/O error.
+const EXIT_ERROR: u8 = 2;
+
+#[derive(Parser)]
+#[command(
+    name = "firmware-sim",
+    version,
+    about = "Run a policy through the simulated MCU firmware: sensors, actuator, safety filter, timing",
+    long_about = "Run a policy through the simulated MCU firmware.\n\n\
+        The firmware loads the policy file's bytes as the MCU would (checking its CRC), samples \
+        noisy, quantised, delayed sensors, runs policy-core's int8 path, filters the action with \
+        a control-barrier-function QP, and drives a rate-limited actuator; the plant is \
+        integrated between ticks at a finer step and its true state is checked against the \
+        scenario's bounds.\n\n\
+        Exit status: 0 every check held, 1 a bound was violated or a deadline missed, 2 bad \
+        input or I/O error."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run episodes and write OUT/report.json and OUT/trajectory.png.
+    ///
+    /// Examples:
+    ///
+    ///   firmware-sim run --policy runs/pendulum.policy --scenario pendulum --report out/
+    ///
+    ///   firmware-sim run --policy cp.policy --scenario cartpole-swingup --filter none --report out-none/
+    ///
+    ///   firmware-sim run --policy p.policy --scenario my-scenario.toml --episodes 10 --report out/
+    Run {
+        /// Policy file written by `trainer export`.
+        #[arg(long)]
+        policy: PathBuf,
+        /// Built-in scenario (pendulum, cartpole-swingup, pendulum-faults,
+        /// pendulum-corrupt-policy) or a TOML file.
+        #[arg(long)]
+        scenario: String,
+        /// Episodes (default: the scenario's).
+        #[arg(long)]
+        episodes: Option<u32>,
+        /// Safety filter: cbf-qp (clarabel), embedded (the MCU's closed form) or none.
+        #[arg(long, value_enum, default_value = "cbf-qp")]
+        filter: FilterKind,
+        /// Seed of initial states and sensor noise.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Folder for report.json and trajectory.png.
+        #[arg(long)]
+        report: PathBuf,
+        /// Print the report's JSON instead of a summary.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match execute(cli) {
+        Ok(code) => ExitCode::from(code),
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(EXIT_ERROR)
+        }
+    }
+}
+
+fn execute(cli: Cli) -> Result<u8, String> {
+    let Command::Run {
+        policy,
+        scenario,
+        episodes,
+        filter,
+        seed,
+        report,
+        json,
+    } = cli.command;
+    let scenario = Scenario::load(&scenario)
+        .and_then(Scenario::resolve)
+        .map_err(|e| e.to_string())?;
+    let bytes = std::fs::read(&policy).map_err(|e| format!("{}: {e}", policy.display()))?;
+    let options = RunOptions {
+        episodes: episodes.unwrap_or(scenario.scenario.episodes),
+        filter,
+        seed,
+    };
+    let result = run(&scenario, &bytes, &options).map_err(|e| e.to_string())?;
+    result.write(&report).map_err(|e| e.to_string())?;
+    let text = if json {
+        serde_json::to_string_pretty(&result).expect("the report serialises") + "\n"
+    } else {
+        summary(&result, &report)
+    };
+    // A closed pipe (`| head`) is not an error of the run.
+    let _ = std::io::Write::write_all(&mut std::io::stdout().lock(), text.as_bytes());
+    Ok(if result.passed {
+        EXIT_PASSED
+    } else {
+        EXIT_CHECK_FAILED
+    })
+}
+
+fn summary(r: &firmware_sim::report::Report, dir: &std::path::Path) -> String {
+    use std::fmt::Write;
+    let mut out = String::new();
+    if !r.boot.ok {
+        let _ = writeln!(
+            out,
+            "boot refused: {} (the firmware never drove the actuator)",
+            r.boot.error.as_deref().unwrap_or("")
+        );
+    } else {
+        let _ = writeln!(
+            out,
+            "{} episodes x {} ticks of {} ({} filter): {} violating ticks in {} episodes (worst {:.4}), {} interventions (largest {:.4}), {} infeasible, {} safe-action ticks",
+            r.episodes,
+            r.ticks_per_episode,
+            r.scenario,
+            serde_json::to_string(&r.filter)
+                .unwrap_or_default()
+                .trim_matches('"'),
+            r.violations,
+            r.violation_episodes,
+            r.worst_violation,
+            r.interventions,
+            r.largest_correction,
+            r.infeasible_ticks,
+            r.fallback_ticks,
+        );
+        if let Some(t) = &r.timing {
+            let _ = writeln!(
+                out,
+                "tick on {}: {} MACs, {:.1} us of a {:.0} us budget ({:.1}%), {} deadline misses",
+                r.plant,
+                t.ops.macs,
+                t.tick_us,
+                t.budget_us,
+                100.0 * t.budget_used,
+                r.deadline_misses
+            );
+        }
+        if let Some(q) = &r.qp {
+            let _ = writeln!(
+                out,
+                "clarabel: {} solves, median {:.1} us, p99 {:.1} us, {} iterations median; closed form within {:.2e}",
+                q.solves, q.median_us, q.p99_us, q.iterations_median, r.embedded_max_diff
+            );
+        }
+        for f in &r.faults {
+            let _ = writeln!(
+                out,
+                "fault {}: active {} ticks, acted on predicted state on {}, safe action on {}, violations {}",
+                f.fault.kind(),
+                f.active_ticks,
+                f.predicted_ticks,
+                f.safe_action_ticks,
+                f.violations
+            );
+        }
+    }
+    for f in &r.failures {
+        let _ = writeln!(out, "FAILED: {f}");
+    }
+    let _ = writeln!(
+        out,
+        "{} -> {}",
+        if r.passed { "passed" } else { "failed" },
+        dir.display()
+    );
+    out
+}

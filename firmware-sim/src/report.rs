@@ -1,0 +1,491 @@
+//! The run's report: `report.json` (every figure) and `trajectory.png` (the worst episode).
+
+use std::path::Path;
+
+use plotters::prelude::*;
+use serde::Serialize;
+
+use crate::firmware::FilterKind;
+use crate::scenario::{Fault, Resolved};
+use crate::sim::RunOptions;
+use crate::timing::TickCost;
+
+/// Writing the report failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    /// The folder or a file could not be written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The path.
+        path: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The plot could not be drawn.
+    #[error("trajectory.png: {0}")]
+    Plot(String),
+}
+
+/// clarabel's solve times and iterations over every filtered tick.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct QpStats {
+    /// Solves.
+    pub solves: usize,
+    /// Median solve time, µs (host).
+    pub median_us: f64,
+    /// 99th percentile, µs.
+    pub p99_us: f64,
+    /// Slowest, µs.
+    pub max_us: f64,
+    /// Median interior-point iterations.
+    pub iterations_median: u32,
+    /// Most iterations.
+    pub iterations_max: u32,
+}
+
+fn percentile<T: Copy>(sorted: &[T], p: f64) -> T {
+    let i = ((sorted.len() - 1) as f64 * p).round() as usize;
+    sorted[i.min(sorted.len() - 1)]
+}
+
+impl QpStats {
+    /// Statistics of the solves (none if there were none).
+    ///
+    /// ```
+    /// let s = firmware_sim::report::QpStats::of(&mut vec![3.0, 1.0, 2.0], &mut vec![7, 8, 9]).unwrap();
+    /// assert_eq!((s.median_us, s.max_us, s.iterations_max), (2.0, 3.0, 9));
+    /// ```
+    pub fn of(micros: &mut [f64], iterations: &mut [u32]) -> Option<QpStats> {
+        if micros.is_empty() {
+            return None;
+        }
+        micros.sort_by(f64::total_cmp);
+        iterations.sort_unstable();
+        Some(QpStats {
+            solves: micros.len(),
+            median_us: percentile(micros, 0.5),
+            p99_us: percentile(micros, 0.99),
+            max_us: micros[micros.len() - 1],
+            iterations_median: percentile(iterations, 0.5),
+            iterations_max: iterations[iterations.len() - 1],
+        })
+    }
+}
+
+/// One injected fault and what the firmware did while it acted.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FaultReport {
+    /// The fault as the scenario gives it.
+    pub fault: Fault,
+    /// Ticks it was active (over all episodes).
+    pub active_ticks: u64,
+    /// Of those, ticks on which the firmware applied its safe action.
+    pub safe_action_ticks: u64,
+    /// Of those, ticks on which the firmware acted on predicted channels.
+    pub predicted_ticks: u64,
+    /// Of those, ticks with a bound violated.
+    pub violations: u64,
+}
+
+impl FaultReport {
+    /// An empty record of a fault.
+    pub fn new(fault: Fault) -> Self {
+        FaultReport {
+            fault,
+            active_ticks: 0,
+            safe_action_ticks: 0,
+            predicted_ticks: 0,
+            violations: 0,
+        }
+    }
+}
+
+/// The time series of one episode, for the plot.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct EpisodeTrace {
+    /// Episode index.
+    pub episode: u32,
+    /// Time, s.
+    pub t: Vec<f64>,
+    /// True state per component, after each tick.
+    pub states: Vec<Vec<f64>>,
+    /// The policy's action (NaN when it did not run).
+    pub u_policy: Vec<f64>,
+    /// The firmware's command (filtered).
+    pub u_command: Vec<f64>,
+    /// What the actuator delivered.
+    pub u_applied: Vec<f64>,
+}
+
+impl EpisodeTrace {
+    /// An empty trace.
+    pub fn new(episode: u32, state_dim: usize) -> Self {
+        EpisodeTrace {
+            episode,
+            states: vec![Vec::new(); state_dim],
+            ..Default::default()
+        }
+    }
+
+    /// Records one tick.
+    pub fn push(&mut self, t: f64, state: &[f64], u_policy: f64, u_command: f64, u_applied: f64) {
+        self.t.push(t);
+        for (s, v) in self.states.iter_mut().zip(state) {
+            s.push(*v);
+        }
+        self.u_policy.push(u_policy);
+        self.u_command.push(u_command);
+        self.u_applied.push(u_applied);
+    }
+}
+
+/// Whether the firmware booted.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Boot {
+    /// It accepted the policy and ran.
+    pub ok: bool,
+    /// Why it refused, if it did.
+    pub error: Option<String>,
+}
+
+/// Everything a run measured. `passed` is false, with reasons in `failures`, if any bound was
+/// violated, a deadline was missed where the scenario forbids it, or a corrupted policy booted.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Report {
+    /// Scenario name.
+    pub scenario: String,
+    /// The plant.
+    pub plant: String,
+    /// The environment the policy was trained on.
+    pub policy_env: String,
+    /// The filter.
+    pub filter: FilterKind,
+    /// Episodes run.
+    pub episodes: u32,
+    /// Control ticks per episode.
+    pub ticks_per_episode: u32,
+    /// Control period, s.
+    pub control_period_s: f64,
+    /// Seed.
+    pub seed: u64,
+    /// Boot result.
+    pub boot: Boot,
+    /// Ticks with any bound violated (checked at every plant integration step).
+    pub violations: u64,
+    /// Episodes with any violation.
+    pub violation_episodes: u32,
+    /// Largest violation, in the bound's units.
+    pub worst_violation: f64,
+    /// Which bound it was.
+    pub worst_violation_bound: Option<String>,
+    /// Ticks on which the filter changed the policy's action.
+    pub interventions: u64,
+    /// Largest change the filter made, in actuator units.
+    pub largest_correction: f64,
+    /// Ticks on which the hard filter problem was infeasible (the slack was used).
+    pub infeasible_ticks: u64,
+    /// Ticks on which the firmware acted on predicted channels (missing, non-finite or
+    /// rejected samples).
+    pub predicted_ticks: u64,
+    /// Ticks on which the safe action was applied (including each episode's first tick, before
+    /// the first sample arrives through the sensor latency).
+    pub fallback_ticks: u64,
+    /// Of those, ticks on which the filter itself failed.
+    pub filter_failures: u64,
+    /// Ticks over the time budget.
+    pub deadline_misses: u64,
+    /// clarabel's solves, with `--filter cbf-qp`.
+    pub qp: Option<QpStats>,
+    /// `qp.p99_us`, at the top level.
+    pub qp_p99_us: Option<f64>,
+    /// Largest |clarabel - closed form| action difference, with `--filter cbf-qp`.
+    pub embedded_max_diff: f64,
+    /// The modelled cost of one tick on the MCU.
+    pub timing: Option<TickCost>,
+    /// Each injected fault.
+    pub faults: Vec<FaultReport>,
+    /// The episode plotted in trajectory.png.
+    pub worst_episode: Option<u32>,
+    /// Whether every check held.
+    pub passed: bool,
+    /// What failed.
+    pub failures: Vec<String>,
+    /// The worst episode's time series (not serialised).
+    #[serde(skip)]
+    pub worst: Option<EpisodeTrace>,
+    #[serde(skip)]
+    fail_on_deadline_miss: bool,
+    #[serde(skip)]
+    bounds: Vec<(String, usize, f64, f64)>,
+    #[serde(skip)]
+    state_names: Vec<String>,
+}
+
+impl Report {
+    /// An empty report for a run.
+    pub fn new(scenario: &Resolved, options: &RunOptions) -> Self {
+        let sc = &scenario.scenario;
+        Report {
+            scenario: sc.name.clone(),
+            plant: scenario.env.name().to_string(),
+            policy_env: String::new(),
+            filter: options.filter,
+            episodes: options.episodes,
+            ticks_per_episode: sc.ticks,
+            control_period_s: sc.control_period_s,
+            seed: options.seed,
+            boot: Boot {
+                ok: true,
+                error: None,
+            },
+            violations: 0,
+            violation_episodes: 0,
+            worst_violation: 0.0,
+            worst_violation_bound: None,
+            interventions: 0,
+            largest_correction: 0.0,
+            infeasible_ticks: 0,
+            predicted_ticks: 0,
+            fallback_ticks: 0,
+            filter_failures: 0,
+            deadline_misses: 0,
+            qp: None,
+            qp_p99_us: None,
+            embedded_max_diff: 0.0,
+            timing: None,
+            faults: Vec::new(),
+            worst_episode: None,
+            passed: false,
+            failures: Vec::new(),
+            worst: None,
+            fail_on_deadline_miss: sc.fail_on_deadline_miss,
+            bounds: scenario
+                .bounds
+                .iter()
+                .map(|b| (b.name.clone(), b.index, b.low, b.high))
+                .collect(),
+            state_names: crate::scenario::state_names(scenario.env)
+                .iter()
+                .map(|s| s.to_string())
+                .collect(),
+        }
+    }
+
+    /// Records that the firmware refused a corrupted policy at boot, as it must.
+    pub fn refused_boot(&mut self, why: &str) {
+        self.boot = Boot {
+            ok: false,
+            error: Some(why.to_string()),
+        };
+        self.episodes = 0;
+        self.finish();
+    }
+
+    /// Decides `passed` from the figures.
+    pub fn finish(&mut self) {
+        if self.violations > 0 {
+            self.failures.push(format!(
+                "{} ticks in {} episodes violated a bound (worst {:.4} on {})",
+                self.violations,
+                self.violation_episodes,
+                self.worst_violation,
+                self.worst_violation_bound.as_deref().unwrap_or("?")
+            ));
+        }
+        if self.fail_on_deadline_miss && self.deadline_misses > 0 {
+            self.failures.push(format!(
+                "{} ticks missed their deadline",
+                self.deadline_misses
+            ));
+        }
+        self.worst_episode = self.worst.as_ref().map(|t| t.episode);
+        self.passed = self.failures.is_empty();
+    }
+
+    /// Writes `dir/report.json` and, if episodes ran, `dir/trajectory.png`, each atomically.
+    pub fn write(&self, dir: &Path) -> Result<(), ReportError> {
+        let io = |path: &Path| {
+            let path = path.display().to_string();
+            move |source| ReportError::Io { path, source }
+        };
+        std::fs::create_dir_all(dir).map_err(io(dir))?;
+        let json = serde_json::to_string_pretty(self).expect("the report serialises");
+        write_atomic(&dir.join("report.json"), json.as_bytes())
+            .map_err(io(&dir.join("report.json")))?;
+        if let Some(trace) = &self.worst {
+            let tmp = tempfile::Builder::new()
+                .prefix(".trajectory")
+                .suffix(".png")
+                .tempfile_in(dir)
+                .map_err(io(dir))?;
+            self.plot(tmp.path(), trace).map_err(ReportError::Plot)?;
+            tmp.persist(dir.join("trajectory.png"))
+                .map_err(|e| ReportError::Io {
+                    path: dir.join("trajectory.png").display().to_string(),
+                    source: e.error,
+                })?;
+        }
+        Ok(())
+    }
+
+    fn plot(&self, path: &Path, trace: &EpisodeTrace) -> Result<(), String> {
+        register_font();
+        let err = |e: &dyn std::fmt::Display| e.to_string();
+        let panels = self.bounds.len() + 1;
+        let root = BitMapBackend::new(path, (1000, 280 * panels as u32)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(&e))?;
+        let areas = root.split_evenly((panels, 1));
+        let t_end = trace.t.last().copied().unwrap_or(1.0).max(1e-9);
+        let title = format!(
+            "{} / {}: episode {} ({} filter)",
+            self.scenario,
+            self.policy_env,
+            trace.episode,
+            serde_json::to_string(&self.filter)
+                .unwrap_or_default()
+                .trim_matches('"')
+        );
+        for (area, (name, index, low, high)) in areas.iter().zip(&self.bounds) {
+            let series = &trace.states[*index];
+            let (mut lo, mut hi) = (low.min(min(series)), high.max(max(series)));
+            let pad = 0.05 * (hi - lo);
+            lo -= pad;
+            hi += pad;
+            let mut chart = ChartBuilder::on(area)
+                .caption(
+                    if *index == self.bounds[0].1 {
+                        title.as_str()
+                    } else {
+                        ""
+                    },
+                    ("sans-serif", 18),
+                )
+                .margin(10)
+                .x_label_area_size(30)
+                .y_label_area_size(60)
+                .build_cartesian_2d(0.0..t_end, lo..hi)
+                .map_err(|e| err(&e))?;
+            chart
+                .configure_mesh()
+                .y_desc(name.as_str())
+                .label_style(("sans-serif", 13))
+                .draw()
+                .map_err(|e| err(&e))?;
+            chart
+                .draw_series(LineSeries::new(
+                    trace.t.iter().copied().zip(series.iter().copied()),
+                    BLUE.stroke_width(2),
+                ))
+                .map_err(|e| err(&e))?
+                .label(self.state_names.get(*index).cloned().unwrap_or_default())
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+            for bound in [*low, *high] {
+                chart
+                    .draw_series(LineSeries::new(
+                        [(0.0, bound), (t_end, bound)],
+                        RED.stroke_width(1),
+                    ))
+                    .map_err(|e| err(&e))?;
+            }
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 13))
+                .draw()
+                .map_err(|e| err(&e))?;
+        }
+        let area = &areas[panels - 1];
+        let all = trace
+            .u_policy
+            .iter()
+            .chain(&trace.u_command)
+            .copied()
+            .filter(|v| v.is_finite());
+        let (lo, hi) = all.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(v), b.max(v))
+        });
+        let (lo, hi) = if lo < hi {
+            (lo - 0.1 * (hi - lo), hi + 0.1 * (hi - lo))
+        } else {
+            (-1.0, 1.0)
+        };
+        let mut chart = ChartBuilder::on(area)
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..t_end, lo..hi)
+            .map_err(|e| err(&e))?;
+        chart
+            .configure_mesh()
+            .x_desc("time, s")
+            .y_desc("action")
+            .label_style(("sans-serif", 13))
+            .draw()
+            .map_err(|e| err(&e))?;
+        let pairs = |v: &[f64]| -> Vec<(f64, f64)> {
+            trace
+                .t
+                .iter()
+                .copied()
+                .zip(v.iter().copied())
+                .filter(|(_, v)| v.is_finite())
+                .collect()
+        };
+        chart
+            .draw_series(LineSeries::new(
+                pairs(&trace.u_policy),
+                BLACK.mix(0.5).stroke_width(1),
+            ))
+            .map_err(|e| err(&e))?
+            .label("policy action")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.5)));
+        chart
+            .draw_series(LineSeries::new(
+                pairs(&trace.u_command),
+                GREEN.stroke_width(2),
+            ))
+            .map_err(|e| err(&e))?
+            .label("filtered action")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], GREEN.stroke_width(2)));
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 13))
+            .draw()
+            .map_err(|e| err(&e))?;
+        root.present().map_err(|e| err(&e))
+    }
+}
+
+fn min(v: &[f64]) -> f64 {
+    v.iter().copied().fold(f64::INFINITY, f64::min)
+}
+
+fn max(v: &[f64]) -> f64 {
+    v.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+}
+
+fn register_font() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        // The embedded font is valid; failing here would be a packaging bug.
+        let _ = plotters::style::register_font(
+            "sans-serif",
+            FontStyle::Normal,
+            dejavu::sans::regular(),
+        );
+    });
+}
+
+/// Replaces `path` with `bytes` through a temporary file in the same folder and a rename.
+fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    use std::io::Write;
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let mut tmp = tempfile::NamedTempFile::new_in(dir)?;
+    tmp.write_all(bytes)?;
+    tmp.as_file().sync_all()?;
+    tmp.persist(path).map_err(|e| e.error)?;
+    Ok(())
+}

@@ -1,0 +1,667 @@
+//! Scenarios: what the simulated firmware runs, read from TOML (`scenarios/*.toml`).
+//!
+//! Every field is checked when the file is read; an error names the field.
+
+use envs::{EnvId, Spec};
+use serde::Deserialize;
+
+/// The scenarios that ship with the simulator, by name.
+pub const BUILT_IN: [(&str, &str); 4] = [
+    ("pendulum", include_str!("../scenarios/pendulum.toml")),
+    (
+        "cartpole-swingup",
+        include_str!("../scenarios/cartpole-swingup.toml"),
+    ),
+    (
+        "pendulum-faults",
+        include_str!("../scenarios/pendulum-faults.toml"),
+    ),
+    (
+        "pendulum-corrupt-policy",
+        include_str!("../scenarios/pendulum-corrupt-policy.toml"),
+    ),
+];
+
+/// A scenario could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// Not valid TOML or a field has the wrong type or name (toml's message names it).
+    #[error("scenario: {0}")]
+    Parse(String),
+    /// A field's value is out of range.
+    #[error("scenario field `{field}`: {why}")]
+    Field {
+        /// Dotted path of the field.
+        field: String,
+        /// What is wrong.
+        why: String,
+    },
+    /// Neither a built-in name nor a readable file.
+    #[error(
+        "no scenario named `{0}` (built in: pendulum, cartpole-swingup, pendulum-faults, pendulum-corrupt-policy) and no such file"
+    )]
+    NotFound(String),
+}
+
+fn field(field: impl Into<String>, why: impl Into<String>) -> ScenarioError {
+    ScenarioError::Field {
+        field: field.into(),
+        why: why.into(),
+    }
+}
+
+/// A whole scenario.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Short name, used in reports.
+    pub name: String,
+    /// The `envs` plant, e.g. `pendulum`.
+    pub plant: String,
+    /// Control period, s.
+    pub control_period_s: f64,
+    /// Plant integration step (RK4), s; must divide the control period.
+    pub plant_dt_s: f64,
+    /// Control ticks per episode.
+    pub ticks: u32,
+    /// Episodes when the command line does not say.
+    #[serde(default = "default_episodes")]
+    pub episodes: u32,
+    /// The firmware's safe action (actuator units), applied when a sensor reading is not finite,
+    /// the policy or the filter fails.
+    pub safe_action: Vec<f64>,
+    /// Whether a tick over its time budget fails the run.
+    #[serde(default)]
+    pub fail_on_deadline_miss: bool,
+    /// The microcontroller's cycle model.
+    pub mcu: Mcu,
+    /// The sensor model.
+    pub sensor: Sensor,
+    /// The actuator model.
+    pub actuator: Actuator,
+    /// The safety bounds and the filter's settings.
+    pub safety: Safety,
+    /// The initial-state distribution.
+    pub initial: Initial,
+    /// Faults to inject.
+    #[serde(default)]
+    pub faults: Vec<Fault>,
+}
+
+fn default_episodes() -> u32 {
+    100
+}
+
+/// The cycle model of the MCU that runs the control task.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Mcu {
+    /// Name, e.g. `stm32f405`.
+    pub name: String,
+    /// Core clock, Hz.
+    pub clock_hz: f64,
+    /// Cycles per int8 multiply-accumulate of the inner loop.
+    pub cycles_per_mac: f64,
+    /// Cycles per output neuron (bias, requantisation, activation, store).
+    pub cycles_per_output: f64,
+    /// Cycles per layer (loop set-up).
+    pub cycles_per_layer: f64,
+    /// Cycles per tick outside the policy: sensor reads, observation, actuator write.
+    pub cycles_per_tick: f64,
+    /// Cycles of the embedded safety filter per barrier.
+    pub cycles_per_barrier: f64,
+    /// Share of the control period the control task may use.
+    pub budget_fraction: f64,
+}
+
+/// One measured state component: ADC quantisation over a range, noise.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Channel {
+    /// State component, by name (e.g. `theta`, `omega`).
+    pub state: String,
+    /// ADC resolution, bits.
+    pub bits: u32,
+    /// Lowest reading.
+    pub low: f64,
+    /// Highest reading.
+    pub high: f64,
+    /// Gaussian noise standard deviation, state units.
+    #[serde(default)]
+    pub noise_std: f64,
+    /// The component is an angle measured modulo 2 pi (wrapped into `[low, high)`).
+    #[serde(default)]
+    pub wrap: bool,
+    /// Largest plausible difference between a reading and the firmware's prediction of it;
+    /// a reading further off is rejected (a stuck or glitching sensor). None: never rejected.
+    #[serde(default)]
+    pub max_residual: Option<f64>,
+}
+
+/// The sensor model.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sensor {
+    /// Ticks between measuring and acting on the measurement (0 or more).
+    #[serde(default)]
+    pub latency_ticks: u32,
+    /// One channel per state component, in any order; every component needs one.
+    pub channels: Vec<Channel>,
+    /// Most ticks in a row the firmware may act on predicted channels before it gives up on
+    /// its estimate and applies the safe action until a fully valid sample arrives.
+    #[serde(default = "default_max_predicted")]
+    pub max_predicted_ticks: u32,
+}
+
+fn default_max_predicted() -> u32 {
+    10
+}
+
+/// The actuator model.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Actuator {
+    /// Lowest command per input; defaults to the plant's action bounds.
+    #[serde(default)]
+    pub low: Option<Vec<f64>>,
+    /// Highest command per input.
+    #[serde(default)]
+    pub high: Option<Vec<f64>>,
+    /// Largest change per second per input (actuator units / s); none if absent.
+    #[serde(default)]
+    pub rate_limit: Option<Vec<f64>>,
+}
+
+/// A bound checked on the true state.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Bound {
+    /// State component.
+    pub state: String,
+    /// Lowest allowed value.
+    pub low: f64,
+    /// Highest allowed value.
+    pub high: f64,
+    /// For a position the input reaches only through a rate: that rate component. The filter
+    /// then uses the barrier `k (limit - p) - p_dot` with `k = position_gain`.
+    #[serde(default)]
+    pub rate: Option<String>,
+    /// `k` for a position bound, 1/s.
+    #[serde(default)]
+    pub position_gain: Option<f64>,
+    /// For the rate of a swinging body: its angle component. The filter then uses the energy
+    /// barrier `max^2 - rate^2 - 2 G (1 + cos angle)` (the rate a free swing would reach at
+    /// the bottom), with `G = gravity_gain`; the bound must be symmetric.
+    #[serde(default)]
+    pub angle: Option<String>,
+    /// `G` for a swing-rate bound: the coefficient of `sin(angle)` in the rate's acceleration.
+    #[serde(default)]
+    pub gravity_gain: Option<f64>,
+}
+
+/// The safety bounds and the filter's settings.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Safety {
+    /// The bounds.
+    pub bounds: Vec<Bound>,
+    /// Class-K gain of the CBF condition, 1/s.
+    pub alpha: f64,
+    /// The filter keeps each bound tightened by this much (state units), covering sensor noise
+    /// and the zero-order hold between ticks.
+    #[serde(default)]
+    pub margin: f64,
+    /// Weight of the slack's square when the hard problem is infeasible.
+    #[serde(default = "default_slack_weight")]
+    pub slack_weight: f64,
+}
+
+fn default_slack_weight() -> f64 {
+    1e4
+}
+
+/// Initial states: uniform per component.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Initial {
+    /// Lowest value per state component.
+    pub low: Vec<f64>,
+    /// Highest value per state component.
+    pub high: Vec<f64>,
+}
+
+/// What goes wrong, and when (ticks `start..end` of every episode).
+#[derive(Clone, Debug, Deserialize, serde::Serialize, PartialEq)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Fault {
+    /// A channel reads NaN.
+    NonFiniteSensor {
+        /// State component.
+        state: String,
+        /// First tick.
+        start: u32,
+        /// Tick after the last.
+        end: u32,
+    },
+    /// A channel repeats the reading it had at `start`.
+    StuckSensor {
+        /// State component.
+        state: String,
+        /// First tick.
+        start: u32,
+        /// Tick after the last.
+        end: u32,
+    },
+    /// No new sample arrives; the firmware keeps its last one.
+    DroppedSamples {
+        /// First tick.
+        start: u32,
+        /// Tick after the last.
+        end: u32,
+    },
+    /// The actuator delivers at most `limit` in magnitude.
+    SaturatedActuator {
+        /// Largest magnitude delivered.
+        limit: f64,
+        /// First tick.
+        start: u32,
+        /// Tick after the last.
+        end: u32,
+    },
+    /// The policy file is corrupted before boot (`byte` XOR `mask`); the firmware must refuse it.
+    CorruptPolicy {
+        /// Offset of the corrupted byte.
+        byte: usize,
+        /// XOR mask (non-zero).
+        mask: u8,
+    },
+}
+
+impl Fault {
+    /// The fault's name in reports.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Fault::NonFiniteSensor { .. } => "non_finite_sensor",
+            Fault::StuckSensor { .. } => "stuck_sensor",
+            Fault::DroppedSamples { .. } => "dropped_samples",
+            Fault::SaturatedActuator { .. } => "saturated_actuator",
+            Fault::CorruptPolicy { .. } => "corrupt_policy",
+        }
+    }
+
+    /// Whether the fault acts at `tick`.
+    pub fn active(&self, tick: u32) -> bool {
+        match *self {
+            Fault::NonFiniteSensor { start, end, .. }
+            | Fault::StuckSensor { start, end, .. }
+            | Fault::DroppedSamples { start, end }
+            | Fault::SaturatedActuator { start, end, .. } => (start..end).contains(&tick),
+            Fault::CorruptPolicy { .. } => false,
+        }
+    }
+}
+
+/// Names of each plant's state components, in `envs` order.
+pub fn state_names(env: EnvId) -> &'static [&'static str] {
+    match env {
+        EnvId::Pendulum => &["theta", "omega"],
+        EnvId::MountainCar => &["position", "velocity"],
+        EnvId::CartpoleSwingup => &["x", "theta", "xdot", "thetadot"],
+        EnvId::Reacher => &["q1", "q2", "q1dot", "q2dot", "target_x", "target_y"],
+    }
+}
+
+/// A checked scenario with names resolved to indices.
+#[derive(Clone, Debug)]
+pub struct Resolved {
+    /// The scenario as written.
+    pub scenario: Scenario,
+    /// The plant.
+    pub env: EnvId,
+    /// Plant steps per control tick.
+    pub substeps: u32,
+    /// Per state component: its channel.
+    pub channels: Vec<Channel>,
+    /// Bounds with state indices: `(index, rate index, low, high, position gain)`.
+    pub bounds: Vec<ResolvedBound>,
+    /// Actuator bounds.
+    pub actuator_low: Vec<f64>,
+    /// Actuator bounds.
+    pub actuator_high: Vec<f64>,
+}
+
+/// A bound with its components as indices.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ResolvedBound {
+    /// Name of the bounded component.
+    pub name: String,
+    /// Index of the bounded component.
+    pub index: usize,
+    /// Index of its rate, for position bounds.
+    pub rate: Option<usize>,
+    /// Lowest allowed value.
+    pub low: f64,
+    /// Highest allowed value.
+    pub high: f64,
+    /// `k` for a position bound.
+    pub position_gain: f64,
+    /// For a swing-rate bound: the angle's index and `G`.
+    pub swing: Option<(usize, f64)>,
+}
+
+fn positive(name: &str, v: f64) -> Result<(), ScenarioError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(field(name, format!("must be positive and finite, got {v}")))
+    }
+}
+
+fn non_negative(name: &str, v: f64) -> Result<(), ScenarioError> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(field(
+            name,
+            format!("must be non-negative and finite, got {v}"),
+        ))
+    }
+}
+
+fn index_of(env: EnvId, name: &str, what: &str) -> Result<usize, ScenarioError> {
+    let names = state_names(env);
+    names.iter().position(|n| *n == name).ok_or_else(|| {
+        field(
+            what,
+            format!(
+                "`{name}` is not a state of {} (states: {})",
+                env.name(),
+                names.join(", ")
+            ),
+        )
+    })
+}
+
+fn per_input(name: &str, v: &[f64], spec: &Spec) -> Result<(), ScenarioError> {
+    if v.len() != spec.act_dim {
+        return Err(field(
+            name,
+            format!(
+                "needs {} values (one per input), got {}",
+                spec.act_dim,
+                v.len()
+            ),
+        ));
+    }
+    if v.iter().any(|x| !x.is_finite()) {
+        return Err(field(name, "values must be finite"));
+    }
+    Ok(())
+}
+
+impl Scenario {
+    /// Parses TOML text.
+    ///
+    /// ```
+    /// let text = firmware_sim::scenario::BUILT_IN[0].1;
+    /// let s = firmware_sim::scenario::Scenario::parse(text).unwrap();
+    /// assert_eq!(s.plant, "pendulum");
+    /// let bad = text.replace("alpha = ", "alpah = ");
+    /// let err = firmware_sim::scenario::Scenario::parse(&bad).unwrap_err().to_string();
+    /// assert!(err.contains("alpah"), "{err}");
+    /// ```
+    pub fn parse(text: &str) -> Result<Scenario, ScenarioError> {
+        toml::from_str(text).map_err(|e| ScenarioError::Parse(one_line(&e.to_string())))
+    }
+
+    /// A built-in scenario by name, or a TOML file by path.
+    pub fn load(name_or_path: &str) -> Result<Scenario, ScenarioError> {
+        if let Some((_, text)) = BUILT_IN.iter().find(|(n, _)| *n == name_or_path) {
+            return Scenario::parse(text);
+        }
+        match std::fs::read_to_string(name_or_path) {
+            Ok(text) => Scenario::parse(&text),
+            Err(_) => Err(ScenarioError::NotFound(name_or_path.to_string())),
+        }
+    }
+
+    /// Checks every field and resolves names.
+    ///
+    /// ```
+    /// let mut s = firmware_sim::scenario::Scenario::load("pendulum").unwrap();
+    /// s.control_period_s = -1.0;
+    /// let err = s.resolve().unwrap_err().to_string();
+    /// assert!(err.contains("control_period_s"), "{err}");
+    /// ```
+    pub fn resolve(self) -> Result<Resolved, ScenarioError> {
+        let env: EnvId = self
+            .plant
+            .parse()
+            .map_err(|_| field("plant", format!("unknown plant `{}`", self.plant)))?;
+        let spec = env.spec();
+        positive("control_period_s", self.control_period_s)?;
+        positive("plant_dt_s", self.plant_dt_s)?;
+        let ratio = self.control_period_s / self.plant_dt_s;
+        let substeps = ratio.round();
+        if (ratio - substeps).abs() > 1e-6 || !(1.0..=100_000.0).contains(&substeps) {
+            return Err(field(
+                "plant_dt_s",
+                format!("must divide control_period_s into 1 to 100000 steps (ratio {ratio})"),
+            ));
+        }
+        if self.ticks == 0 {
+            return Err(field("ticks", "must be at least 1"));
+        }
+        per_input("safe_action", &self.safe_action, spec)?;
+        let m = &self.mcu;
+        positive("mcu.clock_hz", m.clock_hz)?;
+        non_negative("mcu.cycles_per_mac", m.cycles_per_mac)?;
+        non_negative("mcu.cycles_per_output", m.cycles_per_output)?;
+        non_negative("mcu.cycles_per_layer", m.cycles_per_layer)?;
+        non_negative("mcu.cycles_per_tick", m.cycles_per_tick)?;
+        non_negative("mcu.cycles_per_barrier", m.cycles_per_barrier)?;
+        if !(m.budget_fraction > 0.0 && m.budget_fraction <= 1.0) {
+            return Err(field("mcu.budget_fraction", "must be in (0, 1]"));
+        }
+
+        let mut channels: Vec<Option<Channel>> = vec![None; spec.state_dim];
+        for (i, c) in self.sensor.channels.iter().enumerate() {
+            let what = format!("sensor.channels[{i}]");
+            let k = index_of(env, &c.state, &format!("{what}.state"))?;
+            if channels[k].is_some() {
+                return Err(field(
+                    format!("{what}.state"),
+                    format!("`{}` has two channels", c.state),
+                ));
+            }
+            if !(1..=24).contains(&c.bits) {
+                return Err(field(format!("{what}.bits"), "must be 1 to 24"));
+            }
+            if !(c.low.is_finite() && c.high.is_finite() && c.low < c.high) {
+                return Err(field(format!("{what}.low"), "needs finite low < high"));
+            }
+            non_negative(&format!("{what}.noise_std"), c.noise_std)?;
+            if let Some(r) = c.max_residual {
+                positive(&format!("{what}.max_residual"), r)?;
+            }
+            channels[k] = Some(c.clone());
+        }
+        let channels = channels
+            .into_iter()
+            .enumerate()
+            .map(|(k, c)| {
+                c.ok_or_else(|| {
+                    field(
+                        "sensor.channels",
+                        format!("no channel for `{}`", state_names(env)[k]),
+                    )
+                })
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+
+        let actuator_low = self
+            .actuator
+            .low
+            .clone()
+            .unwrap_or_else(|| spec.action_low.iter().map(|&v| f64::from(v)).collect());
+        let actuator_high = self
+            .actuator
+            .high
+            .clone()
+            .unwrap_or_else(|| spec.action_high.iter().map(|&v| f64::from(v)).collect());
+        per_input("actuator.low", &actuator_low, spec)?;
+        per_input("actuator.high", &actuator_high, spec)?;
+        if actuator_low.iter().zip(&actuator_high).any(|(l, h)| l > h) {
+            return Err(field("actuator.low", "must not exceed actuator.high"));
+        }
+        if let Some(r) = &self.actuator.rate_limit {
+            per_input("actuator.rate_limit", r, spec)?;
+            if r.iter().any(|&v| v <= 0.0) {
+                return Err(field("actuator.rate_limit", "must be positive"));
+            }
+        }
+
+        let s = &self.safety;
+        if s.bounds.is_empty() {
+            return Err(field("safety.bounds", "needs at least one bound"));
+        }
+        let barriers: usize = s
+            .bounds
+            .iter()
+            .map(|b| if b.angle.is_some() { 1 } else { 2 })
+            .sum();
+        if barriers > safety_filter::MAX_BARRIERS {
+            return Err(field(
+                "safety.bounds",
+                format!(
+                    "need {barriers} barriers, at most {} fit (two per bound, one per swing-rate bound)",
+                    safety_filter::MAX_BARRIERS
+                ),
+            ));
+        }
+        positive("safety.alpha", s.alpha)?;
+        non_negative("safety.margin", s.margin)?;
+        positive("safety.slack_weight", s.slack_weight)?;
+        let mut bounds = Vec::new();
+        for (i, b) in s.bounds.iter().enumerate() {
+            let what = format!("safety.bounds[{i}]");
+            let index = index_of(env, &b.state, &format!("{what}.state"))?;
+            if !(b.low.is_finite() && b.high.is_finite() && b.low < b.high) {
+                return Err(field(format!("{what}.low"), "needs finite low < high"));
+            }
+            if b.high - b.low <= 2.0 * s.margin {
+                return Err(field(
+                    "safety.margin",
+                    format!("leaves no room inside {what}"),
+                ));
+            }
+            let rate = match &b.rate {
+                Some(r) => Some(index_of(env, r, &format!("{what}.rate"))?),
+                None => None,
+            };
+            let position_gain = match (rate, b.position_gain) {
+                (Some(_), Some(k)) => {
+                    positive(&format!("{what}.position_gain"), k)?;
+                    k
+                }
+                (Some(_), None) => {
+                    return Err(field(format!("{what}.position_gain"), "needed with `rate`"));
+                }
+                (None, Some(_)) => {
+                    return Err(field(format!("{what}.rate"), "needed with `position_gain`"));
+                }
+                (None, None) => 0.0,
+            };
+            let swing = match (&b.angle, b.gravity_gain) {
+                (Some(a), Some(g)) => {
+                    positive(&format!("{what}.gravity_gain"), g)?;
+                    if rate.is_some() {
+                        return Err(field(format!("{what}.angle"), "cannot be used with `rate`"));
+                    }
+                    if (b.low + b.high).abs() > 1e-12 {
+                        return Err(field(
+                            format!("{what}.low"),
+                            "a swing-rate bound must be symmetric",
+                        ));
+                    }
+                    Some((index_of(env, a, &format!("{what}.angle"))?, g))
+                }
+                (Some(_), None) => {
+                    return Err(field(format!("{what}.gravity_gain"), "needed with `angle`"));
+                }
+                (None, Some(_)) => {
+                    return Err(field(format!("{what}.angle"), "needed with `gravity_gain`"));
+                }
+                (None, None) => None,
+            };
+            bounds.push(ResolvedBound {
+                swing,
+                name: b.state.clone(),
+                index,
+                rate,
+                low: b.low,
+                high: b.high,
+                position_gain,
+            });
+        }
+
+        let init = &self.initial;
+        for (name, v) in [("initial.low", &init.low), ("initial.high", &init.high)] {
+            if v.len() != spec.state_dim || v.iter().any(|x| !x.is_finite()) {
+                return Err(field(
+                    name,
+                    format!(
+                        "needs {} finite values (one per state component)",
+                        spec.state_dim
+                    ),
+                ));
+            }
+        }
+        if init.low.iter().zip(&init.high).any(|(l, h)| l > h) {
+            return Err(field("initial.low", "must not exceed initial.high"));
+        }
+
+        for (i, f) in self.faults.iter().enumerate() {
+            let what = format!("faults[{i}]");
+            match f {
+                Fault::NonFiniteSensor { state, start, end }
+                | Fault::StuckSensor { state, start, end } => {
+                    index_of(env, state, &format!("{what}.state"))?;
+                    if start >= end {
+                        return Err(field(format!("{what}.start"), "must be before end"));
+                    }
+                }
+                Fault::DroppedSamples { start, end } => {
+                    if start >= end {
+                        return Err(field(format!("{what}.start"), "must be before end"));
+                    }
+                }
+                Fault::SaturatedActuator { limit, start, end } => {
+                    non_negative(&format!("{what}.limit"), *limit)?;
+                    if start >= end {
+                        return Err(field(format!("{what}.start"), "must be before end"));
+                    }
+                }
+                Fault::CorruptPolicy { mask, .. } => {
+                    if *mask == 0 {
+                        return Err(field(format!("{what}.mask"), "must be non-zero"));
+                    }
+                }
+            }
+        }
+
+        Ok(Resolved {
+            env,
+            substeps: substeps as u32,
+            channels,
+            bounds,
+            actuator_low,
+            actuator_high,
+            scenario: self,
+        })
+    }
+}
+
+fn one_line(s: &str) -> String {
+    s.split_whitespace().collect::<Vec<_>>().join(" ")
+}

@@ -1,0 +1,390 @@
+//! The simulated world around the firmware: the plant integrated at a finer step than the
+//! control period, the sensors (ADC quantisation, noise, latency) and the actuator (saturation,
+//! rate limit), faults, and the bookkeeping of every episode.
+
+use std::collections::VecDeque;
+
+use envs::{AnyEnv, ControlAffine, Env};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+
+use crate::firmware::{BootError, Fallback, FilterKind, Firmware};
+use crate::report::{EpisodeTrace, FaultReport, QpStats, Report};
+use crate::scenario::{Fault, Resolved};
+use crate::timing::{OpCount, TickCost};
+
+/// What a run needs besides the scenario.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    /// Episodes to run.
+    pub episodes: u32,
+    /// The filter.
+    pub filter: FilterKind,
+    /// Seed of initial states and sensor noise.
+    pub seed: u64,
+}
+
+/// A run could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The firmware refused the policy file, and the scenario did not expect it to.
+    #[error("{0}")]
+    Boot(#[from] BootError),
+    /// The plant rejected a state (a non-finite integration).
+    #[error("plant: {0:?}")]
+    Plant(envs::EnvError),
+}
+
+/// The continuous plant: the `envs` model's `x_dot = f(x) + g(x) u`, integrated with RK4 at
+/// `dt`; after each step the plant's own limits (cartpole's rail stop) are applied.
+pub struct ContinuousPlant {
+    env: AnyEnv,
+    obs: Vec<f32>,
+}
+
+impl ContinuousPlant {
+    /// A plant in the given initial state.
+    pub fn new(env: AnyEnv, state: &[f64]) -> Result<Self, RunError> {
+        let spec = env.spec();
+        let mut plant = ContinuousPlant {
+            env,
+            obs: vec![0.0; spec.obs_dim],
+        };
+        plant.set(state)?;
+        Ok(plant)
+    }
+
+    fn set(&mut self, state: &[f64]) -> Result<(), RunError> {
+        self.env
+            .reset_to_state(state, &mut self.obs)
+            .map_err(RunError::Plant)
+    }
+
+    /// The true state.
+    pub fn state(&self) -> &[f64] {
+        self.env.state()
+    }
+
+    /// Integrates one RK4 step of `dt` seconds under the input `u`.
+    pub fn step(&mut self, u: &[f64], dt: f64) -> Result<(), RunError> {
+        let next = match self.env.control_affine() {
+            Some(model) => rk4_step(model, self.state(), u, dt),
+            None => self.state().to_vec(),
+        };
+        self.set(&next)
+    }
+}
+
+/// `x_dot = f(x) + g(x) u` for a model with `x.len()` states and `u.len()` inputs.
+fn rate(model: &dyn ControlAffine, x: &[f64], u: &[f64]) -> Vec<f64> {
+    let (n, m) = (x.len(), u.len());
+    let (mut f, mut g) = (vec![0.0; n], vec![0.0; n * m]);
+    model.drift(x, &mut f);
+    model.input_matrix(x, &mut g);
+    for (i, fi) in f.iter_mut().enumerate() {
+        *fi += (0..m).map(|j| g[i * m + j] * u[j]).sum::<f64>();
+    }
+    f
+}
+
+/// One classical Runge-Kutta step of the control-affine model with `u` held.
+///
+/// ```
+/// use envs::pendulum::Pendulum;
+/// // Upright and still, no torque: an equilibrium.
+/// let x = firmware_sim::sim::rk4_step(&Pendulum::default(), &[0.0, 0.0], &[0.0], 0.01);
+/// assert_eq!(x, vec![0.0, 0.0]);
+/// ```
+pub fn rk4_step(model: &dyn ControlAffine, x: &[f64], u: &[f64], dt: f64) -> Vec<f64> {
+    let ahead =
+        |k: &[f64], h: f64| -> Vec<f64> { x.iter().zip(k).map(|(a, k)| a + h * k).collect() };
+    let k1 = rate(model, x, u);
+    let k2 = rate(model, &ahead(&k1, dt / 2.0), u);
+    let k3 = rate(model, &ahead(&k2, dt / 2.0), u);
+    let k4 = rate(model, &ahead(&k3, dt), u);
+    (0..x.len())
+        .map(|i| x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]))
+        .collect()
+}
+
+fn wrap(v: f64, low: f64, high: f64) -> f64 {
+    let span = high - low;
+    low + (v - low).rem_euclid(span)
+}
+
+/// Quantises a reading to a `bits`-bit ADC over `[low, high]` (saturating at the ends).
+///
+/// ```
+/// assert_eq!(firmware_sim::sim::adc(0.3, 1, 0.0, 1.0), 0.0);
+/// assert_eq!(firmware_sim::sim::adc(7.0, 12, -1.0, 1.0), 1.0);
+/// ```
+pub fn adc(v: f64, bits: u32, low: f64, high: f64) -> f64 {
+    let levels = f64::from((1u32 << bits) - 1);
+    let code = ((v - low) / (high - low) * levels)
+        .round()
+        .clamp(0.0, levels);
+    low + code * (high - low) / levels
+}
+
+/// Runs the scenario's episodes with the policy file's bytes and gathers the report.
+pub fn run(
+    scenario: &Resolved,
+    policy_bytes: &[u8],
+    options: &RunOptions,
+) -> Result<Report, RunError> {
+    let sc = &scenario.scenario;
+    let mut bytes = policy_bytes.to_vec();
+    let corrupt = sc.faults.iter().find_map(|f| match f {
+        Fault::CorruptPolicy { byte, mask } => Some((*byte, *mask)),
+        _ => None,
+    });
+    if let Some((byte, mask)) = corrupt {
+        let at = byte.min(bytes.len().saturating_sub(1));
+        if let Some(b) = bytes.get_mut(at) {
+            *b ^= mask;
+        }
+    }
+    let mut report = Report::new(scenario, options);
+    let mut firmware = match Firmware::boot(&bytes, scenario, options.filter) {
+        Ok(fw) => fw,
+        // A corrupted file must never run; whichever check catches it is a refusal.
+        Err(e) if corrupt.is_some() => {
+            report.refused_boot(&e.to_string());
+            return Ok(report);
+        }
+        Err(e) => return Err(e.into()),
+    };
+    if corrupt.is_some() {
+        report
+            .failures
+            .push("the corrupted policy file was accepted at boot".into());
+    }
+    report.policy_env = firmware.policy().env().to_string();
+
+    let barriers = if options.filter == FilterKind::None {
+        0
+    } else {
+        crate::firmware::barriers(scenario).len()
+    };
+    let cost = TickCost::model(
+        OpCount::of(firmware.policy().header()),
+        &sc.mcu,
+        barriers,
+        sc.control_period_s,
+    );
+    report.timing = Some(cost);
+
+    let spec = scenario.env.spec();
+    let (n, m) = (spec.state_dim, spec.act_dim);
+    let dt = sc.plant_dt_s;
+    let mut qp_micros = Vec::new();
+    let mut qp_iterations = Vec::new();
+    let mut worst: Option<(f64, f64, EpisodeTrace)> = None;
+    let mut faults: Vec<FaultReport> = sc
+        .faults
+        .iter()
+        .filter(|f| !matches!(f, Fault::CorruptPolicy { .. }))
+        .map(|f| FaultReport::new(f.clone()))
+        .collect();
+
+    for episode in 0..options.episodes {
+        let mut rng = ChaCha8Rng::seed_from_u64(options.seed);
+        rng.set_stream(u64::from(episode));
+        let x0: Vec<f64> = sc
+            .initial
+            .low
+            .iter()
+            .zip(&sc.initial.high)
+            .map(|(&lo, &hi)| {
+                if hi > lo {
+                    rng.random_range(lo..hi)
+                } else {
+                    lo
+                }
+            })
+            .collect();
+        let mut plant = ContinuousPlant::new(scenario.env.make(), &x0)?;
+        firmware.reset();
+        let mut pending: VecDeque<Vec<f64>> = VecDeque::new();
+        let mut stuck: Vec<Option<f64>> = vec![None; n];
+        let mut applied = sc.safe_action.clone();
+        let mut trace = EpisodeTrace::new(episode, spec.state_dim);
+        let (mut ep_worst, mut ep_correction) = (0.0f64, 0.0f64);
+
+        for tick in 0..sc.ticks {
+            // Sensors: measure the true state now; the firmware sees it `latency_ticks` later.
+            let truth = plant.state().to_vec();
+            let mut reading: Vec<f64> = (0..n)
+                .map(|k| {
+                    let c = &scenario.channels[k];
+                    let noise: f64 = rng.sample(StandardNormal);
+                    let v = truth[k] + c.noise_std * noise;
+                    let v = if c.wrap { wrap(v, c.low, c.high) } else { v };
+                    adc(v, c.bits, c.low, c.high)
+                })
+                .collect();
+            let mut dropped = false;
+            for (fi, f) in sc
+                .faults
+                .iter()
+                .filter(|f| !matches!(f, Fault::CorruptPolicy { .. }))
+                .enumerate()
+            {
+                let active = f.active(tick);
+                match f {
+                    Fault::NonFiniteSensor { state, .. } if active => {
+                        reading[index(scenario, state)] = f64::NAN;
+                    }
+                    Fault::StuckSensor { state, .. } => {
+                        let k = index(scenario, state);
+                        if active {
+                            reading[k] = *stuck[k].get_or_insert(reading[k]);
+                        } else {
+                            stuck[k] = None;
+                        }
+                    }
+                    Fault::DroppedSamples { .. } if active => dropped = true,
+                    _ => {}
+                }
+                if active {
+                    faults[fi].active_ticks += 1;
+                }
+            }
+            pending.push_back(reading);
+            let sample = if pending.len() > sc.sensor.latency_ticks as usize {
+                pending.pop_front()
+            } else {
+                None
+            };
+            let sample = if dropped { None } else { sample };
+
+            // The actuator's reachable range this tick: its limits, narrowed by its slew rate.
+            let mut bounds = [scenario.actuator_low[0], scenario.actuator_high[0]];
+            if let Some(r) = &sc.actuator.rate_limit {
+                let step = r[0] * sc.control_period_s;
+                bounds = [
+                    (applied[0] - step).max(bounds[0]).min(bounds[1]),
+                    (applied[0] + step).min(bounds[1]).max(bounds[0]),
+                ];
+            }
+            let out = firmware.tick(sample.as_deref(), bounds);
+
+            // Actuator: the command within the reachable range, then any saturation fault.
+            let mut u = out.u_command.clamp(bounds[0], bounds[1]);
+            for f in &sc.faults {
+                if let Fault::SaturatedActuator { limit, .. } = f
+                    && f.active(tick)
+                {
+                    u = u.clamp(-limit, *limit);
+                }
+            }
+            applied = vec![u; m];
+
+            // Bookkeeping for the tick.
+            if let Some(s) = out.qp {
+                qp_micros.push(s.micros);
+                qp_iterations.push(s.iterations);
+            }
+            if let Some(d) = out.embedded_diff {
+                report.embedded_max_diff = report.embedded_max_diff.max(d);
+            }
+            if out.predicted {
+                report.predicted_ticks += 1;
+            }
+            if out.fallback.is_some() {
+                report.fallback_ticks += 1;
+                if out.fallback == Some(Fallback::Filter) {
+                    report.filter_failures += 1;
+                }
+            } else if out.intervened {
+                report.interventions += 1;
+                let correction = (out.u_command - out.u_policy.clamp(bounds[0], bounds[1])).abs();
+                report.largest_correction = report.largest_correction.max(correction);
+                ep_correction = ep_correction.max(correction);
+            }
+            if out.infeasible {
+                report.infeasible_ticks += 1;
+            }
+            if cost.misses() {
+                report.deadline_misses += 1;
+            }
+
+            // The plant between this tick and the next, checked at every integration step.
+            let mut tick_violation = 0.0f64;
+            for _ in 0..scenario.substeps {
+                plant.step(&applied, dt)?;
+                let x = plant.state();
+                for b in &scenario.bounds {
+                    let v = (b.low - x[b.index]).max(x[b.index] - b.high);
+                    if v > tick_violation {
+                        tick_violation = v;
+                        if v > report.worst_violation {
+                            report.worst_violation = v;
+                            report.worst_violation_bound = Some(b.name.clone());
+                        }
+                    }
+                }
+            }
+            if tick_violation > 0.0 {
+                report.violations += 1;
+                ep_worst = ep_worst.max(tick_violation);
+            }
+            for (fi, f) in sc
+                .faults
+                .iter()
+                .filter(|f| !matches!(f, Fault::CorruptPolicy { .. }))
+                .enumerate()
+            {
+                // A bad reading reaches the firmware `latency_ticks` after it was taken.
+                let seen = match f {
+                    Fault::NonFiniteSensor { .. } | Fault::StuckSensor { .. } => tick
+                        .checked_sub(sc.sensor.latency_ticks)
+                        .is_some_and(|t| f.active(t)),
+                    _ => f.active(tick),
+                };
+                if seen {
+                    if out.fallback.is_some() {
+                        faults[fi].safe_action_ticks += 1;
+                    }
+                    if out.predicted {
+                        faults[fi].predicted_ticks += 1;
+                    }
+                    if tick_violation > 0.0 {
+                        faults[fi].violations += 1;
+                    }
+                }
+            }
+            trace.push(
+                tick as f64 * sc.control_period_s,
+                plant.state(),
+                out.u_policy,
+                out.u_command,
+                u,
+            );
+        }
+        if ep_worst > 0.0 {
+            report.violation_episodes += 1;
+        }
+        let better = match &worst {
+            None => true,
+            Some((w, c, _)) => (ep_worst, ep_correction) > (*w, *c),
+        };
+        if better {
+            worst = Some((ep_worst, ep_correction, trace));
+        }
+    }
+    report.qp = QpStats::of(&mut qp_micros, &mut qp_iterations);
+    report.qp_p99_us = report.qp.as_ref().map(|q| q.p99_us);
+    report.faults = faults;
+    report.worst = worst.map(|(_, _, t)| t);
+    report.finish();
+    Ok(report)
+}
+
+fn index(scenario: &Resolved, state: &str) -> usize {
+    crate::scenario::state_names(scenario.env)
+        .iter()
+        .position(|n| *n == state)
+        .unwrap_or(0)
+}

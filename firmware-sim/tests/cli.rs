@@ -1,0 +1,152 @@
+//! The `firmware-sim` command: files written, exit codes that mean something, one-line errors.
+
+use std::process::Command;
+
+const POLICY: &str = "../tests/fixtures/policies/pendulum-td3-tiny.policy";
+
+fn firmware_sim(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_firmware-sim"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn filtered_run_passes_and_writes_its_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let o = firmware_sim(&[
+        "run",
+        "--policy",
+        POLICY,
+        "--scenario",
+        "pendulum",
+        "--episodes",
+        "10",
+        "--report",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["violations"], 0);
+    assert_eq!(report["passed"], true);
+    assert!(report["qp_p99_us"].as_f64().unwrap() > 0.0);
+    assert!(out.join("trajectory.png").exists());
+    assert!(String::from_utf8_lossy(&o.stdout).contains("passed"));
+}
+
+#[test]
+fn unfiltered_violation_exits_1() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = firmware_sim(&[
+        "run",
+        "--policy",
+        POLICY,
+        "--scenario",
+        "pendulum",
+        "--episodes",
+        "20",
+        "--filter",
+        "none",
+        "--report",
+        dir.path().to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("FAILED"));
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("report.json")).unwrap()).unwrap();
+    assert!(report["violations"].as_u64().unwrap() > 0);
+}
+
+#[test]
+fn bad_input_exits_2_with_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path().to_str().unwrap();
+    let garbage = dir.path().join("garbage.policy");
+    std::fs::write(&garbage, b"not a policy").unwrap();
+    let cases: [(&[&str], &str); 4] = [
+        (
+            &[
+                "run",
+                "--policy",
+                "/no/such.policy",
+                "--scenario",
+                "pendulum",
+                "--report",
+                d,
+            ],
+            "no/such.policy",
+        ),
+        (
+            &[
+                "run",
+                "--policy",
+                POLICY,
+                "--scenario",
+                "nope",
+                "--report",
+                d,
+            ],
+            "no scenario named",
+        ),
+        (
+            &[
+                "run",
+                "--policy",
+                POLICY,
+                "--scenario",
+                "cartpole-swingup",
+                "--report",
+                d,
+            ],
+            "trained on `pendulum`",
+        ),
+        (
+            &[
+                "run",
+                "--policy",
+                garbage.to_str().unwrap(),
+                "--scenario",
+                "pendulum",
+                "--report",
+                d,
+            ],
+            "policy file rejected",
+        ),
+    ];
+    for (args, needle) in cases {
+        let o = firmware_sim(args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(
+            err.contains(needle) && err.trim().lines().count() == 1,
+            "{err}"
+        );
+    }
+}
+
+#[test]
+fn corrupted_policy_is_refused_at_boot() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = firmware_sim(&[
+        "run",
+        "--policy",
+        POLICY,
+        "--scenario",
+        "pendulum-corrupt-policy",
+        "--report",
+        dir.path().to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        stdout.contains("boot refused") && stdout.contains("CRC"),
+        "{stdout}"
+    );
+}

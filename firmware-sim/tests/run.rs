@@ -1,0 +1,206 @@
+//! Whole runs of the simulated firmware on a synthetic pendulum policy: report figures are
+//! present and consistent, every fault gets its documented response, deadlines are enforced.
+
+use firmware_sim::firmware::FilterKind;
+use firmware_sim::report::Report;
+use firmware_sim::scenario::{Fault, Scenario};
+use firmware_sim::sim::{RunOptions, run};
+use policy_core::testing::tiny_policy_bytes;
+
+fn pendulum() -> Scenario {
+    Scenario::load("pendulum").unwrap()
+}
+
+fn go(scenario: Scenario, filter: FilterKind, episodes: u32) -> Report {
+    let resolved = scenario.resolve().unwrap();
+    let bytes = tiny_policy_bytes();
+    run(
+        &resolved,
+        &bytes,
+        &RunOptions {
+            episodes,
+            filter,
+            seed: 7,
+        },
+    )
+    .unwrap()
+}
+
+#[test]
+fn report_figures_are_consistent() {
+    let r = go(pendulum(), FilterKind::CbfQp, 5);
+    assert!(r.passed, "{:?}", r.failures);
+    assert_eq!((r.episodes, r.ticks_per_episode, r.violations), (5, 200, 0));
+    // The first tick of each episode has no sample yet (one tick of sensor latency).
+    assert_eq!(r.fallback_ticks, 5);
+    let qp = r.qp.as_ref().unwrap();
+    assert_eq!(qp.solves as u64, 5 * 199);
+    assert_eq!(r.qp_p99_us, Some(qp.p99_us));
+    assert!(qp.median_us <= qp.p99_us && qp.p99_us <= qp.max_us);
+    assert!(r.embedded_max_diff < 1e-6, "{}", r.embedded_max_diff);
+    assert!(r.interventions <= 5 * 199);
+    let t = r.timing.unwrap();
+    assert_eq!(t.ops.macs, 3 * 16 + 16 * 16 + 16);
+    assert_eq!(r.deadline_misses, 0);
+    assert!(t.tick_us < t.budget_us);
+
+    let json: serde_json::Value = serde_json::to_value(&r).unwrap();
+    for key in [
+        "violations",
+        "deadline_misses",
+        "interventions",
+        "qp_p99_us",
+        "largest_correction",
+        "infeasible_ticks",
+    ] {
+        assert!(json.get(key).is_some(), "report.json lacks {key}");
+    }
+    let dir = tempfile::tempdir().unwrap();
+    r.write(dir.path()).unwrap();
+    let back: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("report.json")).unwrap()).unwrap();
+    assert_eq!(back, json);
+    assert!(
+        std::fs::metadata(dir.path().join("trajectory.png"))
+            .unwrap()
+            .len()
+            > 10_000
+    );
+}
+
+#[test]
+fn runs_are_deterministic_and_filters_agree() {
+    let a = go(pendulum(), FilterKind::Embedded, 3);
+    let b = go(pendulum(), FilterKind::Embedded, 3);
+    // NaN marks ticks without a policy action, so compare bit patterns.
+    let bits = |r: &Report| format!("{:?}", r.worst);
+    assert!(bits(&a) == bits(&b), "two runs with one seed differ");
+    let q = go(pendulum(), FilterKind::CbfQp, 3);
+    let (ta, tq) = (a.worst.unwrap(), q.worst.unwrap());
+    let max_diff = ta
+        .u_command
+        .iter()
+        .zip(&tq.u_command)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        max_diff < 1e-5,
+        "embedded and clarabel runs diverged by {max_diff}"
+    );
+    let none = go(pendulum(), FilterKind::None, 3);
+    assert!(
+        none.qp.is_none() && none.interventions == 0 && none.timing.unwrap().filter_cycles == 0.0
+    );
+}
+
+fn with_fault(fault: Fault) -> Scenario {
+    let mut s = pendulum();
+    s.faults = vec![fault];
+    s
+}
+
+#[test]
+fn a_non_finite_reading_is_predicted_then_the_safe_action() {
+    // Within the prediction horizon (10 ticks): the firmware acts on its prediction.
+    let r = go(
+        with_fault(Fault::NonFiniteSensor {
+            state: "omega".into(),
+            start: 50,
+            end: 56,
+        }),
+        FilterKind::CbfQp,
+        4,
+    );
+    let f = &r.faults[0];
+    assert_eq!(
+        (f.active_ticks, f.predicted_ticks, f.safe_action_ticks),
+        (24, 24, 0)
+    );
+    assert!(r.passed, "{:?}", r.failures);
+    // Longer: after 10 predicted ticks it gives up and applies the safe action until the
+    // sensor recovers.
+    let r = go(
+        with_fault(Fault::NonFiniteSensor {
+            state: "omega".into(),
+            start: 50,
+            end: 80,
+        }),
+        FilterKind::CbfQp,
+        4,
+    );
+    let f = &r.faults[0];
+    assert_eq!(f.predicted_ticks, 4 * 10);
+    assert_eq!(f.safe_action_ticks, 4 * 20);
+}
+
+#[test]
+fn a_stuck_sensor_is_detected_against_the_prediction() {
+    let r = go(
+        with_fault(Fault::StuckSensor {
+            state: "theta".into(),
+            start: 60,
+            end: 68,
+        }),
+        FilterKind::CbfQp,
+        4,
+    );
+    let f = &r.faults[0];
+    assert!(f.predicted_ticks > 0, "a stuck angle was never rejected");
+    assert!(r.passed, "{:?}", r.failures);
+}
+
+#[test]
+fn dropped_samples_are_predicted() {
+    let r = go(
+        with_fault(Fault::DroppedSamples { start: 30, end: 36 }),
+        FilterKind::Embedded,
+        4,
+    );
+    let f = &r.faults[0];
+    assert_eq!(
+        (f.active_ticks, f.predicted_ticks, f.safe_action_ticks),
+        (24, 24, 0)
+    );
+    assert!(r.passed, "{:?}", r.failures);
+}
+
+#[test]
+fn a_saturated_actuator_runs_to_the_end() {
+    let r = go(
+        with_fault(Fault::SaturatedActuator {
+            limit: 0.5,
+            start: 0,
+            end: 200,
+        }),
+        FilterKind::CbfQp,
+        3,
+    );
+    assert_eq!(r.faults[0].active_ticks, 600);
+    let worst = r.worst.unwrap();
+    assert!(worst.u_applied.iter().all(|u| u.abs() <= 0.5));
+}
+
+#[test]
+fn a_corrupted_policy_never_boots() {
+    let len = tiny_policy_bytes().len();
+    for byte in (0..len).step_by(97).chain([len - 1]) {
+        for mask in [0x01u8, 0x80] {
+            let r = go(
+                with_fault(Fault::CorruptPolicy { byte, mask }),
+                FilterKind::CbfQp,
+                2,
+            );
+            assert!(!r.boot.ok, "byte {byte} ^ {mask:#x} booted");
+            assert!(r.passed && r.episodes == 0 && r.worst.is_none());
+        }
+    }
+}
+
+#[test]
+fn deadline_misses_fail_the_run() {
+    let mut s = pendulum();
+    s.mcu.clock_hz = 1e5;
+    let r = go(s, FilterKind::Embedded, 2);
+    assert_eq!(r.deadline_misses, 400);
+    assert!(!r.passed && r.failures.iter().any(|f| f.contains("deadline")));
+}
