@@ -1,5 +1,7 @@
-//! End-to-end tests across crates: they drive the workspace's commands (`trainer`, later
-//! `firmware-sim` and the firmware under QEMU) the way a user does and check what comes out.
+//! End-to-end tests across crates: they drive the workspace the way a user does (train a
+//! policy, export it, run it in the firmware simulator; later the firmware under QEMU) and
+//! check what comes out.
 //!
 //! Not here: unit and property tests, which live beside the code they test. The tests are in
-//! `tests/tests/`; this library holds what they share.
+//! `tests/tests/`; `tests/fixtures/` holds the Gymnasium reference trajectories and a trained
+//! 64-64 pendulum policy (with its golden vectors) for the simulator's and firmware's tests.

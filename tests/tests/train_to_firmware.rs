@@ -1,0 +1,82 @@
+//! The whole path: train a small policy, export it, and run it as the firmware would, through
+//! the safety filter, on a scenario whose bound the unfiltered policy breaks.
+
+use firmware_sim::firmware::FilterKind;
+use firmware_sim::scenario::Scenario;
+use firmware_sim::sim::{RunOptions, run};
+use trainer::config::{Config, Overrides};
+use trainer::export::{ExportOptions, export_run};
+use trainer::train::{Run, RunOptions as TrainOptions};
+
+#[test]
+fn trained_policy_runs_filtered_in_the_firmware_simulator() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("run");
+    // The README's main job, smaller: TD3 `tiny` on pendulum (the RLtools configuration).
+    let cfg = Config::resolve(
+        "tiny",
+        None,
+        &Overrides {
+            env: Some("pendulum".into()),
+            algo: Some(trainer::config::Algo::Td3),
+            steps: Some(10_000),
+            eval_episodes: Some(3),
+            ..Overrides::default()
+        },
+    )
+    .unwrap();
+    let summary = Run::create(&run_dir, cfg)
+        .unwrap()
+        .train(&TrainOptions {
+            quiet: true,
+            threads: 1,
+        })
+        .unwrap();
+    assert!(
+        summary.eval_return_mean > -400.0,
+        "training failed: {}",
+        summary.eval_return_mean
+    );
+
+    let policy = dir.path().join("pendulum.policy");
+    let parity = export_run(
+        &run_dir,
+        &policy,
+        &ExportOptions {
+            episodes: 3,
+            ..ExportOptions::default()
+        },
+    )
+    .unwrap();
+    assert!(
+        parity.max_abs_error < 2.0 && parity.int8_return_change.abs() < 0.05,
+        "{parity:?}"
+    );
+
+    // Loaded from the file's bytes, as the firmware does.
+    let bytes = std::fs::read(&policy).unwrap();
+    let scenario = Scenario::load("pendulum").unwrap().resolve().unwrap();
+    let options = |filter| RunOptions {
+        episodes: 30,
+        filter,
+        seed: 3,
+    };
+
+    let unfiltered = run(&scenario, &bytes, &options(FilterKind::None)).unwrap();
+    assert!(
+        unfiltered.violations > 0,
+        "the scenario should be one the bare policy breaks"
+    );
+    assert!(!unfiltered.passed);
+
+    let filtered = run(&scenario, &bytes, &options(FilterKind::CbfQp)).unwrap();
+    assert!(filtered.passed, "{:?}", filtered.failures);
+    assert_eq!((filtered.violations, filtered.deadline_misses), (0, 0));
+    assert_eq!(filtered.policy_env, "pendulum");
+    assert!(filtered.interventions > 0);
+    let qp = filtered.qp.as_ref().unwrap();
+    assert_eq!(qp.solves as u64, 30 * 199);
+    assert!(filtered.embedded_max_diff < 1e-6);
+    let timing = filtered.timing.unwrap();
+    assert_eq!(timing.ops.macs, 3 * 64 + 64 * 64 + 64);
+}
