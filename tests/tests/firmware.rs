@@ -1,0 +1,215 @@
+//! The firmware under QEMU: builds `firmware/` for thumbv7em-none-eabihf, runs it on the
+//! emulated STM32F405 with `-icount shift=0`, and checks what it printed against the host:
+//! int8 actions and filtered actions bit for bit, the closed-loop return exactly, and the
+//! instruction counts, flash and RAM against `firmware/budgets.toml`.
+//!
+//! Skipped, with a message, only when `qemu-system-arm` is missing (`.ci/run` installs it).
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use envs::{Env, Episode, pendulum::Pendulum};
+use object::{Object, ObjectSection, ObjectSymbol};
+use policy_core::golden::GoldenVectors;
+use policy_core::{Policy, Scratch};
+use safety_filter::{Barrier, BarrierFilter};
+
+/// The firmware's filter: the pendulum scenario's (checked against the scenario file below).
+const MAX_RATE: f64 = 5.9;
+const GRAVITY_GAIN: f64 = 15.0;
+const ALPHA: f64 = 5.0;
+const EPISODE_STEPS: u32 = 200;
+/// A run that takes longer than this is hung.
+const QEMU_TIMEOUT: Duration = Duration::from_secs(120);
+
+fn firmware_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../firmware")
+}
+
+fn fixture(name: &str) -> Vec<u8> {
+    std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/policies").join(name)).unwrap()
+}
+
+/// The runner command line from `firmware/.cargo/config.toml`, so the test runs QEMU exactly
+/// as `cargo run` in `firmware/` does.
+fn runner() -> Vec<String> {
+    let text = std::fs::read_to_string(firmware_dir().join(".cargo/config.toml")).unwrap();
+    let config: toml::Value = toml::from_str(&text).unwrap();
+    let runner = config["target"]["thumbv7em-none-eabihf"]["runner"].as_str().unwrap();
+    runner.split_whitespace().map(String::from).collect()
+}
+
+fn build_firmware() -> PathBuf {
+    let status = Command::new(env!("CARGO"))
+        .current_dir(firmware_dir())
+        .args(["build", "--release", "--quiet"])
+        // The outer build's settings are for the host.
+        .env_remove("CARGO_TARGET_DIR")
+        .env_remove("CARGO_BUILD_TARGET")
+        .env_remove("RUSTFLAGS")
+        .env_remove("CARGO_ENCODED_RUSTFLAGS")
+        .status()
+        .unwrap();
+    assert!(status.success(), "building firmware/ failed");
+    firmware_dir().join("target/thumbv7em-none-eabihf/release/firmware")
+}
+
+fn run_qemu(elf: &Path) -> (Option<i32>, String) {
+    let argv = runner();
+    let mut child = Command::new(&argv[0])
+        .args(&argv[1..])
+        .arg(elf)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    loop {
+        if child.try_wait().unwrap().is_some() {
+            break;
+        }
+        if start.elapsed() > QEMU_TIMEOUT {
+            let _ = child.kill();
+            panic!("QEMU did not finish within {QEMU_TIMEOUT:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let out = child.wait_with_output().unwrap();
+    (out.status.code(), String::from_utf8_lossy(&out.stdout).into_owned())
+}
+
+/// `key=value` fields of every line starting with `kind`.
+fn records<'a>(stdout: &'a str, kind: &str) -> Vec<HashMap<&'a str, &'a str>> {
+    stdout
+        .lines()
+        .filter(|l| l.split_whitespace().next() == Some(kind))
+        .map(|l| l.split_whitespace().skip(1).filter_map(|kv| kv.split_once('=')).collect())
+        .collect()
+}
+
+fn num(fields: &HashMap<&str, &str>, key: &str) -> u64 {
+    let v = fields.get(key).unwrap_or_else(|| panic!("no {key} in {fields:?}"));
+    match v.strip_prefix("0x") {
+        Some(hex) => u64::from_str_radix(hex, 16).unwrap(),
+        None => v.parse().unwrap(),
+    }
+}
+
+/// Flash (load image), static RAM and policy-core's code bytes from the ELF.
+fn sizes(elf: &Path) -> (u64, u64, u64) {
+    let data = std::fs::read(elf).unwrap();
+    let file = object::File::parse(&*data).unwrap();
+    let size = |name: &str| file.section_by_name(name).map_or(0, |s| s.size());
+    let flash = size(".vector_table") + size(".text") + size(".rodata") + size(".data");
+    let ram = size(".data") + size(".bss") + size(".uninit");
+    let policy_core: u64 = file
+        .symbols()
+        .filter(|s| s.kind() == object::SymbolKind::Text)
+        .filter(|s| {
+            let name = rustc_demangle::demangle(s.name().unwrap_or("")).to_string();
+            let name = name.trim_start_matches('<');
+            ["policy_core::", "crc::", "postcard::"].iter().any(|p| name.starts_with(p))
+        })
+        .map(|s| s.size())
+        .sum();
+    (flash, ram, policy_core)
+}
+
+/// Checks `figure` against its budget: above fails, below prints the new figure.
+fn within_budget(budgets: &toml::Value, key: &str, figure: u64, failures: &mut Vec<String>) {
+    let budget = budgets[key].as_integer().unwrap() as u64;
+    println!("{key}: {figure} (budget {budget})");
+    if figure > budget {
+        failures.push(format!("{key} regressed: {figure} > budget {budget}"));
+    } else if figure < budget {
+        println!("  improvement: set {key} = {figure} in firmware/budgets.toml");
+    }
+}
+
+#[test]
+fn firmware_is_bit_exact_and_within_budget_under_qemu() {
+    if Command::new("qemu-system-arm").arg("--version").output().is_err() {
+        eprintln!(
+            "SKIPPED: qemu-system-arm not found. Install it (`apt-get install -y qemu-system-arm`, \
+             as .ci/run does) to run the firmware under QEMU."
+        );
+        return;
+    }
+    let elf = build_firmware();
+    let (code, stdout) = run_qemu(&elf);
+    assert_eq!(code, Some(0), "firmware exited {code:?}:\n{stdout}");
+
+    // The firmware's filter constants are the pendulum scenario's.
+    let scenario = firmware_sim::scenario::Scenario::load("pendulum").unwrap();
+    let bound = &scenario.safety.bounds[0];
+    assert_eq!(bound.high - scenario.safety.margin, MAX_RATE);
+    assert_eq!(bound.gravity_gain, Some(GRAVITY_GAIN));
+    assert_eq!(scenario.safety.alpha, ALPHA);
+
+    let policy_bytes = fixture("pendulum-td3-tiny-int8.policy");
+    let golden_bytes = fixture("pendulum-td3-tiny.policy.golden");
+    let policy = Policy::<4, 64>::load(&policy_bytes).unwrap();
+    let golden = GoldenVectors::parse(&golden_bytes).unwrap();
+    let barrier = Barrier::SwingRate { angle: 0, rate: 1, max_rate: MAX_RATE, gravity_gain: GRAVITY_GAIN };
+    let filter = BarrierFilter::new(&[barrier], 2, ALPHA, [-2.0, 2.0]).unwrap();
+    let plant = Pendulum::default();
+    let mut scratch = Scratch::<64>::new();
+
+    // Bit-exactness of every golden vector, int8 path and filter.
+    let rows = records(&stdout, "golden");
+    assert_eq!(rows.len(), golden.len(), "{stdout}");
+    for (i, row) in rows.iter().enumerate() {
+        let (mut obs, mut expected, mut action) = ([0.0f32; 3], [0u32; 1], [0.0f32; 1]);
+        golden.get(i, &mut obs, &mut expected).unwrap();
+        policy.act(&obs, &mut scratch, &mut action).unwrap();
+        assert_eq!(num(row, "match"), 1, "golden {i} mismatched on the target");
+        assert_eq!(num(row, "action_bits") as u32, action[0].to_bits(), "golden {i}: target vs host");
+        assert_eq!(action[0].to_bits(), expected[0], "golden {i}: host vs export");
+        let state = [libm::atan2(f64::from(obs[1]), f64::from(obs[0])), f64::from(obs[2])];
+        let u = filter.filter(&plant, &state, f64::from(action[0])).unwrap().u;
+        assert_eq!(num(row, "filter_bits"), u.to_bits(), "golden {i}: filter, target vs host");
+    }
+
+    // The closed loop on the MCU returns exactly what the host computes.
+    let mut env = Episode::new(Pendulum::default());
+    let mut obs = [0.0f32; 3];
+    env.reset(Some(0), &mut obs).unwrap();
+    let mut ret = 0.0f64;
+    for _ in 0..EPISODE_STEPS {
+        let mut action = [0.0f32];
+        policy.act(&obs, &mut scratch, &mut action).unwrap();
+        let u = filter.filter(&plant, env.state(), f64::from(action[0])).unwrap().u as f32;
+        ret += env.step(&[u], &mut obs).unwrap().reward;
+    }
+    let closed = &records(&stdout, "closed_loop")[0];
+    assert_eq!(num(closed, "return_bits"), ret.to_bits(), "closed-loop return: target vs host {ret}");
+
+    // Instructions from SysTick ticks, calibrated on a loop of known length.
+    let calib = &records(&stdout, "calibration")[0];
+    let per_tick = num(calib, "instructions") as f64 / num(calib, "ticks") as f64;
+    let summary = &records(&stdout, "golden_summary")[0];
+    let inference = (num(summary, "ticks_max") as f64 * per_tick).round() as u64;
+    let filter_instr = (num(summary, "filter_ticks_max") as f64 * per_tick).round() as u64;
+    let macs = num(&records(&stdout, "boot")[0], "macs");
+    println!(
+        "{per_tick:.3} instructions per SysTick tick; inference {inference} instructions for {macs} MACs = {:.2} per MAC; \
+         at 168 MHz (1 instruction per cycle assumed) {:.1} us",
+        inference as f64 / macs as f64,
+        inference as f64 / 168.0
+    );
+    let stack = num(&records(&stdout, "memory")[0], "stack_bytes");
+    let (flash, static_ram, policy_core_code) = sizes(&elf);
+    println!("flash {flash} B, RAM {} B ({static_ram} static + {stack} stack), policy file {} B", static_ram + stack, policy_bytes.len());
+
+    let budgets: toml::Value =
+        toml::from_str(&std::fs::read_to_string(firmware_dir().join("budgets.toml")).unwrap()).unwrap();
+    let mut failures = Vec::new();
+    within_budget(&budgets, "inference_instructions", inference, &mut failures);
+    within_budget(&budgets, "filter_instructions", filter_instr, &mut failures);
+    within_budget(&budgets, "flash_bytes", flash, &mut failures);
+    within_budget(&budgets, "ram_bytes", static_ram + stack, &mut failures);
+    within_budget(&budgets, "policy_core_code_bytes", policy_core_code, &mut failures);
+    assert!(failures.is_empty(), "{failures:#?}");
+}
