@@ -29,7 +29,12 @@ fn firmware_dir() -> PathBuf {
 }
 
 fn fixture(name: &str) -> Vec<u8> {
-    std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/policies").join(name)).unwrap()
+    std::fs::read(
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("fixtures/policies")
+            .join(name),
+    )
+    .unwrap()
 }
 
 /// The runner command line from `firmware/.cargo/config.toml`, so the test runs QEMU exactly
@@ -37,7 +42,9 @@ fn fixture(name: &str) -> Vec<u8> {
 fn runner() -> Vec<String> {
     let text = std::fs::read_to_string(firmware_dir().join(".cargo/config.toml")).unwrap();
     let config: toml::Value = toml::from_str(&text).unwrap();
-    let runner = config["target"]["thumbv7em-none-eabihf"]["runner"].as_str().unwrap();
+    let runner = config["target"]["thumbv7em-none-eabihf"]["runner"]
+        .as_str()
+        .unwrap();
     runner.split_whitespace().map(String::from).collect()
 }
 
@@ -77,7 +84,10 @@ fn run_qemu(elf: &Path) -> (Option<i32>, String) {
         std::thread::sleep(Duration::from_millis(20));
     }
     let out = child.wait_with_output().unwrap();
-    (out.status.code(), String::from_utf8_lossy(&out.stdout).into_owned())
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+    )
 }
 
 /// `key=value` fields of every line starting with `kind`.
@@ -85,12 +95,19 @@ fn records<'a>(stdout: &'a str, kind: &str) -> Vec<HashMap<&'a str, &'a str>> {
     stdout
         .lines()
         .filter(|l| l.split_whitespace().next() == Some(kind))
-        .map(|l| l.split_whitespace().skip(1).filter_map(|kv| kv.split_once('=')).collect())
+        .map(|l| {
+            l.split_whitespace()
+                .skip(1)
+                .filter_map(|kv| kv.split_once('='))
+                .collect()
+        })
         .collect()
 }
 
 fn num(fields: &HashMap<&str, &str>, key: &str) -> u64 {
-    let v = fields.get(key).unwrap_or_else(|| panic!("no {key} in {fields:?}"));
+    let v = fields
+        .get(key)
+        .unwrap_or_else(|| panic!("no {key} in {fields:?}"));
     match v.strip_prefix("0x") {
         Some(hex) => u64::from_str_radix(hex, 16).unwrap(),
         None => v.parse().unwrap(),
@@ -110,7 +127,9 @@ fn sizes(elf: &Path) -> (u64, u64, u64) {
         .filter(|s| {
             let name = rustc_demangle::demangle(s.name().unwrap_or("")).to_string();
             let name = name.trim_start_matches('<');
-            ["policy_core::", "crc::", "postcard::"].iter().any(|p| name.starts_with(p))
+            ["policy_core::", "crc::", "postcard::"]
+                .iter()
+                .any(|p| name.starts_with(p))
         })
         .map(|s| s.size())
         .sum();
@@ -130,7 +149,11 @@ fn within_budget(budgets: &toml::Value, key: &str, figure: u64, failures: &mut V
 
 #[test]
 fn firmware_is_bit_exact_and_within_budget_under_qemu() {
-    if Command::new("qemu-system-arm").arg("--version").output().is_err() {
+    if Command::new("qemu-system-arm")
+        .arg("--version")
+        .output()
+        .is_err()
+    {
         eprintln!(
             "SKIPPED: qemu-system-arm not found. Install it (`apt-get install -y qemu-system-arm`, \
              as .ci/run does) to run the firmware under QEMU."
@@ -152,7 +175,12 @@ fn firmware_is_bit_exact_and_within_budget_under_qemu() {
     let golden_bytes = fixture("pendulum-td3-tiny.policy.golden");
     let policy = Policy::<4, 64>::load(&policy_bytes).unwrap();
     let golden = GoldenVectors::parse(&golden_bytes).unwrap();
-    let barrier = Barrier::SwingRate { angle: 0, rate: 1, max_rate: MAX_RATE, gravity_gain: GRAVITY_GAIN };
+    let barrier = Barrier::SwingRate {
+        angle: 0,
+        rate: 1,
+        max_rate: MAX_RATE,
+        gravity_gain: GRAVITY_GAIN,
+    };
     let filter = BarrierFilter::new(&[barrier], 2, ALPHA, [-2.0, 2.0]).unwrap();
     let plant = Pendulum::default();
     let mut scratch = Scratch::<64>::new();
@@ -165,11 +193,29 @@ fn firmware_is_bit_exact_and_within_budget_under_qemu() {
         golden.get(i, &mut obs, &mut expected).unwrap();
         policy.act(&obs, &mut scratch, &mut action).unwrap();
         assert_eq!(num(row, "match"), 1, "golden {i} mismatched on the target");
-        assert_eq!(num(row, "action_bits") as u32, action[0].to_bits(), "golden {i}: target vs host");
-        assert_eq!(action[0].to_bits(), expected[0], "golden {i}: host vs export");
-        let state = [libm::atan2(f64::from(obs[1]), f64::from(obs[0])), f64::from(obs[2])];
-        let u = filter.filter(&plant, &state, f64::from(action[0])).unwrap().u;
-        assert_eq!(num(row, "filter_bits"), u.to_bits(), "golden {i}: filter, target vs host");
+        assert_eq!(
+            num(row, "action_bits") as u32,
+            action[0].to_bits(),
+            "golden {i}: target vs host"
+        );
+        assert_eq!(
+            action[0].to_bits(),
+            expected[0],
+            "golden {i}: host vs export"
+        );
+        let state = [
+            libm::atan2(f64::from(obs[1]), f64::from(obs[0])),
+            f64::from(obs[2]),
+        ];
+        let u = filter
+            .filter(&plant, &state, f64::from(action[0]))
+            .unwrap()
+            .u;
+        assert_eq!(
+            num(row, "filter_bits"),
+            u.to_bits(),
+            "golden {i}: filter, target vs host"
+        );
     }
 
     // The closed loop on the MCU returns exactly what the host computes.
@@ -180,11 +226,18 @@ fn firmware_is_bit_exact_and_within_budget_under_qemu() {
     for _ in 0..EPISODE_STEPS {
         let mut action = [0.0f32];
         policy.act(&obs, &mut scratch, &mut action).unwrap();
-        let u = filter.filter(&plant, env.state(), f64::from(action[0])).unwrap().u as f32;
+        let u = filter
+            .filter(&plant, env.state(), f64::from(action[0]))
+            .unwrap()
+            .u as f32;
         ret += env.step(&[u], &mut obs).unwrap().reward;
     }
     let closed = &records(&stdout, "closed_loop")[0];
-    assert_eq!(num(closed, "return_bits"), ret.to_bits(), "closed-loop return: target vs host {ret}");
+    assert_eq!(
+        num(closed, "return_bits"),
+        ret.to_bits(),
+        "closed-loop return: target vs host {ret}"
+    );
 
     // Instructions from SysTick ticks, calibrated on a loop of known length.
     let calib = &records(&stdout, "calibration")[0];
@@ -201,15 +254,25 @@ fn firmware_is_bit_exact_and_within_budget_under_qemu() {
     );
     let stack = num(&records(&stdout, "memory")[0], "stack_bytes");
     let (flash, static_ram, policy_core_code) = sizes(&elf);
-    println!("flash {flash} B, RAM {} B ({static_ram} static + {stack} stack), policy file {} B", static_ram + stack, policy_bytes.len());
+    println!(
+        "flash {flash} B, RAM {} B ({static_ram} static + {stack} stack), policy file {} B",
+        static_ram + stack,
+        policy_bytes.len()
+    );
 
     let budgets: toml::Value =
-        toml::from_str(&std::fs::read_to_string(firmware_dir().join("budgets.toml")).unwrap()).unwrap();
+        toml::from_str(&std::fs::read_to_string(firmware_dir().join("budgets.toml")).unwrap())
+            .unwrap();
     let mut failures = Vec::new();
     within_budget(&budgets, "inference_instructions", inference, &mut failures);
     within_budget(&budgets, "filter_instructions", filter_instr, &mut failures);
     within_budget(&budgets, "flash_bytes", flash, &mut failures);
     within_budget(&budgets, "ram_bytes", static_ram + stack, &mut failures);
-    within_budget(&budgets, "policy_core_code_bytes", policy_core_code, &mut failures);
+    within_budget(
+        &budgets,
+        "policy_core_code_bytes",
+        policy_core_code,
+        &mut failures,
+    );
     assert!(failures.is_empty(), "{failures:#?}");
 }

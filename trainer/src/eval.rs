@@ -95,9 +95,22 @@ pub fn evaluate_agent(
     episodes: usize,
     seed: u64,
 ) -> Result<EvalResult, EnvError> {
+    evaluate_agent_observing(id, agent, obs_rms, episodes, seed, |_| {})
+}
+
+/// [`evaluate_agent`], showing `observe` every raw observation the policy acts on.
+pub fn evaluate_agent_observing(
+    id: EnvId,
+    agent: &mut Agent,
+    obs_rms: Option<&RunningMeanStd>,
+    episodes: usize,
+    seed: u64,
+    mut observe: impl FnMut(&[f32]),
+) -> Result<EvalResult, EnvError> {
     let spec = id.spec();
     let mut scratch = [0.0f32; MAX_OBS_DIM];
     evaluate(id, episodes, seed, |obs, act| {
+        observe(obs);
         let x = &mut scratch[..obs.len()];
         x.copy_from_slice(obs);
         if let Some(rms) = obs_rms {

@@ -4,15 +4,20 @@
 //!    actor's input batch norm into its first layer. Observation normalisation becomes the
 //!    file's input transform. What remains is a plain float MLP: ReLU hidden layers and a tanh
 //!    output.
-//! 2. **Calibrate.** The newest states in the replay buffer, the ones the final policy
-//!    visits, run through the folded network. Each input component's range is mapped onto
-//!    `[-1, 1]` (folded into the first layer), and every activation tensor's range (its minimum
-//!    and maximum, always including 0) sets its int8 scale and zero point, asymmetric per tensor
-//!    as in TFLite.
+//! 2. **Calibrate.** Rollouts of the deterministic float actor (on seeds of their own,
+//!    [`CALIBRATION_SEED_BASE`]) give the states the deployed policy visits; they run through
+//!    the folded network. Each input component's range is mapped onto `[-1, 1]` (folded into
+//!    the first layer), and every activation tensor's range (its minimum and maximum, always
+//!    including 0) sets its int8 scale and zero point, asymmetric per tensor as in TFLite.
 //! 3. **Quantise.** Weights are symmetric int8 per output channel (`[-127, 127]`). Biases are
-//!    int32 in accumulator units, with the input zero point folded in. The hidden layers
-//!    requantise with a Q31 multiplier and shift (`policy_core::quant::quantize_multiplier`),
-//!    and the output layer's accumulators are dequantised in float for tanh.
+//!    int32 in accumulator units, with the input zero point folded in and corrected for the
+//!    mean shift that quantisation leaves in each output over the calibration states (bias
+//!    correction). The hidden layers requantise with a Q31 multiplier and shift
+//!    (`policy_core::quant::quantize_multiplier`), and the output layer's accumulators are
+//!    dequantised in float for tanh.
+//!
+//! The parity report's action errors are over the newest replay states (the final policy with
+//! its exploration noise); its returns are over the evaluation seeds.
 //!
 //! ```no_run
 //! use trainer::export::{ExportOptions, export_run};
@@ -21,7 +26,7 @@
 //! ```
 
 use crate::agent::AgentState;
-use crate::eval::{EVAL_SEED_BASE, EvalResult, evaluate, evaluate_agent};
+use crate::eval::{EVAL_SEED_BASE, EvalResult, evaluate, evaluate_agent, evaluate_agent_observing};
 use crate::nn::{BN_EPS, Mlp};
 use crate::obs_norm::{CLIP, EPSILON, RunningMeanStd};
 use crate::train::{TrainError, load_checkpoint};
@@ -251,8 +256,9 @@ fn layer_params<'p>(mlp: &Mlp, p: &'p [f64], i: usize) -> (&'p [f64], &'p [f64])
 pub struct ExportOptions {
     /// Leave out the f32 weights (a smaller file for int8-only firmware).
     pub int8_only: bool,
-    /// Newest replay states used to calibrate activation ranges (as many again, interleaved,
-    /// are held out for the parity report).
+    /// States from rollouts of the deterministic actor that calibrate activation ranges and
+    /// bias correction; as many of the newest replay states are held out for the parity
+    /// report's action errors.
     pub calibration_states: usize,
     /// Evaluation episodes in the parity report.
     pub episodes: usize,
@@ -264,7 +270,7 @@ impl Default for ExportOptions {
     fn default() -> Self {
         ExportOptions {
             int8_only: false,
-            calibration_states: 4096,
+            calibration_states: 8192,
             episodes: 10,
             golden: 64,
         }
@@ -337,6 +343,82 @@ struct LayerBytes {
     f32_bias: Vec<u8>,
 }
 
+/// A weight row's symmetric int8 scale.
+fn row_scale(row: &[f64]) -> f64 {
+    symmetric_scale(row.iter().fold(0.0f64, |m, w| m.max(w.abs())))
+}
+
+/// A weight row in int8 at its own scale.
+fn quantize_row(row: &[f64]) -> Vec<i8> {
+    let s_w = row_scale(row);
+    row.iter()
+        .map(|w| (w / s_w).round().clamp(-127.0, 127.0) as i8)
+        .collect()
+}
+
+/// `x` through int8 at `(scale, zero point)` and back.
+fn fake_quant(x: f64, (scale, zero): (f64, i8)) -> f64 {
+    let z = f64::from(zero);
+    (((x / scale).round() + z).clamp(-128.0, 127.0) - z) * scale
+}
+
+/// Bias correction (Nagel et al. 2019): per layer and output, the mean over `calibration` of
+/// the quantised layer's pre-activation minus the float layer's, the quantised layer being fed
+/// by the quantised (and already corrected) layers before it. Subtracting it from the bias
+/// removes the systematic shift that rounding weights and activations leaves; bang-bang
+/// policies switch on the sign of such shifts.
+fn bias_corrections(
+    actor: &FoldedActor,
+    quant: &[(f64, i8)],
+    calibration: &[Vec<f32>],
+) -> Vec<Vec<f64>> {
+    let mut float_x: Vec<Vec<f64>> = calibration.iter().map(|o| actor.normalize(o)).collect();
+    let mut quant_x = float_x.clone();
+    let mut corrections = Vec::with_capacity(actor.layers.len());
+    for (i, l) in actor.layers.iter().enumerate() {
+        let q_weights: Vec<f64> = (0..l.outputs)
+            .flat_map(|j| {
+                let row = &l.weights[j * l.inputs..(j + 1) * l.inputs];
+                let s_w = row_scale(row);
+                quantize_row(row)
+                    .into_iter()
+                    .map(move |q| f64::from(q) * s_w)
+            })
+            .collect();
+        let pre = |w: &[f64], x: &[f64], j: usize| -> f64 {
+            l.bias[j]
+                + (0..l.inputs)
+                    .map(|k| w[j * l.inputs + k] * x[k])
+                    .sum::<f64>()
+        };
+        let mut error = vec![0.0f64; l.outputs];
+        let mut next = Vec::with_capacity(calibration.len());
+        for (xf, xq) in float_x.iter_mut().zip(&quant_x) {
+            let xq: Vec<f64> = xq.iter().map(|v| fake_quant(*v, quant[i])).collect();
+            let zf: Vec<f64> = (0..l.outputs).map(|j| pre(&l.weights, xf, j)).collect();
+            let zq: Vec<f64> = (0..l.outputs).map(|j| pre(&q_weights, &xq, j)).collect();
+            for ((e, f), q) in error.iter_mut().zip(&zf).zip(&zq) {
+                *e += q - f;
+            }
+            *xf = zf.iter().map(|z| z.max(0.0)).collect();
+            next.push(zq);
+        }
+        let count = calibration.len().max(1) as f64;
+        error.iter_mut().for_each(|e| *e /= count);
+        quant_x = next
+            .into_iter()
+            .map(|zq| {
+                zq.iter()
+                    .zip(&error)
+                    .map(|(z, e)| (z - e).max(0.0))
+                    .collect()
+            })
+            .collect();
+        corrections.push(error);
+    }
+    corrections
+}
+
 /// Quantises a folded actor with activation ranges from `calibration` (raw observations)
 /// and encodes the policy file.
 pub fn quantize(
@@ -361,21 +443,19 @@ pub fn quantize(
         }
     }
     let quant: Vec<(f64, i8)> = (0..n).map(|i| asymmetric(lo[i], hi[i])).collect();
+    let corrections = bias_corrections(actor, &quant, calibration);
     let mut owned = Vec::with_capacity(n);
     for (i, l) in actor.layers.iter().enumerate() {
         let (s_in, z_in) = quant[i];
         let last = i + 1 == n;
         let mut weights = Vec::with_capacity(l.inputs * l.outputs);
         let (mut bias, mut mult, mut shift, mut dequant) = (vec![], vec![], vec![], vec![]);
-        for j in 0..l.outputs {
-            let row = &l.weights[j * l.inputs..(j + 1) * l.inputs];
-            let s_w = symmetric_scale(row.iter().fold(0.0f64, |m, w| m.max(w.abs())));
-            let q_row: Vec<i8> = row
-                .iter()
-                .map(|w| (w / s_w).round().clamp(-127.0, 127.0) as i8)
-                .collect();
+        let rows = l.weights.chunks_exact(l.inputs);
+        for ((row, b), correction) in rows.zip(&l.bias).zip(&corrections[i]) {
+            let q_row = quantize_row(row);
+            let s_w = row_scale(row);
             let acc_scale = s_in * s_w;
-            let q_bias = (l.bias[j] / acc_scale)
+            let q_bias = ((b - correction) / acc_scale)
                 .round()
                 .clamp(f64::from(i32::MIN) / 2.0, f64::from(i32::MAX) / 2.0)
                 as i64;
@@ -537,6 +617,28 @@ pub fn evaluate_policy(
     })?)
 }
 
+/// Seeds of the calibration rollouts, apart from training's and evaluation's
+/// ([`EVAL_SEED_BASE`]), so the parity report's episodes are never calibrated on.
+pub const CALIBRATION_SEED_BASE: u64 = 3_000_000_000;
+
+/// At least `count` observations from whole episodes of the deterministic actor, seeded from
+/// [`CALIBRATION_SEED_BASE`], truncated to `count`.
+fn rollout_states(
+    id: envs::EnvId,
+    agent: &mut Agent,
+    obs_rms: Option<&RunningMeanStd>,
+    count: usize,
+) -> Result<Vec<Vec<f32>>, TrainError> {
+    let mut states: Vec<Vec<f32>> = Vec::with_capacity(count);
+    let per_episode = id.spec().max_episode_steps.max(1) as usize;
+    let episodes = count.div_ceil(per_episode).max(1);
+    evaluate_agent_observing(id, agent, obs_rms, episodes, CALIBRATION_SEED_BASE, |obs| {
+        states.push(obs.to_vec())
+    })?;
+    states.truncate(count);
+    Ok(states)
+}
+
 /// Exports a run's actor to `out` (and `out.golden`, `out.parity.json`), atomically.
 pub fn export_run(
     run: &Path,
@@ -548,18 +650,19 @@ pub fn export_run(
     let id = state.config.env_id();
     let spec = id.spec();
     let mut actor = FoldedActor::from_agent(&state.agent, state.obs_rms.as_ref());
-    // Calibration and held-out states: alternate rows among the newest in the replay buffer,
-    // the states the final policy visits (early random exploration would widen every range).
-    let recent = state.replay.recent(2 * options.calibration_states);
-    let (mut calibration, mut held_out) = (Vec::new(), Vec::new());
-    for (k, o) in recent.into_iter().enumerate() {
-        if k % 2 == 0 {
-            calibration.push(o.to_vec())
-        } else {
-            held_out.push(o.to_vec())
-        }
-    }
-    if calibration.is_empty() {
+    // Calibration states: rollouts of the deterministic float actor, the states the deployed
+    // policy visits. Held-out states: the newest in the replay buffer (the final policy with
+    // exploration noise), for the action-error figures.
+    let mut agent = Agent::from_state(state.agent.clone(), 1);
+    let rms = state.obs_rms.clone();
+    let calibration = rollout_states(id, &mut agent, rms.as_ref(), options.calibration_states)?;
+    let held_out: Vec<Vec<f32>> = state
+        .replay
+        .recent(options.calibration_states)
+        .into_iter()
+        .map(|o| o.to_vec())
+        .collect();
+    if held_out.is_empty() {
         return Err(TrainError::BadCheckpoint {
             path: run.join("checkpoint.bin"),
             reason: "the replay buffer is empty; train before exporting".into(),
@@ -580,8 +683,6 @@ pub fn export_run(
     })?;
 
     // Parity over held-out states: the trainer's own float actor against both paths.
-    let mut agent = Agent::from_state(state.agent.clone(), 1);
-    let rms = state.obs_rms.clone();
     let mut scratch = Box::new(Scratch::<HOST_WIDTH>::new());
     let mut scratch_f32 = Box::new(ScratchF32::<HOST_WIDTH>::new());
     let (mut max_err, mut sum_err, mut f32_max) = (0.0f64, 0.0f64, 0.0f64);
