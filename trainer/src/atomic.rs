@@ -7,10 +7,10 @@ use std::path::Path;
 /// Replaces `path` with `bytes` atomically.
 ///
 /// ```
-/// let dir = std::env::temp_dir().join(format!("atomic-doc-{}", std::process::id()));
-/// std::fs::create_dir_all(&dir).unwrap();
-/// trainer::atomic::write(&dir.join("a.txt"), b"hello").unwrap();
-/// assert_eq!(std::fs::read(dir.join("a.txt")).unwrap(), b"hello");
+/// let dir = tempfile::tempdir().unwrap();
+/// let path = dir.path().join("a.txt");
+/// trainer::atomic::write(&path, b"hello").unwrap();
+/// assert_eq!(std::fs::read(&path).unwrap(), b"hello");
 /// ```
 pub fn write(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("file");

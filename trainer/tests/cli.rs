@@ -1,6 +1,8 @@
 //! The `trainer` command as a user runs it: output against Gymnasium's own trajectories, and
 //! one-line errors with exit code 2 for bad input.
 
+mod common;
+use common::TempPath;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -17,10 +19,8 @@ fn fixture(name: &str) -> PathBuf {
         .join(name)
 }
 
-fn scratch(name: &str, contents: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("trainer-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let path = dir.join(name);
+fn scratch(name: &str, contents: &str) -> TempPath {
+    let path = TempPath::new(name);
     std::fs::write(&path, contents).unwrap();
     path
 }

@@ -203,9 +203,8 @@ fn bad_values_are_refused_naming_the_field() {
 
 #[test]
 fn toml_files_layer_over_presets_and_flags_over_files() {
-    let dir = std::env::temp_dir().join(format!("cfg-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let file = dir.join("run.toml");
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("run.toml");
     std::fs::write(&file, "algo = \"td3\"\nactor_lr = 3e-4\nbatch_size = 128\n").unwrap();
     let cfg = Config::resolve(
         "zoo",

@@ -2,22 +2,18 @@
 //! path equals the trainer's own actor), int8 stays close to float, the golden vectors replay
 //! bit for bit, and a policy file evaluates through `trainer eval --policy`.
 
+mod common;
+use common::TempPath;
 use policy_core::golden::GoldenVectors;
 use policy_core::{Policy, Scratch};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 use trainer::config::{Config, Overrides};
 use trainer::export::{ExportOptions, HostPolicy, export_run};
 use trainer::train::{Run, RunOptions};
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("export-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
-}
-
-fn trained(name: &str, overrides: Overrides) -> PathBuf {
-    let dir = scratch(name);
+fn trained(name: &str, overrides: Overrides) -> TempPath {
+    let dir = TempPath::new(name);
     let cfg = Config::resolve(
         "tiny",
         None,
@@ -39,8 +35,8 @@ fn trained(name: &str, overrides: Overrides) -> PathBuf {
     dir
 }
 
-fn export(run: &Path, name: &str) -> (PathBuf, trainer::export::ParityReport) {
-    let out = scratch(&format!("{name}-out")).with_extension("policy");
+fn export(run: &Path, name: &str) -> (TempPath, trainer::export::ParityReport) {
+    let out = TempPath::new(&format!("{name}.policy"));
     let options = ExportOptions {
         episodes: 3,
         ..ExportOptions::default()

@@ -6,8 +6,8 @@ use trainer::train::{Run, RunOptions};
 
 #[test]
 fn zoo_preset_learns_pendulum_within_20k_steps() {
-    let dir = std::env::temp_dir().join(format!("learning-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("run");
     let overrides = Overrides {
         seed: Some(0),
         steps: Some(20_000),
@@ -27,5 +27,4 @@ fn zoo_preset_learns_pendulum_within_20k_steps() {
     );
     assert_eq!(summary.updates, 10_000);
     assert!(summary.eval_return_mean >= -250.0, "{summary:?}");
-    let _ = std::fs::remove_dir_all(&dir);
 }

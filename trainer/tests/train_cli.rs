@@ -1,7 +1,9 @@
 //! `trainer train` and `trainer eval` as a user runs them: the run folder, determinism,
 //! resuming after `kill -9`, and refusals of bad input.
 
-use std::path::{Path, PathBuf};
+mod common;
+use common::TempPath;
+use std::path::Path;
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
@@ -10,12 +12,6 @@ fn trainer(args: &[&str]) -> Output {
         .args(args)
         .output()
         .unwrap()
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("train-cli-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
 }
 
 /// A small but real configuration: 64-64 nets, a short warm-up, frequent checkpoints.
@@ -63,7 +59,7 @@ fn summary(dir: &Path) -> serde_json::Value {
 
 #[test]
 fn a_run_folder_has_everything_and_the_same_seed_gives_the_same_metrics() {
-    let (a, b) = (scratch("det-a"), scratch("det-b"));
+    let (a, b) = (TempPath::new("det-a"), TempPath::new("det-b"));
     for dir in [&a, &b] {
         let out = train(dir, &["--seed", "4"]);
         assert!(
@@ -118,17 +114,17 @@ fn a_run_folder_has_everything_and_the_same_seed_gives_the_same_metrics() {
     let cfg = std::fs::read_to_string(a.join("config.toml")).unwrap();
     assert!(cfg.contains("learning_starts = 300") && cfg.contains("seed = 4"));
     // A different seed gives a different run.
-    let c = scratch("det-c");
+    let c = TempPath::new("det-c");
     train(&c, &["--seed", "5"]);
     assert_ne!(metrics_without_wall_clock(&c), metrics);
 }
 
 #[test]
 fn resume_after_kill_9_ends_exactly_as_an_uninterrupted_run() {
-    let whole = scratch("whole");
+    let whole = TempPath::new("whole");
     assert!(train(&whole, &["--seed", "2"]).status.success());
 
-    let killed = scratch("killed");
+    let killed = TempPath::new("killed");
     let mut args = vec![
         "train".to_string(),
         "--out".into(),
@@ -170,7 +166,7 @@ fn resume_after_kill_9_ends_exactly_as_an_uninterrupted_run() {
 
 #[test]
 fn eval_prints_one_json_object_and_is_deterministic() {
-    let dir = scratch("eval");
+    let dir = TempPath::new("eval");
     assert!(train(&dir, &["--seed", "1"]).status.success());
     let run = dir.to_str().unwrap();
     let out = trainer(&["eval", "--run", run, "--episodes", "4", "--json"]);
@@ -202,7 +198,7 @@ fn eval_prints_one_json_object_and_is_deterministic() {
 
 #[test]
 fn bad_input_is_refused_with_exit_code_2_and_the_field_named() {
-    let dir = scratch("bad");
+    let dir = TempPath::new("bad");
     let d = dir.to_str().unwrap();
     for (args, needle) in [
         (
@@ -263,7 +259,7 @@ fn bad_input_is_refused_with_exit_code_2_and_the_field_named() {
 
 #[test]
 fn a_reward_threshold_stops_training_at_the_evaluation_that_reaches_it() {
-    let dir = scratch("stop");
+    let dir = TempPath::new("stop");
     let out = train(&dir, &["--stop-reward-threshold", "-100000"]);
     assert!(
         out.status.success(),
@@ -277,7 +273,7 @@ fn a_reward_threshold_stops_training_at_the_evaluation_that_reaches_it() {
 
 #[test]
 fn observation_normalisation_travels_with_the_run() {
-    let dir = scratch("obsnorm");
+    let dir = TempPath::new("obsnorm");
     let out = train(&dir, &["--obs-norm", "true", "--seed", "3"]);
     assert!(
         out.status.success(),
