@@ -8,6 +8,9 @@ fn main() {
     let out = PathBuf::from(std::env::var_os("OUT_DIR").expect("cargo sets OUT_DIR"));
     std::fs::copy("memory.x", out.join("memory.x")).expect("memory.x");
     println!("cargo:rustc-link-search={}", out.display());
+    // cortex-m-rt's linker script (here rather than in rustflags, so that a build can pass
+    // its own RUSTFLAGS, as the firmware test does).
+    println!("cargo:rustc-link-arg-bins=-Tlink.x");
     println!("cargo:rerun-if-changed=memory.x");
     for (var, default, name) in [
         (

@@ -24,8 +24,15 @@ const EPISODE_STEPS: u32 = 200;
 /// A run that takes longer than this is hung.
 const QEMU_TIMEOUT: Duration = Duration::from_secs(120);
 
+fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .canonicalize()
+        .unwrap()
+}
+
 fn firmware_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../firmware")
+    repo_root().join("firmware")
 }
 
 fn fixture(name: &str) -> Vec<u8> {
@@ -56,7 +63,12 @@ fn build_firmware() -> PathBuf {
         .env_remove("CARGO_TARGET_DIR")
         .env_remove("CARGO_BUILD_TARGET")
         .env_remove("RUSTFLAGS")
-        .env_remove("CARGO_ENCODED_RUSTFLAGS")
+        // Panic locations embed source paths; mapping the checkout's path to a fixed one keeps
+        // the flash size the same in every clone.
+        .env(
+            "CARGO_ENCODED_RUSTFLAGS",
+            format!("--remap-path-prefix={}=/ddpg-mcu", repo_root().display()),
+        )
         .status()
         .unwrap();
     assert!(status.success(), "building firmware/ failed");
