@@ -356,6 +356,9 @@ fn quantize_row(row: &[f64]) -> Vec<i8> {
         .collect()
 }
 
+/// Pre-activation beyond which tanh is saturated for control: tanh(2.65) = 0.99.
+const TANH_SATURATED: f64 = 2.65;
+
 /// `x` through int8 at `(scale, zero point)` and back.
 fn fake_quant(x: f64, (scale, zero): (f64, i8)) -> f64 {
     let z = f64::from(zero);
@@ -366,7 +369,9 @@ fn fake_quant(x: f64, (scale, zero): (f64, i8)) -> f64 {
 /// the quantised layer's pre-activation minus the float layer's, the quantised layer being fed
 /// by the quantised (and already corrected) layers before it. Subtracting it from the bias
 /// removes the systematic shift that rounding weights and activations leaves; bang-bang
-/// policies switch on the sign of such shifts.
+/// policies switch on the sign of such shifts. For the tanh output only unsaturated states
+/// count: where tanh is saturated an error changes nothing, and there the pre-activations
+/// (and their errors) are largest, so they would move the switching surface.
 fn bias_corrections(
     actor: &FoldedActor,
     quant: &[(f64, i8)],
@@ -391,20 +396,26 @@ fn bias_corrections(
                     .map(|k| w[j * l.inputs + k] * x[k])
                     .sum::<f64>()
         };
+        let output = l.activation == Activation::Tanh;
         let mut error = vec![0.0f64; l.outputs];
+        let mut count = vec![0usize; l.outputs];
         let mut next = Vec::with_capacity(calibration.len());
         for (xf, xq) in float_x.iter_mut().zip(&quant_x) {
             let xq: Vec<f64> = xq.iter().map(|v| fake_quant(*v, quant[i])).collect();
             let zf: Vec<f64> = (0..l.outputs).map(|j| pre(&l.weights, xf, j)).collect();
             let zq: Vec<f64> = (0..l.outputs).map(|j| pre(&q_weights, &xq, j)).collect();
-            for ((e, f), q) in error.iter_mut().zip(&zf).zip(&zq) {
-                *e += q - f;
+            for (((e, n), f), q) in error.iter_mut().zip(&mut count).zip(&zf).zip(&zq) {
+                if !output || f.abs() < TANH_SATURATED {
+                    *e += q - f;
+                    *n += 1;
+                }
             }
             *xf = zf.iter().map(|z| z.max(0.0)).collect();
             next.push(zq);
         }
-        let count = calibration.len().max(1) as f64;
-        error.iter_mut().for_each(|e| *e /= count);
+        for (e, n) in error.iter_mut().zip(&count) {
+            *e /= (*n).max(1) as f64;
+        }
         quant_x = next
             .into_iter()
             .map(|zq| {
