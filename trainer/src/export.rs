@@ -343,17 +343,14 @@ struct LayerBytes {
     f32_bias: Vec<u8>,
 }
 
-/// A weight row's symmetric int8 scale.
-fn row_scale(row: &[f64]) -> f64 {
-    symmetric_scale(row.iter().fold(0.0f64, |m, w| m.max(w.abs())))
-}
-
-/// A weight row in int8 at its own scale.
-fn quantize_row(row: &[f64]) -> Vec<i8> {
-    let s_w = row_scale(row);
-    row.iter()
+/// A weight row in int8 at its own symmetric scale, and that scale.
+fn quantize_row(row: &[f64]) -> (Vec<i8>, f64) {
+    let s_w = symmetric_scale(row.iter().fold(0.0f64, |m, w| m.max(w.abs())));
+    let q = row
+        .iter()
         .map(|w| (w / s_w).round().clamp(-127.0, 127.0) as i8)
-        .collect()
+        .collect();
+    (q, s_w)
 }
 
 /// Pre-activation beyond which tanh is saturated for control: tanh(2.65) = 0.99.
@@ -381,13 +378,12 @@ fn bias_corrections(
     let mut quant_x = float_x.clone();
     let mut corrections = Vec::with_capacity(actor.layers.len());
     for (i, l) in actor.layers.iter().enumerate() {
-        let q_weights: Vec<f64> = (0..l.outputs)
-            .flat_map(|j| {
-                let row = &l.weights[j * l.inputs..(j + 1) * l.inputs];
-                let s_w = row_scale(row);
-                quantize_row(row)
-                    .into_iter()
-                    .map(move |q| f64::from(q) * s_w)
+        let q_weights: Vec<f64> = l
+            .weights
+            .chunks_exact(l.inputs)
+            .flat_map(|row| {
+                let (q_row, s_w) = quantize_row(row);
+                q_row.into_iter().map(move |q| f64::from(q) * s_w)
             })
             .collect();
         let pre = |w: &[f64], x: &[f64], j: usize| -> f64 {
@@ -463,8 +459,7 @@ pub fn quantize(
         let (mut bias, mut mult, mut shift, mut dequant) = (vec![], vec![], vec![], vec![]);
         let rows = l.weights.chunks_exact(l.inputs);
         for ((row, b), correction) in rows.zip(&l.bias).zip(&corrections[i]) {
-            let q_row = quantize_row(row);
-            let s_w = row_scale(row);
+            let (q_row, s_w) = quantize_row(row);
             let acc_scale = s_in * s_w;
             let q_bias = ((b - correction) / acc_scale)
                 .round()
