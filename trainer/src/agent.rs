@@ -22,7 +22,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
+use std::ops::Range;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// The hyperparameters the update uses.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -33,6 +35,8 @@ pub struct UpdateRule {
     pub tau: f64,
     /// Critic L2 penalty coefficient.
     pub critic_l2: f32,
+    /// Whether that penalty covers the output layer.
+    pub critic_l2_output: bool,
     /// Slow target networks (else the online networks give the targets).
     pub target_networks: bool,
     /// Critic updates per actor and target update.
@@ -99,19 +103,371 @@ pub struct Agent {
     state: AgentState,
     batch: usize,
     pool: Option<Arc<rayon::ThreadPool>>,
-    ws_actor: Workspace<f32>,
-    ws_target_actor: Workspace<f32>,
-    ws_critics: Vec<Workspace<f32>>,
-    ws_target_critic: Workspace<f32>,
+    /// One shard for the whole minibatch, or two halves that two threads work on.
+    shards: Vec<Shard>,
+    /// TD3's target smoothing noise for the whole minibatch (batch x act_dim).
+    target_noise: Vec<f32>,
     ws_act: Workspace<f32>,
+}
+
+/// The rows of the minibatch one thread works on, with every buffer their passes need.
+#[derive(Clone, Debug)]
+struct Shard {
+    rows: Range<usize>,
+    targets: TargetScratch,
+    learn: LearnScratch,
+}
+
+/// Buffers of the target computation.
+#[derive(Clone, Debug)]
+struct TargetScratch {
+    ws_actor: Workspace<f32>,
+    ws_critic: Workspace<f32>,
     next_actions: Vec<f32>,
-    policy_actions: Vec<f32>,
     target_q: Vec<f32>,
     y: Vec<f32>,
+}
+
+/// Buffers of the online passes and their gradients.
+#[derive(Clone, Debug)]
+struct LearnScratch {
+    ws_actor: Workspace<f32>,
+    ws_critics: Vec<Workspace<f32>>,
+    policy_actions: Vec<f32>,
     dq: Vec<Vec<f32>>,
     d_action: Vec<f32>,
     actor_grads: Vec<f32>,
     critic_grads: Vec<Vec<f32>>,
+    /// Per critic, the sum of squared Bellman errors over the shard's rows.
+    squared_errors: [f64; 2],
+    /// Sum of `Q(s, mu(s))` over the shard's rows.
+    q_sum: f64,
+}
+
+/// A shard's slice of the minibatch.
+struct Rows<'a> {
+    obs: &'a [f32],
+    actions: &'a [f32],
+    rewards: &'a [f32],
+    next_obs: &'a [f32],
+    terminated: &'a [f32],
+    target_noise: &'a [f32],
+}
+
+impl<'a> Rows<'a> {
+    fn of(batch: &'a Batch, noise: &'a [f32], rows: &Range<usize>) -> Self {
+        let per_row = |v: &'a [f32]| {
+            let w = v.len() / batch.size;
+            &v[rows.start * w..rows.end * w]
+        };
+        Rows {
+            obs: per_row(&batch.obs),
+            actions: per_row(&batch.actions),
+            rewards: per_row(&batch.rewards),
+            next_obs: per_row(&batch.next_obs),
+            terminated: per_row(&batch.terminated),
+            target_noise: per_row(noise),
+        }
+    }
+}
+
+/// What the passes read: the networks and the update rule, shared by both threads.
+#[derive(Clone, Copy)]
+struct Nets<'a> {
+    actor: &'a Mlp,
+    critic: &'a Mlp,
+    actor_params: &'a [f32],
+    /// The networks the targets come from: the slow copies, or the online ones without them.
+    target_actor: &'a [f32],
+    critics: &'a [CriticState],
+    rule: &'a UpdateRule,
+}
+
+impl<'a> Nets<'a> {
+    fn new(
+        actor: &'a Mlp,
+        critic: &'a Mlp,
+        actor_params: &'a [f32],
+        actor_target: &'a [f32],
+        critics: &'a [CriticState],
+        rule: &'a UpdateRule,
+    ) -> Self {
+        Nets {
+            actor,
+            critic,
+            actor_params,
+            target_actor: if rule.target_networks {
+                actor_target
+            } else {
+                actor_params
+            },
+            critics,
+            rule,
+        }
+    }
+
+    fn target_critic(&self, k: usize) -> &[f32] {
+        if self.rule.target_networks {
+            &self.critics[k].target
+        } else {
+            &self.critics[k].params
+        }
+    }
+}
+
+/// The running statistics the batch norm layers update (only the first shard's passes do;
+/// the batch is split only without batch norm).
+type RunningStats<'a> = Option<(&'a mut [f32], &'a mut [Vec<f32>])>;
+
+impl Shard {
+    fn new(state: &AgentState, rows: Range<usize>) -> Self {
+        let n = rows.len();
+        let act_dim = state.actor.output_dim();
+        let n_critics = state.critics.len();
+        Shard {
+            targets: TargetScratch {
+                ws_actor: Workspace::new(&state.actor, n),
+                ws_critic: Workspace::new(&state.critic, n),
+                next_actions: vec![0.0; n * act_dim],
+                target_q: vec![0.0; n],
+                y: vec![0.0; n],
+            },
+            learn: LearnScratch {
+                ws_actor: Workspace::new(&state.actor, n),
+                ws_critics: vec![Workspace::new(&state.critic, n); n_critics],
+                policy_actions: vec![0.0; n * act_dim],
+                dq: vec![vec![0.0; n]; n_critics],
+                d_action: vec![0.0; n * act_dim],
+                actor_grads: vec![0.0; state.actor.n_params()],
+                critic_grads: vec![vec![0.0; state.critic.n_params()]; n_critics],
+                squared_errors: [0.0; 2],
+                q_sum: 0.0,
+            },
+            rows,
+        }
+    }
+}
+
+impl TargetScratch {
+    /// y_i = r_i + gamma (1 - terminated_i) Q'(s_{i+1}, mu'(s_{i+1})). A truncated episode is
+    /// not terminated, so its last transition still bootstraps. TD3 smooths the target action
+    /// with clipped noise and takes the smaller twin target.
+    fn compute(&mut self, nets: Nets<'_>, rows: &Rows<'_>) {
+        let next = nets.actor.forward(
+            nets.target_actor,
+            Norm::Batch { running: None },
+            rows.next_obs,
+            None,
+            &mut self.ws_actor,
+        );
+        self.next_actions.copy_from_slice(next);
+        if nets.rule.target_policy_noise > 0.0 {
+            for (a, e) in self.next_actions.iter_mut().zip(rows.target_noise) {
+                *a = (*a + e).clamp(-1.0, 1.0);
+            }
+        }
+        for k in 0..nets.critics.len() {
+            let q_next = nets.critic.forward(
+                nets.target_critic(k),
+                Norm::Batch { running: None },
+                rows.next_obs,
+                Some(&self.next_actions),
+                &mut self.ws_critic,
+            );
+            for (t, q) in self.target_q.iter_mut().zip(q_next) {
+                *t = if k == 0 { *q } else { t.min(*q) };
+            }
+        }
+        let gamma = nets.rule.gamma;
+        for (((y, r), d), q) in self
+            .y
+            .iter_mut()
+            .zip(rows.rewards)
+            .zip(rows.terminated)
+            .zip(&self.target_q)
+        {
+            *y = r + gamma * (1.0 - d) * q;
+        }
+    }
+}
+
+impl LearnScratch {
+    /// Q(s_i, a_i) for each critic, and mu(s_i) when the actor learns this time (its
+    /// parameters do not change in the critic step). Needs no targets, so it can run beside
+    /// them.
+    fn forward(
+        &mut self,
+        nets: Nets<'_>,
+        rows: &Rows<'_>,
+        stats: RunningStats<'_>,
+        actor_step: bool,
+    ) {
+        let momentum = nets.rule.bn_momentum;
+        let (actor_stats, mut critic_stats) = stats.unzip();
+        for (k, (c, ws)) in nets.critics.iter().zip(&mut self.ws_critics).enumerate() {
+            let running = critic_stats
+                .as_deref_mut()
+                .map(|s| (&mut s[k][..], momentum));
+            nets.critic.forward(
+                &c.params,
+                Norm::Batch { running },
+                rows.obs,
+                Some(rows.actions),
+                ws,
+            );
+        }
+        if actor_step {
+            let running = actor_stats.map(|s| (s, momentum));
+            let mu = nets.actor.forward(
+                nets.actor_params,
+                Norm::Batch { running },
+                rows.obs,
+                None,
+                &mut self.ws_actor,
+            );
+            self.policy_actions.copy_from_slice(mu);
+        }
+    }
+
+    /// The sampled policy gradient over this shard's rows:
+    /// 1/N sum_i grad_a Q(s, a)|_{s_i, mu(s_i)} grad_theta mu(s_i). The (updated) critic
+    /// passes dQ/da back to its action input only, then the actor takes it.
+    fn actor_gradient(&mut self, nets: Nets<'_>, rows: &Rows<'_>, n: usize) {
+        let ws_q = &mut self.ws_critics[0];
+        let q = nets.critic.forward(
+            &nets.critics[0].params,
+            Norm::Batch { running: None },
+            rows.obs,
+            Some(&self.policy_actions),
+            ws_q,
+        );
+        self.q_sum = q.iter().map(|v| f64::from(*v)).sum::<f64>();
+        // Minimise -mean Q: dLoss/dQ = -1/N.
+        self.dq[0].fill(-1.0 / n as f32);
+        nets.critic.backward(
+            &nets.critics[0].params,
+            rows.obs,
+            Some(&self.policy_actions),
+            ws_q,
+            &self.dq[0],
+            Gradients {
+                params: None,
+                extra: Some(&mut self.d_action),
+            },
+        );
+        nets.actor.backward(
+            nets.actor_params,
+            rows.obs,
+            None,
+            &mut self.ws_actor,
+            &self.d_action,
+            Gradients {
+                params: Some(&mut self.actor_grads),
+                extra: None,
+            },
+        );
+    }
+}
+
+/// Critic `k`'s gradient of L = 1/N sum_i (y_i - Q(s_i, a_i))^2 over one shard's rows (N is
+/// the whole minibatch), from its forward pass in `ws`. Returns the sum of squared errors.
+#[allow(clippy::too_many_arguments)]
+fn critic_gradient(
+    nets: Nets<'_>,
+    rows: &Rows<'_>,
+    y: &[f32],
+    n: usize,
+    k: usize,
+    ws: &mut Workspace<f32>,
+    dq: &mut [f32],
+    grads: &mut [f32],
+) -> f64 {
+    let mut sum = 0.0f64;
+    for ((d, q), y) in dq.iter_mut().zip(ws.output()).zip(y) {
+        let err = q - y;
+        sum += f64::from(err * err);
+        *d = 2.0 * err / n as f32;
+    }
+    nets.critic.backward(
+        &nets.critics[k].params,
+        rows.obs,
+        Some(rows.actions),
+        ws,
+        dq,
+        Gradients {
+            params: Some(grads),
+            extra: None,
+        },
+    );
+    sum
+}
+
+/// Runs `f` on `pool` while its second thread spins, taking tasks as they appear, instead of
+/// sleeping between them: waking a sleeping rayon worker took 46 us per task on this
+/// machine's VM, about 10% of a zoo update. Without a pool, `f` runs as is.
+///
+/// ```
+/// let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+/// let (a, b) = trainer::agent::keep_threads_spinning(Some(&pool), || rayon::join(|| 1, || 2));
+/// assert_eq!(a + b, 3);
+/// ```
+pub fn keep_threads_spinning<R: Send>(
+    pool: Option<&rayon::ThreadPool>,
+    f: impl FnOnce() -> R + Send,
+) -> R {
+    /// Stops the spinning thread even if `f` panics (else the join would wait forever).
+    struct Done<'a>(&'a AtomicBool);
+    impl Drop for Done<'_> {
+        fn drop(&mut self) {
+            self.0.store(true, Ordering::Release);
+        }
+    }
+    let Some(pool) = pool else {
+        return f();
+    };
+    pool.install(|| {
+        let done = AtomicBool::new(false);
+        let (r, ()) = rayon::join(
+            || {
+                let _done = Done(&done);
+                f()
+            },
+            || {
+                while !done.load(Ordering::Acquire) {
+                    if rayon::yield_now() != Some(rayon::Yield::Executed) {
+                        std::hint::spin_loop();
+                    }
+                }
+            },
+        );
+        r
+    })
+}
+
+/// Runs `f` on every shard: on the caller's thread for one, side by side for two. Only the
+/// first shard gets `stats` (two shards exist only without batch norm).
+fn each_shard(
+    shards: &mut [Shard],
+    stats: RunningStats<'_>,
+    f: impl Fn(&mut Shard, RunningStats<'_>) + Sync,
+) {
+    match shards {
+        [one] => f(one, stats),
+        [a, b] => join(true, || f(a, stats), || f(b, None)),
+        _ => unreachable!("one shard, or two halves"),
+    }
+}
+
+/// Sums the second shard's gradient into the first's (fixed order, so deterministic), each
+/// half of the vector on one thread.
+fn sum_shards(shards: &mut [Shard], grads: impl Fn(&mut LearnScratch) -> &mut Vec<f32>) {
+    if let [a, b] = shards {
+        let (x, y) = (grads(&mut a.learn), grads(&mut b.learn));
+        let add = |x: &mut [f32], y: &[f32]| x.iter_mut().zip(y).for_each(|(x, y)| *x += *y);
+        let mid = x.len() / 2;
+        let ((x0, x1), (y0, y1)) = (x.split_at_mut(mid), y.split_at(mid));
+        join(true, || add(x0, y0), || add(x1, y1));
+    }
 }
 
 impl Agent {
@@ -150,6 +506,7 @@ impl Agent {
                 gamma: cfg.gamma as f32,
                 tau: cfg.tau,
                 critic_l2: cfg.critic_l2 as f32,
+                critic_l2_output: cfg.critic_l2_output,
                 target_networks: cfg.target_networks,
                 policy_delay: cfg.policy_delay,
                 target_policy_noise: cfg.target_policy_noise,
@@ -166,45 +523,49 @@ impl Agent {
 
     /// An agent from a checkpointed state, with scratch for minibatches of `batch`.
     pub fn from_state(state: AgentState, batch: usize) -> Self {
-        let act_dim = state.actor.output_dim();
-        let n_critics = state.critics.len();
         Agent {
             pool: None,
-            ws_actor: Workspace::new(&state.actor, batch),
-            ws_target_actor: Workspace::new(&state.actor, batch),
-            ws_critics: vec![Workspace::new(&state.critic, batch); n_critics],
-            ws_target_critic: Workspace::new(&state.critic, batch),
+            shards: vec![Shard::new(&state, 0..batch)],
+            target_noise: vec![0.0; batch * state.actor.output_dim()],
             ws_act: Workspace::new(&state.actor, 1),
-            next_actions: vec![0.0; batch * act_dim],
-            policy_actions: vec![0.0; batch * act_dim],
-            target_q: vec![0.0; batch],
-            y: vec![0.0; batch],
-            dq: vec![vec![0.0; batch]; n_critics],
-            d_action: vec![0.0; batch * act_dim],
-            actor_grads: vec![0.0; state.actor.n_params()],
-            critic_grads: vec![vec![0.0; state.critic.n_params()]; n_critics],
             batch,
             state,
         }
     }
 
-    /// Runs updates on `threads` threads (1: on the caller's thread). Independent products
-    /// run side by side; every value is computed exactly as on one thread, so results are
-    /// bit-identical for any thread count.
+    /// Runs updates on two threads if `threads` > 1 (1: on the caller's thread).
+    ///
+    /// Without batch norm, each thread takes half of the minibatch through every pass and
+    /// the halves' gradients are summed: deterministic for a given thread count, and equal
+    /// to one thread's result up to rounding. With batch norm (whose statistics span the
+    /// whole minibatch), independent products run side by side instead, computing every
+    /// value exactly as one thread does, so results are bit-identical for any thread count.
     pub fn set_threads(&mut self, threads: usize) {
         self.pool = (threads > 1).then(|| {
             Arc::new(
                 rayon::ThreadPoolBuilder::new()
-                    .num_threads(threads)
+                    .num_threads(2)
+                    // The training loop runs on the pool too (see `keep_threads_spinning`).
+                    .stack_size(8 << 20)
                     // The control register is per thread: flush on the pool's threads too.
                     .start_handler(|_| std::mem::forget(crate::nn::flush_denormals()))
                     .build()
-                    .expect("a thread pool of a few threads can be built"),
+                    .expect("a thread pool of two threads can be built"),
             )
         });
-        let parallel = self.pool.is_some();
-        for ws in self.ws_critics.iter_mut().chain([&mut self.ws_actor]) {
-            ws.set_parallel(parallel);
+        let s = &self.state;
+        let batch_norm = s.actor.n_stats() + s.critic.n_stats() > 0;
+        let halves = self.pool.is_some() && !batch_norm && self.batch >= 2;
+        self.shards = if halves {
+            let h = self.batch / 2;
+            vec![Shard::new(s, 0..h), Shard::new(s, h..self.batch)]
+        } else {
+            vec![Shard::new(s, 0..self.batch)]
+        };
+        let inner = self.pool.is_some() && !halves;
+        let learn = &mut self.shards[0].learn;
+        for ws in learn.ws_critics.iter_mut().chain([&mut learn.ws_actor]) {
+            ws.set_parallel(inner);
         }
     }
 
@@ -231,27 +592,24 @@ impl Agent {
     pub fn update(&mut self, batch: &Batch) -> UpdateStats {
         assert_eq!(batch.size, self.batch);
         match self.pool.clone() {
-            Some(pool) => pool.install(|| self.update_with(batch, true)),
+            // Already on the pool (inside `keep_threads_spinning`): its other thread waits.
+            Some(_) if rayon::current_thread_index().is_some() => self.update_with(batch, true),
+            Some(pool) => keep_threads_spinning(Some(&pool), || self.update_with(batch, true)),
             None => self.update_with(batch, false),
         }
+    }
+
+    /// The thread pool updates run on, if `set_threads` asked for more than one thread.
+    pub fn pool(&self) -> Option<Arc<rayon::ThreadPool>> {
+        self.pool.clone()
     }
 
     fn update_with(&mut self, batch: &Batch, parallel: bool) -> UpdateStats {
         let n = batch.size;
         let Agent {
             state: s,
-            ws_actor,
-            ws_target_actor,
-            ws_critics,
-            ws_target_critic,
-            next_actions,
-            policy_actions,
-            target_q,
-            y,
-            dq,
-            d_action,
-            actor_grads,
-            critic_grads,
+            shards,
+            target_noise,
             ..
         } = self;
         let AgentState {
@@ -270,141 +628,88 @@ impl Agent {
         // As Stable-Baselines3: the actor and targets move on every policy_delay-th update.
         *updates += 1;
         let actor_step = updates.is_multiple_of(rule.policy_delay);
-        let momentum = rule.bn_momentum;
+        // With one shard on two threads, independent passes and products run side by side.
+        let inner = parallel && shards.len() == 1;
+        // TD3's target smoothing noise, drawn for the whole minibatch in row order.
+        if rule.target_policy_noise > 0.0 {
+            let clip = rule.target_noise_clip;
+            for e in target_noise.iter_mut() {
+                let z: f64 = rng.sample(StandardNormal);
+                *e = (z * rule.target_policy_noise).clamp(-clip, clip) as f32;
+            }
+        }
 
-        let targets = || {
-            // y_i = r_i + gamma (1 - terminated_i) Q'(s_{i+1}, mu'(s_{i+1})). A truncated
-            // episode is not terminated, so its last transition still bootstraps. TD3 smooths
-            // the target action with clipped noise and takes the smaller twin target.
-            let target_actor = if rule.target_networks {
-                &*actor_target
-            } else {
-                &*actor_params
-            };
-            let next = actor.forward(
-                target_actor,
-                Norm::Batch { running: None },
-                &batch.next_obs,
-                None,
-                ws_target_actor,
+        let n_critics = critics.len();
+        let noise: &[f32] = target_noise;
+
+        // The targets y_i, beside the forward passes that do not need them.
+        let nets = Nets::new(actor, critic, actor_params, actor_target, critics, rule);
+        each_shard(shards, Some((actor_stats, critic_stats)), |shard, stats| {
+            let rows = Rows::of(batch, noise, &shard.rows);
+            let (targets, learn) = (&mut shard.targets, &mut shard.learn);
+            join(
+                inner,
+                || targets.compute(nets, &rows),
+                || learn.forward(nets, &rows, stats, actor_step),
             );
-            next_actions.copy_from_slice(next);
-            if rule.target_policy_noise > 0.0 {
-                let clip = rule.target_noise_clip;
-                for a in next_actions.iter_mut() {
-                    let e: f64 = rng.sample(StandardNormal);
-                    let e = (e * rule.target_policy_noise).clamp(-clip, clip);
-                    *a = (*a + e as f32).clamp(-1.0, 1.0);
-                }
-            }
-            for (k, c) in critics.iter().enumerate() {
-                let target_critic = if rule.target_networks {
-                    &c.target
-                } else {
-                    &c.params
-                };
-                let q_next = critic.forward(
-                    target_critic,
-                    Norm::Batch { running: None },
-                    &batch.next_obs,
-                    Some(next_actions),
-                    ws_target_critic,
-                );
-                for (t, q) in target_q.iter_mut().zip(q_next) {
-                    *t = if k == 0 { *q } else { t.min(*q) };
-                }
-            }
-            for i in 0..n {
-                y[i] = batch.rewards[i] + rule.gamma * (1.0 - batch.terminated[i]) * target_q[i];
-            }
-        };
-        // Forward passes that do not need the targets, beside them: Q(s_i, a_i) for each
-        // critic, and mu(s_i) when the actor learns this time (its parameters do not change
-        // in the critic step).
-        let online = || {
-            for ((c, stats), ws) in critics
-                .iter()
-                .zip(critic_stats.iter_mut())
-                .zip(ws_critics.iter_mut())
-            {
-                critic.forward(
-                    &c.params,
-                    Norm::Batch {
-                        running: Some((stats, momentum)),
-                    },
-                    &batch.obs,
-                    Some(&batch.actions),
-                    ws,
-                );
-            }
-            if actor_step {
-                let mu = actor.forward(
-                    actor_params,
-                    Norm::Batch {
-                        running: Some((actor_stats, momentum)),
-                    },
-                    &batch.obs,
-                    None,
-                    ws_actor,
-                );
-                policy_actions.copy_from_slice(mu);
-            }
-        };
-        join(parallel, targets, online);
+        });
 
         // Update the critic by minimising L = 1/N sum_i (y_i - Q(s_i, a_i))^2, plus the L2
         // penalty critic_l2 / 2 |W|^2 (in the gradient: critic_l2 W). Twin critics learn
         // side by side.
-        let mut losses = [0.0f64; 2];
-        let learn = |c: &mut CriticState,
-                     ws: &mut Workspace<f32>,
-                     grads: &mut Vec<f32>,
-                     dq: &mut Vec<f32>,
-                     loss: &mut f64| {
-            let q = ws.output();
-            let mut sum = 0.0f64;
-            for ((d, q), y) in dq.iter_mut().zip(q).zip(y.iter()) {
-                let err = q - y;
-                sum += f64::from(err * err);
-                *d = 2.0 * err / n as f32;
-            }
-            *loss = sum / n as f64;
-            critic.backward(
-                &c.params,
-                &batch.obs,
-                Some(&batch.actions),
-                ws,
+        each_shard(shards, None, |shard, _| {
+            let rows = Rows::of(batch, noise, &shard.rows);
+            let y = &shard.targets.y;
+            let LearnScratch {
+                ws_critics,
                 dq,
-                Gradients {
-                    params: Some(grads),
-                    extra: None,
-                },
-            );
+                critic_grads,
+                squared_errors,
+                ..
+            } = &mut shard.learn;
+            let learn = |k, ws, dq, grads| critic_gradient(nets, &rows, y, n, k, ws, dq, grads);
+            match (
+                &mut ws_critics[..],
+                &mut dq[..],
+                &mut critic_grads[..],
+                squared_errors,
+            ) {
+                ([w0, w1], [d0, d1], [g0, g1], [e0, e1]) => join(
+                    inner,
+                    || *e0 = learn(0, w0, d0, g0),
+                    || *e1 = learn(1, w1, d1, g1),
+                ),
+                ([w0], [d0], [g0], [e0, _]) => *e0 = learn(0, w0, d0, g0),
+                _ => unreachable!("one or two critics, each with its buffers"),
+            }
+        });
+        let mut losses = [0.0f64; 2];
+        for (k, loss) in losses.iter_mut().enumerate().take(n_critics) {
+            sum_shards(shards, |l| &mut l.critic_grads[k]);
+            *loss = shards
+                .iter()
+                .map(|s| s.learn.squared_errors[k])
+                .sum::<f64>()
+                / n as f64;
+        }
+        let learn = &mut shards[0].learn;
+        let step = |c: &mut CriticState, grads: &mut Vec<f32>, halves: bool| {
             if rule.critic_l2 > 0.0 {
-                for range in critic.weight_ranges() {
+                let layers = critic.weight_ranges().count() - usize::from(!rule.critic_l2_output);
+                for range in critic.weight_ranges().take(layers) {
                     for (g, w) in grads[range.clone()].iter_mut().zip(&c.params[range]) {
                         *g += rule.critic_l2 * w;
                     }
                 }
             }
-            c.opt.step(&mut c.params, grads);
+            c.opt.step_on(&mut c.params, grads, halves);
         };
-        match (
-            &mut critics[..],
-            &mut ws_critics[..],
-            &mut critic_grads[..],
-            &mut dq[..],
-            &mut losses,
-        ) {
-            ([c0, c1], [w0, w1], [g0, g1], [d0, d1], [l0, l1]) => join(
-                parallel,
-                || learn(c0, w0, g0, d0, l0),
-                || learn(c1, w1, g1, d1, l1),
-            ),
-            ([c0], [w0], [g0], [d0], [l0, _]) => learn(c0, w0, g0, d0, l0),
-            _ => unreachable!("one or two critics, each with its buffers"),
+        match (&mut critics[..], &mut learn.critic_grads[..]) {
+            ([c0, c1], [g0, g1]) => join(parallel, || step(c0, g0, false), || step(c1, g1, false)),
+            ([c0], [g0]) => step(c0, g0, parallel),
+            _ => unreachable!("one or two critics, each with its gradient"),
         }
-        let critic_loss = losses[..critics.len()].iter().sum::<f64>() / critics.len() as f64;
+        let critic_loss = losses[..n_critics].iter().sum::<f64>() / n_critics as f64;
         if !actor_step {
             return UpdateStats {
                 critic_loss,
@@ -412,44 +717,15 @@ impl Agent {
             };
         }
 
-        // Update the actor with the sampled policy gradient
-        // grad J = 1/N sum_i grad_a Q(s, a)|_{s_i, mu(s_i)} grad_theta mu(s_i):
-        // the (updated) critic passes dQ/da back to its action input only, then the actor takes it.
-        let c0 = &critics[0];
-        let ws_q = &mut ws_critics[0];
-        let q = critic.forward(
-            &c0.params,
-            Norm::Batch { running: None },
-            &batch.obs,
-            Some(policy_actions),
-            ws_q,
-        );
-        let actor_loss = -q.iter().map(|v| f64::from(*v)).sum::<f64>() / n as f64;
-        // Minimise -mean Q: dLoss/dQ = -1/N.
-        dq[0].fill(-1.0 / n as f32);
-        critic.backward(
-            &c0.params,
-            &batch.obs,
-            Some(policy_actions),
-            ws_q,
-            &dq[0],
-            Gradients {
-                params: None,
-                extra: Some(d_action),
-            },
-        );
-        actor.backward(
-            actor_params,
-            &batch.obs,
-            None,
-            ws_actor,
-            d_action,
-            Gradients {
-                params: Some(actor_grads),
-                extra: None,
-            },
-        );
-        actor_opt.step(actor_params, actor_grads);
+        // Update the actor with the sampled policy gradient, through the updated critic.
+        let nets = Nets::new(actor, critic, actor_params, actor_target, critics, rule);
+        each_shard(shards, None, |shard, _| {
+            let rows = Rows::of(batch, noise, &shard.rows);
+            shard.learn.actor_gradient(nets, &rows, n);
+        });
+        sum_shards(shards, |l| &mut l.actor_grads);
+        let actor_loss = -shards.iter().map(|s| s.learn.q_sum).sum::<f64>() / n as f64;
+        actor_opt.step_on(actor_params, &shards[0].learn.actor_grads, parallel);
 
         // Update the target networks: theta' <- tau theta + (1 - tau) theta'.
         if rule.target_networks {
@@ -468,19 +744,5 @@ impl Agent {
             critic_loss,
             actor_loss: Some(actor_loss),
         }
-    }
-
-    /// The critic's value `Q_1(s, a)` for a minibatch (batch statistics), e.g. for tests.
-    pub fn q_values(&mut self, obs: &[f32], actions: &[f32]) -> Vec<f32> {
-        let s = &self.state;
-        s.critic
-            .forward(
-                &s.critics[0].params,
-                Norm::Batch { running: None },
-                obs,
-                Some(actions),
-                &mut self.ws_target_critic,
-            )
-            .to_vec()
     }
 }

@@ -70,6 +70,10 @@ pub struct Config {
     pub critic_lr: f64,
     /// Critic L2 penalty `critic_l2 / 2 * |W|^2` on weights, added to the loss.
     pub critic_l2: f64,
+    /// Whether the L2 penalty also covers the critic's output layer (the paper does not say;
+    /// rllab's DDPG penalises every weight, OpenAI Baselines' leaves the output layer out).
+    #[serde(default = "penalise_output")]
+    pub critic_l2_output: bool,
     /// Polyak averaging rate of the target networks.
     pub tau: f64,
     /// Discount factor.
@@ -111,6 +115,11 @@ pub struct Config {
     /// Stop once an evaluation's mean return reaches this.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stop_reward_threshold: Option<f64>,
+}
+
+/// Runs saved before `critic_l2_output` existed penalised every weight.
+fn penalise_output() -> bool {
+    true
 }
 
 /// One flag per [`Config`] field; set ones override the preset and the TOML file.
@@ -168,6 +177,10 @@ pub struct Overrides {
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
     pub critic_l2: Option<f64>,
+    /// Whether the L2 penalty covers the critic's output layer too (true/false).
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub critic_l2_output: Option<bool>,
     /// Target network averaging rate.
     #[arg(long)]
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -314,6 +327,7 @@ impl Config {
             actor_lr: 1e-3,
             critic_lr: 1e-3,
             critic_l2: 0.0,
+            critic_l2_output: true,
             tau: 0.005,
             gamma: 0.98,
             batch_size: 256,

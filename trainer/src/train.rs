@@ -173,7 +173,7 @@ pub struct Summary {
 pub struct RunOptions {
     /// No progress bar or log lines.
     pub quiet: bool,
-    /// Threads for the update step (results are bit-identical for any count).
+    /// Threads for the update step (see [`crate::agent::Agent::set_threads`]).
     pub threads: usize,
 }
 
@@ -328,8 +328,13 @@ impl Run {
     /// Trains until the configured number of steps (or the reward threshold), evaluating and
     /// checkpointing on schedule, and writes the summary and learning curve.
     pub fn train(mut self, options: &RunOptions) -> Result<Summary, TrainError> {
-        let _ftz = crate::nn::flush_denormals();
         self.agent.set_threads(options.threads);
+        let pool = self.agent.pool();
+        crate::agent::keep_threads_spinning(pool.as_deref(), move || self.train_loop(options))
+    }
+
+    fn train_loop(mut self, options: &RunOptions) -> Result<Summary, TrainError> {
+        let _ftz = crate::nn::flush_denormals();
         let cfg = self.state.config.clone();
         let spec = cfg.env_id().spec();
         let (act_dim, obs_dim) = (spec.act_dim, spec.obs_dim);

@@ -131,8 +131,11 @@ fn expected_update(
         .map(|i| r[i] + cfg.gamma * (1.0 - done[i]) * q2[i])
         .collect();
 
-    // Critic: L = mean (Q - y)^2 + l2/2 |W|^2
-    let weights: Vec<std::ops::Range<usize>> = critic.weight_ranges().collect();
+    // Critic: L = mean (Q - y)^2 + l2/2 |W|^2 (W without the output layer's if so configured)
+    let mut weights: Vec<std::ops::Range<usize>> = critic.weight_ranges().collect();
+    if !cfg.critic_l2_output {
+        weights.pop();
+    }
     let critic_loss = |p: &[f64]| {
         let q = forward(critic, p, &s, Some(&a));
         let mse = q
@@ -184,7 +187,15 @@ fn expected_update(
 
 #[test]
 fn one_ddpg_update_on_two_samples_equals_the_definition() {
-    let cfg = config();
+    for critic_l2_output in [true, false] {
+        let mut cfg = config();
+        cfg.critic_l2_output = critic_l2_output;
+        one_update_equals_the_definition(&cfg);
+    }
+}
+
+fn one_update_equals_the_definition(cfg: &Config) {
+    let cfg = cfg.clone();
     let mut agent = agent(&cfg);
     let before = agent.state().clone();
     let b = batch();
@@ -332,16 +343,11 @@ fn without_target_networks_the_online_networks_give_the_target() {
 }
 
 #[test]
-fn two_threads_give_bit_identical_updates() {
-    for (twin, batch_norm, delay) in [
-        (false, false, 1),
-        (false, true, 1),
-        (true, true, 2),
-        (true, false, 2),
-    ] {
+fn with_batch_norm_two_threads_give_bit_identical_updates() {
+    for (twin, delay) in [(false, 1), (true, 2)] {
         let mut cfg = config();
         cfg.twin_critics = twin;
-        cfg.batch_norm = batch_norm;
+        cfg.batch_norm = true;
         cfg.policy_delay = delay;
         cfg.target_policy_noise = if twin { 0.2 } else { 0.0 };
         let mut serial = agent(&cfg);
@@ -351,12 +357,60 @@ fn two_threads_give_bit_identical_updates() {
             let mut b = batch();
             b.rewards[0] += step as f32;
             let (s, p) = (serial.update(&b), parallel.update(&b));
-            assert_eq!(s, p, "twin {twin} bn {batch_norm} step {step}");
+            assert_eq!(s, p, "twin {twin} step {step}");
         }
-        assert_eq!(
-            serial.state(),
-            parallel.state(),
-            "twin {twin} bn {batch_norm}"
-        );
+        assert_eq!(serial.state(), parallel.state(), "twin {twin}");
+    }
+}
+
+#[test]
+fn without_batch_norm_two_threads_split_the_batch_deterministically() {
+    for (twin, delay) in [(false, 1), (true, 2)] {
+        let mut cfg = config();
+        cfg.twin_critics = twin;
+        cfg.batch_norm = false;
+        cfg.policy_delay = delay;
+        cfg.target_policy_noise = if twin { 0.2 } else { 0.0 };
+        let mut serial = agent(&cfg);
+        let mut halves = [serial.clone(), serial.clone()];
+        for h in &mut halves {
+            h.set_threads(2);
+        }
+        for step in 0..6 {
+            let mut b = batch();
+            b.rewards[0] += step as f32;
+            let s = serial.update(&b);
+            let [h0, h1] = &mut halves;
+            let (p0, p1) = (h0.update(&b), h1.update(&b));
+            assert_eq!(
+                p0, p1,
+                "twin {twin} step {step}: two-thread runs agree bit for bit"
+            );
+            let close = |a: f64, b: f64| (a - b).abs() <= 1e-5 * (1.0 + a.abs());
+            assert!(
+                close(s.critic_loss, p0.critic_loss),
+                "twin {twin} step {step}"
+            );
+            assert_eq!(s.actor_loss.is_some(), p0.actor_loss.is_some());
+            if let (Some(a), Some(b)) = (s.actor_loss, p0.actor_loss) {
+                assert!(close(a, b), "twin {twin} step {step}");
+            }
+        }
+        assert_eq!(halves[0].state(), halves[1].state(), "twin {twin}");
+        let (s, p) = (serial.state(), halves[0].state());
+        for (a, b) in s.actor_params.iter().zip(&p.actor_params) {
+            assert!(
+                (a - b).abs() <= 1e-5 * (1.0 + a.abs()),
+                "twin {twin}: {a} vs {b}"
+            );
+        }
+        for (cs, cp) in s.critics.iter().zip(&p.critics) {
+            for (a, b) in cs.params.iter().zip(&cp.params) {
+                assert!(
+                    (a - b).abs() <= 1e-5 * (1.0 + a.abs()),
+                    "twin {twin}: {a} vs {b}"
+                );
+            }
+        }
     }
 }

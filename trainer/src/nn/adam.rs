@@ -43,6 +43,12 @@ impl<T: Real> Adam<T> {
 
     /// One update of `params` along `grads` (PyTorch's bias-corrected form).
     pub fn step(&mut self, params: &mut [T], grads: &[T]) {
+        self.step_on(params, grads, false);
+    }
+
+    /// [`Adam::step`], with each half of the parameters on its own thread of the current
+    /// rayon pool when `parallel`. Every parameter's update is the same either way.
+    pub fn step_on(&mut self, params: &mut [T], grads: &[T], parallel: bool) {
         assert_eq!(params.len(), self.m.len());
         assert_eq!(grads.len(), self.m.len());
         self.t += 1;
@@ -52,15 +58,22 @@ impl<T: Real> Adam<T> {
         let bc2_sqrt = T::of((1.0 - self.beta2.powi(t)).sqrt());
         let eps = T::of(self.eps);
         let (one_b1, one_b2) = (T::one() - b1, T::one() - b2);
-        for (((p, g), m), v) in params
-            .iter_mut()
-            .zip(grads)
-            .zip(&mut self.m)
-            .zip(&mut self.v)
-        {
-            *m = b1 * *m + one_b1 * *g;
-            *v = b2 * *v + one_b2 * *g * *g;
-            *p -= step * *m / (v.sqrt() / bc2_sqrt + eps);
+        let update = |params: &mut [T], grads: &[T], m: &mut [T], v: &mut [T]| {
+            for (((p, g), m), v) in params.iter_mut().zip(grads).zip(m).zip(v) {
+                *m = b1 * *m + one_b1 * *g;
+                *v = b2 * *v + one_b2 * *g * *g;
+                *p -= step * *m / (v.sqrt() / bc2_sqrt + eps);
+            }
+        };
+        if parallel {
+            let mid = params.len() / 2;
+            let (p0, p1) = params.split_at_mut(mid);
+            let (g0, g1) = grads.split_at(mid);
+            let (m0, m1) = self.m.split_at_mut(mid);
+            let (v0, v1) = self.v.split_at_mut(mid);
+            rayon::join(|| update(p0, g0, m0, v0), || update(p1, g1, m1, v1));
+        } else {
+            update(params, grads, &mut self.m, &mut self.v);
         }
     }
 
