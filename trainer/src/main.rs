@@ -52,8 +52,8 @@ enum Command {
         #[arg(long)]
         quiet: bool,
         /// Threads for the update step. 2 splits each minibatch between two threads (with
-        /// batch norm: runs independent products side by side), worth it for 400-300 nets,
-        /// not for 64-64. Results are deterministic for a given count; with batch norm they
+        /// batch norm: runs independent products side by side), worth it for 400-300 nets at
+        /// batch 256, not for 64-64 or the paper's batch of 64. Results are deterministic for a given count; with batch norm they
         /// are bit-identical for any count, without it equal up to rounding.
         #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=2))]
         threads: u16,
