@@ -414,3 +414,16 @@ fn without_batch_norm_two_threads_split_the_batch_deterministically() {
         }
     }
 }
+
+#[test]
+fn a_panic_beside_the_spinning_thread_propagates_instead_of_hanging() {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    let caught = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        trainer::agent::keep_threads_spinning(Some(&pool), || panic!("update failed"))
+    }));
+    assert!(caught.is_err());
+    assert_eq!(trainer::agent::keep_threads_spinning(Some(&pool), || 7), 7);
+}
