@@ -342,14 +342,20 @@ fn without_target_networks_the_online_networks_give_the_target() {
     assert_eq!(agent.state().actor_target, before.actor_target);
 }
 
+/// DDPG, or TD3 with its delay and target smoothing, with or without batch norm.
+fn threads_config(twin: bool, batch_norm: bool) -> Config {
+    let mut cfg = config();
+    cfg.twin_critics = twin;
+    cfg.batch_norm = batch_norm;
+    cfg.policy_delay = if twin { 2 } else { 1 };
+    cfg.target_policy_noise = if twin { 0.2 } else { 0.0 };
+    cfg
+}
+
 #[test]
 fn with_batch_norm_two_threads_give_bit_identical_updates() {
-    for (twin, delay) in [(false, 1), (true, 2)] {
-        let mut cfg = config();
-        cfg.twin_critics = twin;
-        cfg.batch_norm = true;
-        cfg.policy_delay = delay;
-        cfg.target_policy_noise = if twin { 0.2 } else { 0.0 };
+    for twin in [false, true] {
+        let cfg = threads_config(twin, true);
         let mut serial = agent(&cfg);
         let mut parallel = serial.clone();
         parallel.set_threads(2);
@@ -365,12 +371,8 @@ fn with_batch_norm_two_threads_give_bit_identical_updates() {
 
 #[test]
 fn without_batch_norm_two_threads_split_the_batch_deterministically() {
-    for (twin, delay) in [(false, 1), (true, 2)] {
-        let mut cfg = config();
-        cfg.twin_critics = twin;
-        cfg.batch_norm = false;
-        cfg.policy_delay = delay;
-        cfg.target_policy_noise = if twin { 0.2 } else { 0.0 };
+    for twin in [false, true] {
+        let cfg = threads_config(twin, false);
         let mut serial = agent(&cfg);
         let mut halves = [serial.clone(), serial.clone()];
         for h in &mut halves {
