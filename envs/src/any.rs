@@ -16,6 +16,8 @@ use crate::{ControlAffine, Env, EnvError, Episode, Plant, Spec, Step};
 /// ```
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+// Serialised by its command-line name.
+#[cfg_attr(feature = "serde", serde(rename_all = "kebab-case"))]
 pub enum EnvId {
     /// Gymnasium `Pendulum-v1`.
     Pendulum,

@@ -156,6 +156,7 @@ impl Plant for CartpoleSwingup {
         obs_dim: 5,
         act_dim: 1,
         state_dim: 4,
+        state_names: &["x", "theta", "xdot", "thetadot"],
         obs_low: &[
             -RAIL as f32,
             -1.0,

@@ -65,6 +65,9 @@ pub struct Spec {
     pub act_dim: usize,
     /// Physical state dimension (what [`Env::reset_to_state`] takes and [`Env::state`] gives).
     pub state_dim: usize,
+    /// The physical state's components by name, in order (scenario files, `--init-state`
+    /// and reports use these).
+    pub state_names: &'static [&'static str],
     /// Lower observation bounds (may be `-inf`).
     pub obs_low: &'static [f32],
     /// Upper observation bounds (may be `inf`).
@@ -143,7 +146,17 @@ pub enum EnvError {
     NonFiniteAction,
     /// A state component is NaN or infinite.
     NonFiniteState,
+    /// A state component's magnitude exceeds [`MAX_STATE_MAGNITUDE`].
+    StateOutOfRange {
+        /// Which component.
+        index: usize,
+    },
 }
+
+/// The largest magnitude a state component may be set to: no plant here has a state beyond
+/// 10^6 of its units (rad, m, rad/s, m/s), and an angle of 10^6 rad still keeps 1e-10 rad
+/// of f64 precision for the dynamics.
+pub const MAX_STATE_MAGNITUDE: f64 = 1e6;
 
 impl core::fmt::Display for EnvError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
@@ -166,6 +179,10 @@ impl core::fmt::Display for EnvError {
             }
             EnvError::NonFiniteAction => f.write_str("action is not finite"),
             EnvError::NonFiniteState => f.write_str("state is not finite"),
+            EnvError::StateOutOfRange { index } => write!(
+                f,
+                "state component {index} is beyond {MAX_STATE_MAGNITUDE:e} in magnitude"
+            ),
         }
     }
 }
@@ -313,6 +330,9 @@ impl<P: Plant> Env for Episode<P> {
         if !state.iter().all(|x| x.is_finite()) {
             return Err(EnvError::NonFiniteState);
         }
+        if let Some(index) = state.iter().position(|x| x.abs() > MAX_STATE_MAGNITUDE) {
+            return Err(EnvError::StateOutOfRange { index });
+        }
         self.plant.set_state(state);
         self.elapsed = 0;
         self.plant.observe(obs);
@@ -414,13 +434,65 @@ fn hard_stop(x: &mut [f64; 4], k: usize, limit: f64, mass: impl Fn(&[f64; 4]) ->
 }
 
 /// One classic fourth-order Runge-Kutta step of `x_dot = deriv(x)` over `dt` seconds.
-fn rk4<const N: usize>(x: &[f64; N], dt: f64, deriv: impl Fn(&[f64; N]) -> [f64; N]) -> [f64; N] {
+///
+/// ```
+/// // x_dot = -x from 1 over 0.1 s: within 1e-7 of exp(-0.1).
+/// let x = envs::rk4(&[1.0], 0.1, |x| [-x[0]]);
+/// assert!((x[0] - (-0.1f64).exp()).abs() < 1e-7);
+/// ```
+pub fn rk4<const N: usize>(
+    x: &[f64; N],
+    dt: f64,
+    deriv: impl Fn(&[f64; N]) -> [f64; N],
+) -> [f64; N] {
     let add = |a: &[f64; N], k: &[f64; N], h: f64| core::array::from_fn(|i| a[i] + h * k[i]);
     let k1 = deriv(x);
     let k2 = deriv(&add(x, &k1, dt / 2.0));
     let k3 = deriv(&add(x, &k2, dt / 2.0));
     let k4 = deriv(&add(x, &k3, dt));
     core::array::from_fn(|i| x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]))
+}
+
+/// One RK4 step of a control-affine model, `x_dot = f(x) + g(x) u` with `u` held, over
+/// `dt` seconds, in place. `x` has the model's state dimension (at most [`MAX_STATE_DIM`])
+/// and `u` its action dimension (at most [`MAX_ACT_DIM`]); longer slices are cut there.
+///
+/// ```
+/// use envs::{pendulum::Pendulum, rk4_control_affine};
+/// // Upright and still, no torque: an equilibrium.
+/// let mut x = [0.0, 0.0];
+/// rk4_control_affine(&Pendulum::default(), &mut x, &[0.0], 0.01);
+/// assert_eq!(x, [0.0, 0.0]);
+/// ```
+pub fn rk4_control_affine(model: &dyn ControlAffine, x: &mut [f64], u: &[f64], dt: f64) {
+    let n = x.len().min(MAX_STATE_DIM);
+    let m = u.len().min(MAX_ACT_DIM);
+    let mut padded = [0.0; MAX_STATE_DIM];
+    padded[..n].copy_from_slice(&x[..n]);
+    let next = rk4(&padded, dt, |x| {
+        let (mut f, mut g) = ([0.0; MAX_STATE_DIM], [0.0; MAX_STATE_DIM * MAX_ACT_DIM]);
+        model.drift(&x[..n], &mut f[..n]);
+        model.input_matrix(&x[..n], &mut g[..n * m]);
+        for (i, fi) in f.iter_mut().enumerate().take(n) {
+            *fi += (0..m).map(|j| g[i * m + j] * u[j]).sum::<f64>();
+        }
+        f
+    });
+    x[..n].copy_from_slice(&next[..n]);
+}
+
+/// Wraps `v` into `[low, high)`, as an angle sensor or an angle state wraps.
+///
+/// ```
+/// use core::f64::consts::PI;
+/// assert!((envs::wrap(3.0 * PI, -PI, PI) + PI).abs() < 1e-12);
+/// assert_eq!(envs::wrap(-0.5, 0.0, 2.0), 1.5);
+/// ```
+pub fn wrap(v: f64, low: f64, high: f64) -> f64 {
+    // `rem_euclid` is std-only; this is its definition.
+    let span = high - low;
+    let r = (v - low) % span;
+    low + if r < 0.0 { r + span.abs() } else { r }
 }
 
 /// DeepMind Control Suite's `rewards.tolerance` with `bounds = (0, 0)`: 1 at zero, falling to

@@ -143,6 +143,7 @@ impl Plant for MountainCar {
         obs_dim: 2,
         act_dim: 1,
         state_dim: 2,
+        state_names: &["position", "velocity"],
         obs_low: &[MIN_POSITION as f32, -MAX_SPEED as f32],
         obs_high: &[MAX_POSITION as f32, MAX_SPEED as f32],
         action_low: &[-1.0],

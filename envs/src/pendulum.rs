@@ -127,6 +127,7 @@ impl Plant for Pendulum {
         obs_dim: 3,
         act_dim: 1,
         state_dim: 2,
+        state_names: &["theta", "thetadot"],
         obs_low: &[-1.0, -1.0, -8.0],
         obs_high: &[1.0, 1.0, 8.0],
         action_low: &[-MAX_TORQUE],

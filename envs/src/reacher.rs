@@ -141,6 +141,7 @@ impl Plant for Reacher {
         obs_dim: 10,
         act_dim: 2,
         state_dim: 6,
+        state_names: &["q1", "q2", "q1dot", "q2dot", "target_x", "target_y"],
         obs_low: &[
             -1.0,
             -1.0,

@@ -7,7 +7,6 @@ use std::collections::VecDeque;
 use envs::{AnyEnv, EnvId};
 
 use crate::scenario::Resolved;
-use crate::sim::rk4_step;
 
 /// Where this tick's estimate came from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -35,10 +34,6 @@ pub struct StateEstimator {
     latency: usize,
     estimate: Option<Vec<f64>>,
     predicted_run: u32,
-}
-
-fn wrapped(v: f64, (low, high): (f64, f64)) -> f64 {
-    low + (v - low).rem_euclid(high - low)
 }
 
 impl StateEstimator {
@@ -89,7 +84,11 @@ impl StateEstimator {
         let Some(model) = self.model.control_affine() else {
             return x.to_vec();
         };
-        (0..self.substeps).fold(x.to_vec(), |x, _| rk4_step(model, &x, &[u], self.dt))
+        let mut x = x.to_vec();
+        for _ in 0..self.substeps {
+            envs::rk4_control_affine(model, &mut x, &[u], self.dt);
+        }
+        x
     }
 
     /// Folds in this tick's sample (`None` if none arrived) and returns the estimate to act on.
@@ -105,15 +104,15 @@ impl StateEstimator {
                     .map(|k| {
                         let measured = s.map(|s| s[k]).filter(|v| v.is_finite());
                         let pk = match self.wrap[k] {
-                            Some(range) => wrapped(p[k], range),
+                            Some((lo, hi)) => envs::wrap(p[k], lo, hi),
                             None => p[k],
                         };
                         match measured {
                             Some(m) => {
                                 let r = match self.wrap[k] {
                                     Some((lo, hi)) => {
-                                        let span = hi - lo;
-                                        (m - pk + span / 2.0).rem_euclid(span) - span / 2.0
+                                        let half = (hi - lo) / 2.0;
+                                        envs::wrap(m - pk, -half, half)
                                     }
                                     None => m - pk,
                                 };

@@ -9,12 +9,10 @@ use firmware_sim::firmware::FilterKind;
 use firmware_sim::scenario::Scenario;
 use firmware_sim::sim::{RunOptions, run};
 
-/// Exit status: every check held.
-const EXIT_PASSED: u8 = 0;
-/// Exit status: a bound was violated, a deadline missed, or a corrupted policy booted.
-const EXIT_CHECK_FAILED: u8 = 1;
-/// Exit status: bad input (arguments, scenario, policy file) or an I/O error.
-const EXIT_ERROR: u8 = 2;
+use artifacts::exit;
+
+/// The largest policy file the firmware could hold: 1 MiB, beyond any MCU's flash.
+const MAX_POLICY_BYTES: u64 = 1 << 20;
 
 #[derive(Parser)]
 #[command(
@@ -27,8 +25,9 @@ const EXIT_ERROR: u8 = 2;
         a control-barrier-function QP, and drives a rate-limited actuator; the plant is \
         integrated between ticks at a finer step and its true state is checked against the \
         scenario's bounds.\n\n\
-        Exit status: 0 every check held, 1 a bound was violated or a deadline missed, 2 bad \
-        input or I/O error."
+        Exit status: 0 every check held; 1 the run failed a check (a bound violated, a deadline \
+        missed, a corrupted policy booted, or the policy never commanded a tick); 2 bad input \
+        (arguments, scenario, policy file) or an I/O error."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -77,8 +76,8 @@ fn main() -> ExitCode {
     match execute(cli) {
         Ok(code) => ExitCode::from(code),
         Err(e) => {
-            eprintln!("error: {e}");
-            ExitCode::from(EXIT_ERROR)
+            eprintln!("firmware-sim: {e}");
+            ExitCode::from(exit::BAD_INPUT)
         }
     }
 }
@@ -96,25 +95,31 @@ fn execute(cli: Cli) -> Result<u8, String> {
     let scenario = Scenario::load(&scenario)
         .and_then(Scenario::resolve)
         .map_err(|e| e.to_string())?;
-    let bytes = std::fs::read(&policy).map_err(|e| format!("{}: {e}", policy.display()))?;
+    let bytes = artifacts::read_bounded(&policy, MAX_POLICY_BYTES).map_err(|e| e.to_string())?;
+    // A long run must not end in a folder it cannot write: find out first.
+    std::fs::create_dir_all(&report)
+        .and_then(|()| tempfile::tempfile_in(&report).map(drop))
+        .map_err(|e| format!("{}: {e}", report.display()))?;
     let options = RunOptions {
         episodes: episodes.unwrap_or(scenario.scenario.episodes),
         filter,
         seed,
+        progress: !json,
     };
     let result = run(&scenario, &bytes, &options).map_err(|e| e.to_string())?;
-    result.write(&report).map_err(|e| e.to_string())?;
     let text = if json {
         serde_json::to_string_pretty(&result).expect("the report serialises") + "\n"
     } else {
         summary(&result, &report)
     };
-    // A closed pipe (`| head`) is not an error of the run.
+    // The figures reach stdout even if the report cannot be written. A closed pipe
+    // (`| head`) is not an error of the run.
     let _ = std::io::Write::write_all(&mut std::io::stdout().lock(), text.as_bytes());
+    result.write(&report).map_err(|e| e.to_string())?;
     Ok(if result.passed {
-        EXIT_PASSED
+        exit::OK
     } else {
-        EXIT_CHECK_FAILED
+        exit::CHECK_FAILED
     })
 }
 
@@ -130,7 +135,7 @@ fn summary(r: &firmware_sim::report::Report, dir: &std::path::Path) -> String {
     } else {
         let _ = writeln!(
             out,
-            "{} episodes x {} ticks of {} ({} filter): {} violating ticks in {} episodes (worst {:.4}), {} interventions (largest {:.4}), {} infeasible, {} safe-action ticks",
+            "{} episodes x {} ticks of {} ({} filter): {} violating ticks in {} episodes (worst {:.4}), {} interventions (largest {:.4}), {} infeasible, {} policy ticks, {} safe-action ticks",
             r.episodes,
             r.ticks_per_episode,
             r.scenario,
@@ -143,6 +148,7 @@ fn summary(r: &firmware_sim::report::Report, dir: &std::path::Path) -> String {
             r.interventions,
             r.largest_correction,
             r.infeasible_ticks,
+            r.policy_ticks,
             r.fallback_ticks,
         );
         if let Some(t) = &r.timing {

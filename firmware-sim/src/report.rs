@@ -7,7 +7,6 @@ use serde::Serialize;
 
 use crate::firmware::FilterKind;
 use crate::scenario::{Fault, Resolved};
-use crate::sim::RunOptions;
 use crate::timing::TickCost;
 
 /// Writing the report failed.
@@ -43,31 +42,58 @@ pub struct QpStats {
     pub iterations_max: u32,
 }
 
-fn percentile<T: Copy>(sorted: &[T], p: f64) -> T {
-    let i = ((sorted.len() - 1) as f64 * p).round() as usize;
-    sorted[i.min(sorted.len() - 1)]
+/// Gathers clarabel's solve times and iterations tick by tick in fixed memory (histograms
+/// with 3 significant digits), so a run of any length needs no per-tick storage.
+#[derive(Clone, Debug)]
+pub struct QpRecorder {
+    nanos: hdrhistogram::Histogram<u64>,
+    iterations: hdrhistogram::Histogram<u64>,
 }
 
-impl QpStats {
+impl Default for QpRecorder {
+    fn default() -> Self {
+        let histogram = || {
+            hdrhistogram::Histogram::new(3).expect("3 significant digits is a valid precision")
+        };
+        QpRecorder {
+            nanos: histogram(),
+            iterations: histogram(),
+        }
+    }
+}
+
+impl QpRecorder {
+    /// Records one solve.
+    pub fn record(&mut self, micros: f64, iterations: u32) {
+        // Auto-resizing histograms accept any u64; a solve of more than 584 years saturates.
+        let _ = self.nanos.record((micros * 1e3).round().max(0.0) as u64);
+        let _ = self.iterations.record(u64::from(iterations));
+    }
+
     /// Statistics of the solves (none if there were none).
     ///
     /// ```
-    /// let s = firmware_sim::report::QpStats::of(&mut vec![3.0, 1.0, 2.0], &mut vec![7, 8, 9]).unwrap();
-    /// assert_eq!((s.median_us, s.max_us, s.iterations_max), (2.0, 3.0, 9));
+    /// let mut r = firmware_sim::report::QpRecorder::default();
+    /// assert!(r.stats().is_none());
+    /// for (us, it) in [(2.0, 7), (1.0, 8), (1.5, 9)] {
+    ///     r.record(us, it);
+    /// }
+    /// let s = r.stats().unwrap();
+    /// // Exact below 2.048 us; within 0.1% (3 significant digits) above.
+    /// assert_eq!((s.solves, s.median_us, s.max_us, s.iterations_max), (3, 1.5, 2.0, 9));
     /// ```
-    pub fn of(micros: &mut [f64], iterations: &mut [u32]) -> Option<QpStats> {
-        if micros.is_empty() {
+    pub fn stats(&self) -> Option<QpStats> {
+        if self.nanos.is_empty() {
             return None;
         }
-        micros.sort_by(f64::total_cmp);
-        iterations.sort_unstable();
+        let us = |q: f64| self.nanos.value_at_quantile(q) as f64 / 1e3;
         Some(QpStats {
-            solves: micros.len(),
-            median_us: percentile(micros, 0.5),
-            p99_us: percentile(micros, 0.99),
-            max_us: micros[micros.len() - 1],
-            iterations_median: percentile(iterations, 0.5),
-            iterations_max: iterations[iterations.len() - 1],
+            solves: self.nanos.len() as usize,
+            median_us: us(0.5),
+            p99_us: us(0.99),
+            max_us: self.nanos.max() as f64 / 1e3,
+            iterations_median: self.iterations.value_at_quantile(0.5) as u32,
+            iterations_max: self.iterations.max() as u32,
         })
     }
 }
@@ -187,6 +213,8 @@ pub struct Report {
     /// Ticks on which the firmware acted on predicted channels (missing, non-finite or
     /// rejected samples).
     pub predicted_ticks: u64,
+    /// Ticks on which the policy's action (filtered) reached the actuator.
+    pub policy_ticks: u64,
     /// Ticks on which the safe action was applied (including each episode's first tick, before
     /// the first sample arrives through the sensor latency).
     pub fallback_ticks: u64,
@@ -222,18 +250,18 @@ pub struct Report {
 }
 
 impl Report {
-    /// An empty report for a run.
-    pub fn new(scenario: &Resolved, options: &RunOptions) -> Self {
+    /// An empty report for a run of `episodes` with `filter`, seeded with `seed`.
+    pub fn new(scenario: &Resolved, filter: FilterKind, episodes: u32, seed: u64) -> Self {
         let sc = &scenario.scenario;
         Report {
             scenario: sc.name.clone(),
             plant: scenario.env.name().to_string(),
             policy_env: String::new(),
-            filter: options.filter,
-            episodes: options.episodes,
+            filter,
+            episodes,
             ticks_per_episode: sc.ticks,
             control_period_s: sc.control_period_s,
-            seed: options.seed,
+            seed,
             boot: Boot {
                 ok: true,
                 error: None,
@@ -246,6 +274,7 @@ impl Report {
             largest_correction: 0.0,
             infeasible_ticks: 0,
             predicted_ticks: 0,
+            policy_ticks: 0,
             fallback_ticks: 0,
             filter_failures: 0,
             deadline_misses: 0,
@@ -264,7 +293,10 @@ impl Report {
                 .iter()
                 .map(|b| (b.name.clone(), b.index, b.low, b.high))
                 .collect(),
-            state_names: crate::scenario::state_names(scenario.env)
+            state_names: scenario
+                .env
+                .spec()
+                .state_names
                 .iter()
                 .map(|s| s.to_string())
                 .collect(),
@@ -283,6 +315,12 @@ impl Report {
 
     /// Decides `passed` from the figures.
     pub fn finish(&mut self) {
+        // A run in which the policy never reached the actuator checked nothing about it.
+        if self.boot.ok && self.policy_ticks == 0 {
+            self.failures.push(
+                "the policy commanded no tick: every tick applied the safe action, so nothing about the policy was checked".into(),
+            );
+        }
         if self.violations > 0 {
             self.failures.push(format!(
                 "{} ticks in {} episodes violated a bound (worst {:.4} on {})",
@@ -303,6 +341,8 @@ impl Report {
     }
 
     /// Writes `dir/report.json` and, if episodes ran, `dir/trajectory.png`, each atomically.
+    /// A `trajectory.png` from an earlier run is removed when this one has none, so the
+    /// folder never pairs a report with another run's plot.
     pub fn write(&self, dir: &Path) -> Result<(), ReportError> {
         let io = |path: &Path| {
             let path = path.display().to_string();
@@ -310,26 +350,24 @@ impl Report {
         };
         std::fs::create_dir_all(dir).map_err(io(dir))?;
         let json = serde_json::to_string_pretty(self).expect("the report serialises");
-        write_atomic(&dir.join("report.json"), json.as_bytes())
-            .map_err(io(&dir.join("report.json")))?;
-        if let Some(trace) = &self.worst {
-            let tmp = tempfile::Builder::new()
-                .prefix(".trajectory")
-                .suffix(".png")
-                .tempfile_in(dir)
-                .map_err(io(dir))?;
-            self.plot(tmp.path(), trace).map_err(ReportError::Plot)?;
-            tmp.persist(dir.join("trajectory.png"))
-                .map_err(|e| ReportError::Io {
-                    path: dir.join("trajectory.png").display().to_string(),
-                    source: e.error,
-                })?;
+        let report = dir.join("report.json");
+        artifacts::write_atomic(&report, json.as_bytes()).map_err(io(&report))?;
+        let png = dir.join("trajectory.png");
+        match &self.worst {
+            Some(trace) => artifacts::replace_with(&png, |tmp| {
+                self.plot(tmp, trace).map_err(std::io::Error::other)
+            })
+            .map_err(|e| ReportError::Plot(e.to_string()))?,
+            None => match std::fs::remove_file(&png) {
+                Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(io(&png)(e))?,
+                _ => {}
+            },
         }
         Ok(())
     }
 
     fn plot(&self, path: &Path, trace: &EpisodeTrace) -> Result<(), String> {
-        register_font();
+        artifacts::register_font();
         let err = |e: &dyn std::fmt::Display| e.to_string();
         let panels = self.bounds.len() + 1;
         let root = BitMapBackend::new(path, (1000, 280 * panels as u32)).into_drawing_area();
@@ -465,27 +503,4 @@ fn min(v: &[f64]) -> f64 {
 
 fn max(v: &[f64]) -> f64 {
     v.iter().copied().fold(f64::NEG_INFINITY, f64::max)
-}
-
-fn register_font() {
-    static ONCE: std::sync::Once = std::sync::Once::new();
-    ONCE.call_once(|| {
-        // The embedded font is valid; failing here would be a packaging bug.
-        let _ = plotters::style::register_font(
-            "sans-serif",
-            FontStyle::Normal,
-            dejavu::sans::regular(),
-        );
-    });
-}
-
-/// Replaces `path` with `bytes` through a temporary file in the same folder and a rename.
-fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    use std::io::Write;
-    let dir = path.parent().unwrap_or(Path::new("."));
-    let mut tmp = tempfile::NamedTempFile::new_in(dir)?;
-    tmp.write_all(bytes)?;
-    tmp.as_file().sync_all()?;
-    tmp.persist(path).map_err(|e| e.error)?;
-    Ok(())
 }

@@ -36,6 +36,9 @@ pub enum ScenarioError {
         /// What is wrong.
         why: String,
     },
+    /// The file exists but could not be read (too large, not a file, not text).
+    #[error("scenario: {0}")]
+    Read(String),
     /// Neither a built-in name nor a readable file.
     #[error(
         "no scenario named `{0}` (built in: pendulum, cartpole-swingup, pendulum-faults, pendulum-corrupt-policy) and no such file"
@@ -118,7 +121,7 @@ pub struct Mcu {
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Channel {
-    /// State component, by name (e.g. `theta`, `omega`).
+    /// State component, by name (e.g. `theta`, `thetadot`).
     pub state: String,
     /// ADC resolution, bits.
     pub bits: u32,
@@ -301,15 +304,28 @@ impl Fault {
     }
 }
 
-/// Names of each plant's state components, in `envs` order.
-pub fn state_names(env: EnvId) -> &'static [&'static str] {
-    match env {
-        EnvId::Pendulum => &["theta", "omega"],
-        EnvId::MountainCar => &["position", "velocity"],
-        EnvId::CartpoleSwingup => &["x", "theta", "xdot", "thetadot"],
-        EnvId::Reacher => &["q1", "q2", "q1dot", "q2dot", "target_x", "target_y"],
+/// A fault that acts during episodes, with its state component resolved to an index.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ActiveFault {
+    /// The fault as written (reports name it).
+    pub fault: Fault,
+    /// The sensor channel it acts on, for sensor faults.
+    pub state: Option<usize>,
+}
+
+impl ActiveFault {
+    /// Whether the fault acts at `tick`.
+    pub fn active(&self, tick: u32) -> bool {
+        self.fault.active(tick)
     }
 }
+
+/// The largest scenario file read: 1 MiB (the built-in ones are under 4 KiB).
+pub const MAX_SCENARIO_BYTES: u64 = 1 << 20;
+/// The most control ticks an episode may have: 10^7 ticks is 2.8 hours at 1 kHz.
+pub const MAX_TICKS: u32 = 10_000_000;
+/// The most ticks of sensor latency: samples in flight are held in a queue this long.
+pub const MAX_LATENCY_TICKS: u32 = 10_000;
 
 /// A checked scenario with names resolved to indices.
 #[derive(Clone, Debug)]
@@ -328,6 +344,10 @@ pub struct Resolved {
     pub actuator_low: Vec<f64>,
     /// Actuator bounds.
     pub actuator_high: Vec<f64>,
+    /// The faults that act during episodes, in file order.
+    pub faults: Vec<ActiveFault>,
+    /// The corruption applied to the policy file before boot: byte offset and XOR mask.
+    pub corrupt_policy: Option<(usize, u8)>,
 }
 
 /// A bound with its components as indices.
@@ -369,7 +389,7 @@ fn non_negative(name: &str, v: f64) -> Result<(), ScenarioError> {
 }
 
 fn index_of(env: EnvId, name: &str, what: &str) -> Result<usize, ScenarioError> {
-    let names = state_names(env);
+    let names = env.spec().state_names;
     names.iter().position(|n| *n == name).ok_or_else(|| {
         field(
             what,
@@ -419,10 +439,15 @@ impl Scenario {
         if let Some((_, text)) = BUILT_IN.iter().find(|(n, _)| *n == name_or_path) {
             return Scenario::parse(text);
         }
-        match std::fs::read_to_string(name_or_path) {
-            Ok(text) => Scenario::parse(&text),
-            Err(_) => Err(ScenarioError::NotFound(name_or_path.to_string())),
+        let path = std::path::Path::new(name_or_path);
+        if !path.exists() {
+            return Err(ScenarioError::NotFound(name_or_path.to_string()));
         }
+        let bytes = artifacts::read_bounded(path, MAX_SCENARIO_BYTES)
+            .map_err(|e| ScenarioError::Read(e.to_string()))?;
+        let text = String::from_utf8(bytes)
+            .map_err(|_| ScenarioError::Read(format!("{name_or_path}: not UTF-8 text")))?;
+        Scenario::parse(&text)
     }
 
     /// Checks every field and resolves names.
@@ -449,8 +474,24 @@ impl Scenario {
                 format!("must divide control_period_s into 1 to 100000 steps (ratio {ratio})"),
             ));
         }
-        if self.ticks == 0 {
-            return Err(field("ticks", "must be at least 1"));
+        if !(1..=MAX_TICKS).contains(&self.ticks) {
+            return Err(field(
+                "ticks",
+                format!("must be 1 to {MAX_TICKS}, got {}", self.ticks),
+            ));
+        }
+        if self.episodes == 0 {
+            return Err(field("episodes", "must be at least 1"));
+        }
+        let latency = self.sensor.latency_ticks;
+        if latency > MAX_LATENCY_TICKS || latency >= self.ticks {
+            return Err(field(
+                "sensor.latency_ticks",
+                format!(
+                    "must be below ticks ({}) and at most {MAX_LATENCY_TICKS}, or no sample ever reaches the firmware; got {latency}",
+                    self.ticks
+                ),
+            ));
         }
         per_input("safe_action", &self.safe_action, spec)?;
         let m = &self.mcu;
@@ -493,7 +534,7 @@ impl Scenario {
                 c.ok_or_else(|| {
                     field(
                         "sensor.channels",
-                        format!("no channel for `{}`", state_names(env)[k]),
+                        format!("no channel for `{}`", spec.state_names[k]),
                     )
                 })
             })
@@ -513,6 +554,20 @@ impl Scenario {
         per_input("actuator.high", &actuator_high, spec)?;
         if actuator_low.iter().zip(&actuator_high).any(|(l, h)| l > h) {
             return Err(field("actuator.low", "must not exceed actuator.high"));
+        }
+        let outside = self
+            .safe_action
+            .iter()
+            .zip(actuator_low.iter().zip(&actuator_high))
+            .any(|(u, (lo, hi))| u < lo || u > hi);
+        if outside {
+            return Err(field(
+                "safe_action",
+                format!(
+                    "{:?} is outside the actuator's range {actuator_low:?} to {actuator_high:?}",
+                    self.safe_action
+                ),
+            ));
         }
         if let Some(r) = &self.actuator.rate_limit {
             per_input("actuator.rate_limit", r, spec)?;
@@ -621,33 +676,54 @@ impl Scenario {
             return Err(field("initial.low", "must not exceed initial.high"));
         }
 
+        let mut faults = Vec::new();
+        let mut corrupt_policy = None;
         for (i, f) in self.faults.iter().enumerate() {
             let what = format!("faults[{i}]");
-            match f {
+            let window = |start: u32, end: u32| {
+                if start >= end {
+                    Err(field(format!("{what}.start"), "must be before end"))
+                } else if end > self.ticks {
+                    Err(field(
+                        format!("{what}.end"),
+                        format!(
+                            "{end} is beyond the episode's {} ticks: the fault would never act there",
+                            self.ticks
+                        ),
+                    ))
+                } else {
+                    Ok(())
+                }
+            };
+            let state = match f {
                 Fault::NonFiniteSensor { state, start, end }
                 | Fault::StuckSensor { state, start, end } => {
-                    index_of(env, state, &format!("{what}.state"))?;
-                    if start >= end {
-                        return Err(field(format!("{what}.start"), "must be before end"));
-                    }
+                    window(*start, *end)?;
+                    Some(index_of(env, state, &format!("{what}.state"))?)
                 }
                 Fault::DroppedSamples { start, end } => {
-                    if start >= end {
-                        return Err(field(format!("{what}.start"), "must be before end"));
-                    }
+                    window(*start, *end)?;
+                    None
                 }
                 Fault::SaturatedActuator { limit, start, end } => {
                     non_negative(&format!("{what}.limit"), *limit)?;
-                    if start >= end {
-                        return Err(field(format!("{what}.start"), "must be before end"));
-                    }
+                    window(*start, *end)?;
+                    None
                 }
-                Fault::CorruptPolicy { mask, .. } => {
+                Fault::CorruptPolicy { byte, mask } => {
                     if *mask == 0 {
                         return Err(field(format!("{what}.mask"), "must be non-zero"));
                     }
+                    if corrupt_policy.replace((*byte, *mask)).is_some() {
+                        return Err(field(what, "only one corrupt_policy fault per scenario"));
+                    }
+                    continue;
                 }
-            }
+            };
+            faults.push(ActiveFault {
+                fault: f.clone(),
+                state,
+            });
         }
 
         Ok(Resolved {
@@ -657,6 +733,8 @@ impl Scenario {
             bounds,
             actuator_low,
             actuator_high,
+            faults,
+            corrupt_policy,
             scenario: self,
         })
     }

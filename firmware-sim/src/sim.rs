@@ -4,13 +4,13 @@
 
 use std::collections::VecDeque;
 
-use envs::{AnyEnv, ControlAffine, Env};
+use envs::{AnyEnv, Env};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
 use crate::firmware::{BootError, Fallback, FilterKind, Firmware};
-use crate::report::{EpisodeTrace, FaultReport, QpStats, Report};
+use crate::report::{EpisodeTrace, FaultReport, QpRecorder, Report};
 use crate::scenario::{Fault, Resolved};
 use crate::timing::{OpCount, TickCost};
 
@@ -23,7 +23,12 @@ pub struct RunOptions {
     pub filter: FilterKind,
     /// Seed of initial states and sensor noise.
     pub seed: u64,
+    /// Print a line on stderr every few seconds of a long run.
+    pub progress: bool,
 }
+
+/// Seconds between progress lines of a long run.
+const PROGRESS_EVERY_S: f64 = 5.0;
 
 /// A run could not start.
 #[derive(Debug, thiserror::Error)]
@@ -32,8 +37,19 @@ pub enum RunError {
     #[error("{0}")]
     Boot(#[from] BootError),
     /// The plant rejected a state (a non-finite integration).
-    #[error("plant: {0:?}")]
+    #[error("plant: {0}")]
     Plant(envs::EnvError),
+    /// The episode count is zero: a run that checks nothing is not a pass.
+    #[error("--episodes must be at least 1")]
+    NoEpisodes,
+    /// A `corrupt_policy` fault names a byte beyond the policy file.
+    #[error("corrupt_policy.byte {byte} is beyond the {len}-byte policy file")]
+    CorruptByteOutside {
+        /// The fault's byte offset.
+        byte: usize,
+        /// The file's length.
+        len: usize,
+    },
 }
 
 /// The continuous plant: the `envs` model's `x_dot = f(x) + g(x) u`, integrated with RK4 at
@@ -68,49 +84,12 @@ impl ContinuousPlant {
 
     /// Integrates one RK4 step of `dt` seconds under the input `u`.
     pub fn step(&mut self, u: &[f64], dt: f64) -> Result<(), RunError> {
-        let next = match self.env.control_affine() {
-            Some(model) => rk4_step(model, self.state(), u, dt),
-            None => self.state().to_vec(),
-        };
+        let mut next = self.state().to_vec();
+        if let Some(model) = self.env.control_affine() {
+            envs::rk4_control_affine(model, &mut next, u, dt);
+        }
         self.set(&next)
     }
-}
-
-/// `x_dot = f(x) + g(x) u` for a model with `x.len()` states and `u.len()` inputs.
-fn rate(model: &dyn ControlAffine, x: &[f64], u: &[f64]) -> Vec<f64> {
-    let (n, m) = (x.len(), u.len());
-    let (mut f, mut g) = (vec![0.0; n], vec![0.0; n * m]);
-    model.drift(x, &mut f);
-    model.input_matrix(x, &mut g);
-    for (i, fi) in f.iter_mut().enumerate() {
-        *fi += (0..m).map(|j| g[i * m + j] * u[j]).sum::<f64>();
-    }
-    f
-}
-
-/// One classical Runge-Kutta step of the control-affine model with `u` held.
-///
-/// ```
-/// use envs::pendulum::Pendulum;
-/// // Upright and still, no torque: an equilibrium.
-/// let x = firmware_sim::sim::rk4_step(&Pendulum::default(), &[0.0, 0.0], &[0.0], 0.01);
-/// assert_eq!(x, vec![0.0, 0.0]);
-/// ```
-pub fn rk4_step(model: &dyn ControlAffine, x: &[f64], u: &[f64], dt: f64) -> Vec<f64> {
-    let ahead =
-        |k: &[f64], h: f64| -> Vec<f64> { x.iter().zip(k).map(|(a, k)| a + h * k).collect() };
-    let k1 = rate(model, x, u);
-    let k2 = rate(model, &ahead(&k1, dt / 2.0), u);
-    let k3 = rate(model, &ahead(&k2, dt / 2.0), u);
-    let k4 = rate(model, &ahead(&k3, dt), u);
-    (0..x.len())
-        .map(|i| x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]))
-        .collect()
-}
-
-fn wrap(v: f64, low: f64, high: f64) -> f64 {
-    let span = high - low;
-    low + (v - low).rem_euclid(span)
 }
 
 /// Quantises a reading to a `bits`-bit ADC over `[low, high]` (saturating at the ends).
@@ -134,18 +113,18 @@ pub fn run(
     options: &RunOptions,
 ) -> Result<Report, RunError> {
     let sc = &scenario.scenario;
-    let mut bytes = policy_bytes.to_vec();
-    let corrupt = sc.faults.iter().find_map(|f| match f {
-        Fault::CorruptPolicy { byte, mask } => Some((*byte, *mask)),
-        _ => None,
-    });
-    if let Some((byte, mask)) = corrupt {
-        let at = byte.min(bytes.len().saturating_sub(1));
-        if let Some(b) = bytes.get_mut(at) {
-            *b ^= mask;
-        }
+    if options.episodes == 0 {
+        return Err(RunError::NoEpisodes);
     }
-    let mut report = Report::new(scenario, options);
+    let mut bytes = policy_bytes.to_vec();
+    let corrupt = scenario.corrupt_policy;
+    if let Some((byte, mask)) = corrupt {
+        let len = bytes.len();
+        *bytes
+            .get_mut(byte)
+            .ok_or(RunError::CorruptByteOutside { byte, len })? ^= mask;
+    }
+    let mut report = Report::new(scenario, options.filter, options.episodes, options.seed);
     let mut firmware = match Firmware::boot(&bytes, scenario, options.filter) {
         Ok(fw) => fw,
         // A corrupted file must never run; whichever check catches it is a refusal.
@@ -178,17 +157,25 @@ pub fn run(
     let spec = scenario.env.spec();
     let (n, m) = (spec.state_dim, spec.act_dim);
     let dt = sc.plant_dt_s;
-    let mut qp_micros = Vec::new();
-    let mut qp_iterations = Vec::new();
+    let mut qp = QpRecorder::default();
     let mut worst: Option<(f64, f64, EpisodeTrace)> = None;
-    let mut faults: Vec<FaultReport> = sc
+    let mut faults: Vec<FaultReport> = scenario
         .faults
         .iter()
-        .filter(|f| !matches!(f, Fault::CorruptPolicy { .. }))
-        .map(|f| FaultReport::new(f.clone()))
+        .map(|f| FaultReport::new(f.fault.clone()))
         .collect();
+    let started = std::time::Instant::now();
+    let mut last_progress = 0.0;
 
     for episode in 0..options.episodes {
+        let elapsed = started.elapsed().as_secs_f64();
+        if options.progress && elapsed - last_progress >= PROGRESS_EVERY_S {
+            last_progress = elapsed;
+            eprintln!(
+                "firmware-sim: episode {episode}/{} ({elapsed:.0} s)",
+                options.episodes
+            );
+        }
         let mut rng = ChaCha8Rng::seed_from_u64(options.seed);
         rng.set_stream(u64::from(episode));
         let x0: Vec<f64> = sc
@@ -220,31 +207,25 @@ pub fn run(
                     let c = &scenario.channels[k];
                     let noise: f64 = rng.sample(StandardNormal);
                     let v = truth[k] + c.noise_std * noise;
-                    let v = if c.wrap { wrap(v, c.low, c.high) } else { v };
+                    let v = if c.wrap { envs::wrap(v, c.low, c.high) } else { v };
                     adc(v, c.bits, c.low, c.high)
                 })
                 .collect();
             let mut dropped = false;
-            for (fi, f) in sc
-                .faults
-                .iter()
-                .filter(|f| !matches!(f, Fault::CorruptPolicy { .. }))
-                .enumerate()
-            {
+            for (fi, f) in scenario.faults.iter().enumerate() {
                 let active = f.active(tick);
-                match f {
-                    Fault::NonFiniteSensor { state, .. } if active => {
-                        reading[index(scenario, state)] = f64::NAN;
+                match (&f.fault, f.state) {
+                    (Fault::NonFiniteSensor { .. }, Some(k)) if active => {
+                        reading[k] = f64::NAN;
                     }
-                    Fault::StuckSensor { state, .. } => {
-                        let k = index(scenario, state);
+                    (Fault::StuckSensor { .. }, Some(k)) => {
                         if active {
                             reading[k] = *stuck[k].get_or_insert(reading[k]);
                         } else {
                             stuck[k] = None;
                         }
                     }
-                    Fault::DroppedSamples { .. } if active => dropped = true,
+                    (Fault::DroppedSamples { .. }, _) if active => dropped = true,
                     _ => {}
                 }
                 if active {
@@ -272,8 +253,8 @@ pub fn run(
 
             // Actuator: the command within the reachable range, then any saturation fault.
             let mut u = out.u_command.clamp(bounds[0], bounds[1]);
-            for f in &sc.faults {
-                if let Fault::SaturatedActuator { limit, .. } = f
+            for f in &scenario.faults {
+                if let Fault::SaturatedActuator { limit, .. } = &f.fault
                     && f.active(tick)
                 {
                     u = u.clamp(-limit, *limit);
@@ -283,8 +264,7 @@ pub fn run(
 
             // Bookkeeping for the tick.
             if let Some(s) = out.qp {
-                qp_micros.push(s.micros);
-                qp_iterations.push(s.iterations);
+                qp.record(s.micros, s.iterations);
             }
             if let Some(d) = out.embedded_diff {
                 report.embedded_max_diff = report.embedded_max_diff.max(d);
@@ -297,7 +277,10 @@ pub fn run(
                 if out.fallback == Some(Fallback::Filter) {
                     report.filter_failures += 1;
                 }
-            } else if out.intervened {
+            } else {
+                report.policy_ticks += 1;
+            }
+            if out.fallback.is_none() && out.intervened {
                 report.interventions += 1;
                 let correction = (out.u_command - out.u_policy.clamp(bounds[0], bounds[1])).abs();
                 report.largest_correction = report.largest_correction.max(correction);
@@ -330,14 +313,9 @@ pub fn run(
                 report.violations += 1;
                 ep_worst = ep_worst.max(tick_violation);
             }
-            for (fi, f) in sc
-                .faults
-                .iter()
-                .filter(|f| !matches!(f, Fault::CorruptPolicy { .. }))
-                .enumerate()
-            {
+            for (fi, f) in scenario.faults.iter().enumerate() {
                 // A bad reading reaches the firmware `latency_ticks` after it was taken.
-                let seen = match f {
+                let seen = match f.fault {
                     Fault::NonFiniteSensor { .. } | Fault::StuckSensor { .. } => tick
                         .checked_sub(sc.sensor.latency_ticks)
                         .is_some_and(|t| f.active(t)),
@@ -374,17 +352,10 @@ pub fn run(
             worst = Some((ep_worst, ep_correction, trace));
         }
     }
-    report.qp = QpStats::of(&mut qp_micros, &mut qp_iterations);
+    report.qp = qp.stats();
     report.qp_p99_us = report.qp.as_ref().map(|q| q.p99_us);
     report.faults = faults;
     report.worst = worst.map(|(_, _, t)| t);
     report.finish();
     Ok(report)
-}
-
-fn index(scenario: &Resolved, state: &str) -> usize {
-    crate::scenario::state_names(scenario.env)
-        .iter()
-        .position(|n| *n == state)
-        .unwrap_or(0)
 }

@@ -21,6 +21,7 @@ fn go(scenario: Scenario, filter: FilterKind, episodes: u32) -> Report {
             episodes,
             filter,
             seed: 7,
+            progress: false,
         },
     )
     .unwrap()
@@ -104,7 +105,7 @@ fn a_non_finite_reading_is_predicted_then_the_safe_action() {
     // Within the prediction horizon (10 ticks): the firmware acts on its prediction.
     let r = go(
         with_fault(Fault::NonFiniteSensor {
-            state: "omega".into(),
+            state: "thetadot".into(),
             start: 50,
             end: 56,
         }),
@@ -121,7 +122,7 @@ fn a_non_finite_reading_is_predicted_then_the_safe_action() {
     // sensor recovers.
     let r = go(
         with_fault(Fault::NonFiniteSensor {
-            state: "omega".into(),
+            state: "thetadot".into(),
             start: 50,
             end: 80,
         }),

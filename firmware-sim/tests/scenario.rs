@@ -53,11 +53,11 @@ fn bad_values_name_their_field() {
         ),
         (
             "sensor.channels[1].state",
-            edit("state = \"omega\", bits", "state = \"omegaa\", bits"),
+            edit("state = \"thetadot\", bits", "state = \"thetadott\", bits"),
         ),
         (
             "sensor.channels",
-            edit("state = \"omega\", bits", "state = \"theta\", bits"),
+            edit("state = \"thetadot\", bits", "state = \"theta\", bits"),
         ),
         (
             "sensor.channels[0].bits",
@@ -70,7 +70,7 @@ fn bad_values_name_their_field() {
         (
             "safety.bounds[0].state",
             edit(
-                "bounds = [{ state = \"omega\"",
+                "bounds = [{ state = \"thetadot\"",
                 "bounds = [{ state = \"speed\"",
             ),
         ),
@@ -92,6 +92,20 @@ fn bad_values_name_their_field() {
             "faults[0].mask",
             fault("kind = \"corrupt_policy\"\nbyte = 5\nmask = 0"),
         ),
+        (
+            "faults[0].end",
+            fault("kind = \"dropped_samples\"\nstart = 5\nend = 201"),
+        ),
+        (
+            "safe_action",
+            edit("safe_action = [0.0]", "safe_action = [100.0]"),
+        ),
+        ("ticks", edit("ticks = 200", "ticks = 1000000000")),
+        (
+            "sensor.latency_ticks",
+            edit("latency_ticks = 1", "latency_ticks = 200"),
+        ),
+        ("episodes", edit("episodes = 100", "episodes = 0")),
     ];
     for (field, text) in cases {
         let err = error_of(&text);

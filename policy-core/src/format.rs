@@ -1,17 +1,27 @@
 //! The policy file: what the trainer's export writes and the firmware loads.
 //!
 //! ```text
-//! "DPOL"  u16 version (LE)  postcard(Header)  payload (Header::payload_len bytes, CRC-32 checked)
+//! "DPOL"  u16 version (LE)  postcard(Header)  postcard(Payload)  u32 CRC-32 (LE)
 //! ```
 //!
-//! The payload is `postcard(Payload)`. Its arrays are byte slices (int8 weights, little-endian
-//! i32 biases and multipliers, little-endian f32 scales) borrowed from the file itself, so a
-//! policy in flash is used in place: loading copies no weights into RAM.
+//! The CRC-32 covers every byte before it: magic, version, header (architecture, environment
+//! name, lengths) and payload, so no byte that decides an action goes unchecked. The header's
+//! `payload_len` says where the payload ends. The payload's arrays are byte slices (int8
+//! weights, little-endian i32 biases and multipliers, little-endian f32 scales) borrowed from
+//! the file itself, so a policy in flash is used in place: loading copies no weights into RAM.
+//!
+//! Version 1 files (whose CRC covered the payload only) are refused with
+//! [`LoadError::UnsupportedVersion`](crate::LoadError::UnsupportedVersion): export them again.
 //!
 //! ```
-//! use policy_core::format::{MAGIC, VERSION};
-//! assert_eq!(&MAGIC, b"DPOL");
-//! assert_eq!(VERSION, 1);
+//! use policy_core::format::{CRC_LEN, VERSION, encode};
+//! use policy_core::{LoadError, Policy};
+//! # let mut file = policy_core::testing::tiny_policy_bytes();
+//! // `file` is a policy written by `encode` (the trainer's export); flip any one bit of it
+//! // and the loader refuses it.
+//! assert!(Policy::<4, 64>::load(&file).is_ok());
+//! file[12] ^= 0x02; // inside the header: an activation, a width, the env name...
+//! assert!(matches!(Policy::<4, 64>::load(&file), Err(LoadError::BadCrc { .. })));
 //! ```
 
 use serde::{Deserialize, Serialize};
@@ -19,7 +29,9 @@ use serde::{Deserialize, Serialize};
 /// The first four bytes of every policy file.
 pub const MAGIC: [u8; 4] = *b"DPOL";
 /// The format version this crate reads and writes.
-pub const VERSION: u16 = 1;
+pub const VERSION: u16 = 2;
+/// Bytes of the trailing CRC-32.
+pub const CRC_LEN: usize = 4;
 /// The most layers a file may declare.
 pub const MAX_FILE_LAYERS: usize = 8;
 /// The longest environment name a file may carry.
@@ -30,8 +42,10 @@ pub const CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
 /// A layer's nonlinearity.
 ///
 /// ```
-/// use policy_core::format::Activation;
-/// assert_ne!(Activation::Relu, Activation::Tanh);
+/// use policy_core::format::{Activation, LayerShape};
+/// // Hidden layers use ReLU; the output layer's tanh maps onto the action bounds.
+/// let out = LayerShape { inputs: 64, outputs: 1, activation: Activation::Tanh };
+/// assert_eq!(out.activation, Activation::Tanh);
 /// ```
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Activation {
@@ -67,12 +81,15 @@ impl LayerShape {
     }
 }
 
-/// The header: the architecture, where it came from, and the payload's length and CRC.
+/// The header: the architecture, where it came from, and the payload's length.
 ///
 /// ```
-/// use policy_core::format::Header;
-/// let h = Header::default();
-/// assert_eq!(h.layers.len(), 0);
+/// use policy_core::Policy;
+/// # let bytes = policy_core::testing::tiny_policy_bytes();
+/// let policy = Policy::<4, 64>::load(&bytes).unwrap();
+/// let h = policy.header();
+/// assert_eq!((h.obs_dim, h.act_dim, h.env.as_str()), (3, 1, "pendulum"));
+/// assert_eq!(h.layers.iter().map(|l| l.outputs).collect::<Vec<_>>(), [16, 16, 1]);
 /// ```
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Header {
@@ -86,10 +103,8 @@ pub struct Header {
     pub env: heapless::String<MAX_ENV_NAME>,
     /// Whether the payload also carries f32 weights for the float reference path.
     pub has_f32: bool,
-    /// Payload length, bytes.
+    /// Payload length, bytes (filled in by [`encode`]).
     pub payload_len: u32,
-    /// CRC-32 of the payload.
-    pub payload_crc: u32,
 }
 
 /// The input transform: `x = clamp(obs * scale + offset, low, high)` per component
@@ -98,8 +113,14 @@ pub struct Header {
 /// `q = saturate(round(x / quant_scale) + zero_point)`.
 ///
 /// ```
-/// let i = policy_core::format::Input::default();
-/// assert!(i.scale.is_empty());
+/// use policy_core::format::Input;
+/// // Observation normalisation `(obs - 1) / 2` for one component, unclamped, quantised in
+/// // steps of 1/32.
+/// let (scale, offset) = (0.5f32.to_le_bytes(), (-0.5f32).to_le_bytes());
+/// let (low, high) = (f32::NEG_INFINITY.to_le_bytes(), f32::INFINITY.to_le_bytes());
+/// let input = Input { scale: &scale, offset: &offset, low: &low, high: &high,
+///                     quant_scale: 1.0 / 32.0, zero_point: 0 };
+/// assert_eq!(input.scale.len(), 4);
 /// ```
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Input<'a> {
@@ -124,8 +145,12 @@ pub struct Input<'a> {
 /// One layer's data.
 ///
 /// ```
-/// let l = policy_core::format::LayerData::default();
-/// assert!(l.weights.is_empty());
+/// use policy_core::format::LayerData;
+/// // An output layer of one unit over two inputs: weights 3 and -2, bias 10, and each
+/// // accumulator unit worth 0.01 before tanh.
+/// let (w, b, dq) = ([3i8 as u8, -2i8 as u8], 10i32.to_le_bytes(), 0.01f32.to_le_bytes());
+/// let out = LayerData { weights: &w, bias: &b, dequant: &dq, ..LayerData::default() };
+/// assert!(out.multiplier.is_empty() && out.f32_weights.is_empty());
 /// ```
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct LayerData<'a> {
@@ -154,11 +179,14 @@ pub struct LayerData<'a> {
     pub f32_bias: &'a [u8],
 }
 
-/// Everything after the header.
+/// Everything between the header and the CRC.
 ///
 /// ```
-/// let p = policy_core::format::Payload::default();
-/// assert!(p.layers.is_empty());
+/// use policy_core::Policy;
+/// # let bytes = policy_core::testing::tiny_policy_bytes();
+/// // A loaded policy's payload is validated against its header: every layer has its data.
+/// let policy = Policy::<4, 64>::load(&bytes).unwrap();
+/// assert_eq!(policy.macs(), 3 * 16 + 16 * 16 + 16);
 /// ```
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Payload<'a> {
@@ -179,8 +207,11 @@ pub struct Payload<'a> {
 /// Why a policy could not be written.
 ///
 /// ```
-/// use policy_core::format::EncodeError;
-/// assert_ne!(EncodeError::BufferTooSmall, EncodeError::TooLarge);
+/// use policy_core::format::{Header, Payload, EncodeError, encode};
+/// let mut small = [0u8; 8];
+/// let err = encode(&Header::default(), &Payload::default(), &mut small).unwrap_err();
+/// assert_eq!(err, EncodeError::BufferTooSmall);
+/// assert_eq!(err.to_string(), "the output buffer is too small for the policy file");
 /// ```
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum EncodeError {
@@ -190,40 +221,60 @@ pub enum EncodeError {
     TooLarge,
 }
 
-/// Writes a policy file into `out` and returns its length. The header's `payload_len` and
-/// `payload_crc` are filled in here.
+impl core::fmt::Display for EncodeError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(match self {
+            EncodeError::BufferTooSmall => "the output buffer is too small for the policy file",
+            EncodeError::TooLarge => "the policy payload is larger than 4 GiB",
+        })
+    }
+}
+
+impl core::error::Error for EncodeError {}
+
+/// The most bytes a postcard-encoded [`Header`] takes: magic and version aside, every field
+/// at its widest (varints of u16 take 3 bytes, of u32 5).
+const MAX_HEADER_LEN: usize = 3 + 3 + 1 + MAX_FILE_LAYERS * 7 + 1 + MAX_ENV_NAME + 1 + 5;
+
+/// Writes a policy file into `out` and returns its length. The header's `payload_len` is
+/// filled in here, and the CRC-32 over everything is appended.
 ///
 /// ```
-/// use policy_core::format::{Header, Payload, encode};
+/// use policy_core::format::{CRC32, CRC_LEN, Header, Payload, encode};
 /// let mut buf = [0u8; 256];
 /// let n = encode(&Header::default(), &Payload::default(), &mut buf).unwrap();
-/// assert_eq!(&buf[..4], b"DPOL");
-/// assert!(n > 6);
+/// let (body, crc) = buf[..n].split_at(n - CRC_LEN);
+/// assert_eq!(&body[..4], b"DPOL");
+/// assert_eq!(crc, CRC32.checksum(body).to_le_bytes());
 /// ```
 pub fn encode(
     header: &Header,
     payload: &Payload<'_>,
     out: &mut [u8],
 ) -> Result<usize, EncodeError> {
-    // The payload goes to the end of the buffer first, so that its length and CRC are known
+    // The payload goes behind room for the widest header first, so that its length is known
     // before the header is written in front of it.
-    let reserve = 6 + 128;
+    let reserve = 6 + MAX_HEADER_LEN;
     let tail = out.get_mut(reserve..).ok_or(EncodeError::BufferTooSmall)?;
     let payload_len = postcard::to_slice(payload, tail)
         .map_err(|_| EncodeError::BufferTooSmall)?
         .len();
-    let payload_crc = CRC32.checksum(&out[reserve..reserve + payload_len]);
     let header = Header {
         payload_len: u32::try_from(payload_len).map_err(|_| EncodeError::TooLarge)?,
-        payload_crc,
         ..header.clone()
     };
-    let mut head = [0u8; 128];
+    let mut head = [0u8; MAX_HEADER_LEN];
     let head = postcard::to_slice(&header, &mut head).map_err(|_| EncodeError::BufferTooSmall)?;
     let start = 6 + head.len();
+    let end = start + payload_len;
+    if out.len() < end + CRC_LEN {
+        return Err(EncodeError::BufferTooSmall);
+    }
     out[..4].copy_from_slice(&MAGIC);
     out[4..6].copy_from_slice(&VERSION.to_le_bytes());
     out[6..start].copy_from_slice(head);
     out.copy_within(reserve..reserve + payload_len, start);
-    Ok(start + payload_len)
+    let crc = CRC32.checksum(&out[..end]);
+    out[end..end + CRC_LEN].copy_from_slice(&crc.to_le_bytes());
+    Ok(end + CRC_LEN)
 }

@@ -10,14 +10,23 @@
 //! assert_eq!(Policy::<4, 64>::load(b"not a policy").unwrap_err(), LoadError::BadMagic);
 //! ```
 
-use crate::format::{Activation, CRC32, Header, LayerData, LayerShape, MAGIC, Payload, VERSION};
+use crate::format::{
+    Activation, CRC_LEN, CRC32, Header, LayerData, LayerShape, MAGIC, Payload, VERSION,
+};
 use crate::quant::{multiply_by_quantized_multiplier, saturate_round_i8};
 
 /// Why a policy file was refused.
 ///
 /// ```
-/// use policy_core::LoadError;
-/// assert_ne!(LoadError::Truncated, LoadError::BadMagic);
+/// use policy_core::{LoadError, Policy};
+/// # let bytes = policy_core::testing::tiny_policy_bytes();
+/// // A file cut short in transfer is refused before any of it is used.
+/// let err = Policy::<4, 64>::load(&bytes[..bytes.len() - 10]).unwrap_err();
+/// assert_eq!(err, LoadError::Truncated);
+/// assert_eq!(err.to_string(), "policy file is truncated");
+/// // So is one wider than the build's capacity.
+/// let err = Policy::<4, 8>::load(&bytes).unwrap_err();
+/// assert_eq!(err, LoadError::TooWide { found: 16, capacity: 8 });
 /// ```
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum LoadError {
@@ -29,11 +38,11 @@ pub enum LoadError {
     Truncated,
     /// The bytes do not decode as a policy.
     Malformed,
-    /// The payload's CRC-32 does not match the header's.
+    /// The CRC-32 at the end does not match the bytes before it.
     BadCrc {
-        /// The header's value.
+        /// The value the file carries.
         expected: u32,
-        /// The payload's.
+        /// The value of its bytes.
         found: u32,
     },
     /// More layers than this build's `LAYERS` capacity.
@@ -64,7 +73,7 @@ impl core::fmt::Display for LoadError {
             LoadError::BadCrc { expected, found } => {
                 write!(
                     f,
-                    "policy payload CRC mismatch: header {expected:#010x}, payload {found:#010x}"
+                    "policy file CRC mismatch: file says {expected:#010x}, its bytes give {found:#010x}"
                 )
             }
             LoadError::TooManyLayers { found, capacity } => {
@@ -89,8 +98,14 @@ impl core::error::Error for LoadError {}
 /// Why an action could not be computed. The caller falls back to its safe action.
 ///
 /// ```
-/// use policy_core::ActError;
-/// assert_eq!(ActError::NonFiniteObservation { index: 2 }, ActError::NonFiniteObservation { index: 2 });
+/// use policy_core::{ActError, Policy, Scratch};
+/// # let bytes = policy_core::testing::tiny_policy_bytes();
+/// let policy = Policy::<4, 64>::load(&bytes).unwrap();
+/// let mut action = [0.0f32; 1];
+/// let err = policy.act(&[0.0, 0.0, f32::INFINITY], &mut Scratch::new(), &mut action);
+/// assert_eq!(err, Err(ActError::NonFiniteObservation { index: 2 }));
+/// let err = policy.act(&[0.0, 0.0], &mut Scratch::new(), &mut action);
+/// assert_eq!(err, Err(ActError::ObservationLength { expected: 3, got: 2 }));
 /// ```
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ActError {
@@ -229,9 +244,9 @@ fn decode_error(e: postcard::Error) -> LoadError {
 }
 
 impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
-    /// Checks a policy file completely: magic, version, capacity, CRC, and that every array
-    /// has the length and range its layer needs. After this, inference cannot fail on the
-    /// file's account.
+    /// Checks a policy file completely: magic, version, length, the CRC over every byte,
+    /// capacity, and that every array has the length and range its layer needs. After this,
+    /// inference cannot fail on the file's account.
     pub fn load(bytes: &'a [u8]) -> Result<Self, LoadError> {
         let (magic, rest) = bytes.split_at_checked(4).ok_or(LoadError::BadMagic)?;
         if magic != MAGIC {
@@ -242,23 +257,25 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
         if version != VERSION {
             return Err(LoadError::UnsupportedVersion(version));
         }
-        let (header, payload_bytes): (Header, &[u8]) =
+        // The header is decoded before the CRC is checked only to find where the file ends;
+        // none of its values is used until the CRC has vouched for it.
+        let (header, rest): (Header, &[u8]) =
             postcard::take_from_bytes(rest).map_err(decode_error)?;
-        Self::check_architecture(&header)?;
-        let len = payload_bytes.len();
         let declared = header.payload_len as usize;
-        if len < declared {
+        let need = declared.checked_add(CRC_LEN).ok_or(LoadError::Truncated)?;
+        if rest.len() < need {
             return Err(LoadError::Truncated);
         }
-        require(len == declared, "bytes after the payload")?;
-        let found = CRC32.checksum(payload_bytes);
-        if found != header.payload_crc {
-            return Err(LoadError::BadCrc {
-                expected: header.payload_crc,
-                found,
-            });
+        require(rest.len() == need, "bytes after the CRC")?;
+        let (body, crc) = bytes.split_at(bytes.len() - CRC_LEN);
+        let expected = u32::from_le_bytes([crc[0], crc[1], crc[2], crc[3]]);
+        let found = CRC32.checksum(body);
+        if found != expected {
+            return Err(LoadError::BadCrc { expected, found });
         }
-        let payload: Payload<'a> = postcard::from_bytes(payload_bytes).map_err(decode_error)?;
+        Self::check_architecture(&header)?;
+        let payload = rest.get(..declared).ok_or(LoadError::Truncated)?;
+        let payload: Payload<'a> = postcard::from_bytes(payload).map_err(decode_error)?;
         Self::check_payload(&header, &payload)?;
         Ok(Policy { header, payload })
     }

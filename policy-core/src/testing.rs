@@ -100,9 +100,34 @@ pub fn tiny_policy_bytes() -> heapless::Vec<u8, TINY_CAPACITY> {
         env: heapless::String::try_from("pendulum").unwrap_or_default(),
         has_f32: true,
         payload_len: 0,
-        payload_crc: 0,
     };
     let mut buf = [0u8; TINY_CAPACITY];
     let n = encode(&header, &payload, &mut buf).unwrap_or(0);
+    heapless::Vec::from_slice(&buf[..n]).unwrap_or_default()
+}
+
+/// Capacity of [`tiny_golden_bytes`]' buffer.
+pub const TINY_GOLDEN_CAPACITY: usize = 256;
+
+/// Golden vectors of [`tiny_policy_bytes`] on four fixed observations.
+pub fn tiny_golden_bytes() -> heapless::Vec<u8, TINY_GOLDEN_CAPACITY> {
+    let policy_bytes = tiny_policy_bytes();
+    let Ok(policy) = crate::Policy::<4, 16>::load(&policy_bytes) else {
+        return heapless::Vec::new();
+    };
+    let observations = [
+        [1.0f32, 0.0, 0.0],
+        [0.0, 1.0, -1.0],
+        [-1.0, 0.5, 8.0],
+        [0.7, -0.7, 3.0],
+    ];
+    let mut buf = [0u8; TINY_GOLDEN_CAPACITY];
+    let n = crate::golden::encode(
+        &policy,
+        observations.iter().map(|o| &o[..]),
+        &mut crate::Scratch::new(),
+        &mut buf,
+    )
+    .unwrap_or(0);
     heapless::Vec::from_slice(&buf[..n]).unwrap_or_default()
 }

@@ -2,7 +2,7 @@
 //! and bit-flips policy files and requires an error or a valid policy, never a panic, and
 //! that every policy that loads acts without panicking on any finite observation.
 
-use policy_core::format::{Header, MAGIC};
+use policy_core::format::{CRC_LEN, CRC32, Header, MAGIC, VERSION};
 use policy_core::testing::tiny_policy_bytes;
 use policy_core::{ActError, LoadError, Policy, Scratch, ScratchF32};
 use proptest::prelude::*;
@@ -54,6 +54,12 @@ fn each_kind_of_bad_file_gets_its_own_error() {
         Tiny::load(&flipped).unwrap_err(),
         LoadError::BadCrc { .. }
     ));
+    let mut v1 = good.clone();
+    v1[4..6].copy_from_slice(&1u16.to_le_bytes());
+    assert_eq!(
+        Tiny::load(&v1).unwrap_err(),
+        LoadError::UnsupportedVersion(1)
+    );
     let mut longer = good.clone();
     longer.push(0).unwrap();
     assert!(matches!(
@@ -107,6 +113,29 @@ fn bad_observations_are_errors_the_caller_can_act_on() {
     );
 }
 
+/// CRC-32 detects every single-bit error, so no flipped bit anywhere in the file (header
+/// included: activations, widths, the environment name) loads.
+#[test]
+fn every_single_bit_flip_is_refused() {
+    let good = tiny_policy_bytes();
+    for i in 0..good.len() {
+        for bit in 0..8 {
+            let mut v = good.clone();
+            v[i] ^= 1 << bit;
+            assert!(Tiny::load(&v).is_err(), "byte {i} bit {bit} loaded");
+        }
+    }
+}
+
+/// Makes the trailing CRC right again, so mutations reach the checks behind it.
+fn recrc(bytes: &mut [u8]) {
+    if bytes.len() >= CRC_LEN {
+        let end = bytes.len() - CRC_LEN;
+        let crc = CRC32.checksum(&bytes[..end]);
+        bytes[end..].copy_from_slice(&crc.to_le_bytes());
+    }
+}
+
 fn exercise(bytes: &[u8]) {
     if let Ok(p) = Tiny::load(bytes) {
         let obs_dim = usize::from(p.header().obs_dim);
@@ -150,8 +179,24 @@ proptest! {
     fn random_bytes_never_panic(mut bytes in prop::collection::vec(any::<u8>(), 0..600), with_magic in any::<bool>()) {
         if with_magic && bytes.len() >= 6 {
             bytes[..4].copy_from_slice(&MAGIC);
-            bytes[4..6].copy_from_slice(&1u16.to_le_bytes());
+            bytes[4..6].copy_from_slice(&VERSION.to_le_bytes());
+            recrc(&mut bytes);
         }
+        exercise(&bytes);
+    }
+
+    /// Header mutations behind a valid CRC: a wrong width, activation, layer count, env name
+    /// or payload length is refused by the architecture checks, or loads as a policy that
+    /// acts without panicking.
+    #[test]
+    fn header_mutations_behind_a_valid_crc_never_panic(
+        edits in prop::collection::vec((0usize..48, any::<u8>()), 1..6),
+    ) {
+        let mut bytes = tiny_policy_bytes();
+        for (i, v) in edits {
+            bytes[6 + i] = v;
+        }
+        recrc(&mut bytes);
         exercise(&bytes);
     }
 

@@ -60,6 +60,7 @@ fn trained_policy_runs_filtered_in_the_firmware_simulator() {
         episodes: 30,
         filter,
         seed: 3,
+        progress: false,
     };
 
     let unfiltered = run(&scenario, &bytes, &options(FilterKind::None)).unwrap();

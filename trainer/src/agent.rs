@@ -18,13 +18,12 @@
 use crate::config::Config;
 use crate::nn::{Adam, Gradients, Mlp, Norm, Workspace, join, soft_update};
 use crate::replay::Batch;
+use crate::threads::{Nets, Rows, RunningStats, Shard, each_shard, keep_threads_spinning, sum_shards};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
-use std::ops::Range;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 
 /// The hyperparameters the update uses.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -110,149 +109,48 @@ pub struct Agent {
     ws_act: Workspace<f32>,
 }
 
-/// The rows of the minibatch one thread works on, with every buffer their passes need.
-#[derive(Clone, Debug)]
-struct Shard {
-    rows: Range<usize>,
-    targets: TargetScratch,
-    learn: LearnScratch,
-}
-
 /// Buffers of the target computation.
 #[derive(Clone, Debug)]
-struct TargetScratch {
+pub(crate) struct TargetScratch {
     ws_actor: Workspace<f32>,
     ws_critic: Workspace<f32>,
     next_actions: Vec<f32>,
     target_q: Vec<f32>,
-    y: Vec<f32>,
+    pub(crate) y: Vec<f32>,
 }
 
 /// Buffers of the online passes and their gradients.
 #[derive(Clone, Debug)]
-struct LearnScratch {
-    ws_actor: Workspace<f32>,
-    ws_critics: Vec<Workspace<f32>>,
+pub(crate) struct LearnScratch {
+    pub(crate) ws_actor: Workspace<f32>,
+    pub(crate) ws_critics: Vec<Workspace<f32>>,
     policy_actions: Vec<f32>,
     dq: Vec<Vec<f32>>,
     d_action: Vec<f32>,
-    actor_grads: Vec<f32>,
-    critic_grads: Vec<Vec<f32>>,
+    pub(crate) actor_grads: Vec<f32>,
+    pub(crate) critic_grads: Vec<Vec<f32>>,
     /// Per critic, the sum of squared Bellman errors over the shard's rows.
     squared_errors: [f64; 2],
     /// Sum of `Q(s, mu(s))` over the shard's rows.
     q_sum: f64,
 }
 
-/// A shard's slice of the minibatch.
-struct Rows<'a> {
-    obs: &'a [f32],
-    actions: &'a [f32],
-    rewards: &'a [f32],
-    next_obs: &'a [f32],
-    terminated: &'a [f32],
-    target_noise: &'a [f32],
-}
-
-impl<'a> Rows<'a> {
-    fn of(batch: &'a Batch, noise: &'a [f32], rows: &Range<usize>) -> Self {
-        let per_row = |v: &'a [f32]| {
-            let w = v.len() / batch.size;
-            &v[rows.start * w..rows.end * w]
-        };
-        Rows {
-            obs: per_row(&batch.obs),
-            actions: per_row(&batch.actions),
-            rewards: per_row(&batch.rewards),
-            next_obs: per_row(&batch.next_obs),
-            terminated: per_row(&batch.terminated),
-            target_noise: per_row(noise),
-        }
-    }
-}
-
-/// What the passes read: the networks and the update rule, shared by both threads.
-#[derive(Clone, Copy)]
-struct Nets<'a> {
-    actor: &'a Mlp,
-    critic: &'a Mlp,
-    actor_params: &'a [f32],
-    /// The networks the targets come from: the slow copies, or the online ones without them.
-    target_actor: &'a [f32],
-    critics: &'a [CriticState],
-    rule: &'a UpdateRule,
-}
-
-impl<'a> Nets<'a> {
-    fn new(
-        actor: &'a Mlp,
-        critic: &'a Mlp,
-        actor_params: &'a [f32],
-        actor_target: &'a [f32],
-        critics: &'a [CriticState],
-        rule: &'a UpdateRule,
-    ) -> Self {
-        Nets {
-            actor,
-            critic,
-            actor_params,
-            target_actor: if rule.target_networks {
-                actor_target
-            } else {
-                actor_params
-            },
-            critics,
-            rule,
-        }
-    }
-
-    fn target_critic(&self, k: usize) -> &[f32] {
-        if self.rule.target_networks {
-            &self.critics[k].target
-        } else {
-            &self.critics[k].params
-        }
-    }
-}
-
-/// The running statistics the batch norm layers update (only the first shard's passes do;
-/// the batch is split only without batch norm).
-type RunningStats<'a> = Option<(&'a mut [f32], &'a mut [Vec<f32>])>;
-
-impl Shard {
-    fn new(state: &AgentState, rows: Range<usize>) -> Self {
-        let n = rows.len();
-        let act_dim = state.actor.output_dim();
-        let n_critics = state.critics.len();
-        Shard {
-            targets: TargetScratch {
-                ws_actor: Workspace::new(&state.actor, n),
-                ws_critic: Workspace::new(&state.critic, n),
-                next_actions: vec![0.0; n * act_dim],
-                target_q: vec![0.0; n],
-                y: vec![0.0; n],
-            },
-            learn: LearnScratch {
-                ws_actor: Workspace::new(&state.actor, n),
-                ws_critics: vec![Workspace::new(&state.critic, n); n_critics],
-                policy_actions: vec![0.0; n * act_dim],
-                dq: vec![vec![0.0; n]; n_critics],
-                d_action: vec![0.0; n * act_dim],
-                actor_grads: vec![0.0; state.actor.n_params()],
-                critic_grads: vec![vec![0.0; state.critic.n_params()]; n_critics],
-                squared_errors: [0.0; 2],
-                q_sum: 0.0,
-            },
-            rows,
-        }
-    }
-}
-
 impl TargetScratch {
+    /// Buffers for `n` rows.
+    pub(crate) fn new(state: &AgentState, n: usize) -> Self {
+        TargetScratch {
+            ws_actor: Workspace::new(&state.actor, n),
+            ws_critic: Workspace::new(&state.critic, n),
+            next_actions: vec![0.0; n * state.actor.output_dim()],
+            target_q: vec![0.0; n],
+            y: vec![0.0; n],
+        }
+    }
+
     /// y_i = r_i + gamma (1 - terminated_i) Q'(s_{i+1}, mu'(s_{i+1})). A truncated episode is
     /// not terminated, so its last transition still bootstraps. TD3 smooths the target action
     /// with clipped noise and takes the smaller twin target.
-    fn compute(&mut self, nets: Nets<'_>, rows: &Rows<'_>) {
+    pub(crate) fn compute(&mut self, nets: Nets<'_>, rows: &Rows<'_>) {
         let next = nets.actor.forward(
             nets.target_actor,
             Norm::Batch { running: None },
@@ -292,10 +190,27 @@ impl TargetScratch {
 }
 
 impl LearnScratch {
+    /// Buffers for `n` rows.
+    pub(crate) fn new(state: &AgentState, n: usize) -> Self {
+        let act_dim = state.actor.output_dim();
+        let n_critics = state.critics.len();
+        LearnScratch {
+            ws_actor: Workspace::new(&state.actor, n),
+            ws_critics: vec![Workspace::new(&state.critic, n); n_critics],
+            policy_actions: vec![0.0; n * act_dim],
+            dq: vec![vec![0.0; n]; n_critics],
+            d_action: vec![0.0; n * act_dim],
+            actor_grads: vec![0.0; state.actor.n_params()],
+            critic_grads: vec![vec![0.0; state.critic.n_params()]; n_critics],
+            squared_errors: [0.0; 2],
+            q_sum: 0.0,
+        }
+    }
+
     /// Q(s_i, a_i) for each critic, and mu(s_i) when the actor learns this time (its
     /// parameters do not change in the critic step). Needs no targets, so it can run beside
     /// them.
-    fn forward(
+    pub(crate) fn forward(
         &mut self,
         nets: Nets<'_>,
         rows: &Rows<'_>,
@@ -332,7 +247,7 @@ impl LearnScratch {
     /// The sampled policy gradient over this shard's rows:
     /// 1/N sum_i grad_a Q(s, a)|_{s_i, mu(s_i)} grad_theta mu(s_i). The (updated) critic
     /// passes dQ/da back to its action input only, then the actor takes it.
-    fn actor_gradient(&mut self, nets: Nets<'_>, rows: &Rows<'_>, n: usize) {
+    pub(crate) fn actor_gradient(&mut self, nets: Nets<'_>, rows: &Rows<'_>, n: usize) {
         let ws_q = &mut self.ws_critics[0];
         let q = nets.critic.forward(
             &nets.critics[0].params,
@@ -400,74 +315,6 @@ fn critic_gradient(
         },
     );
     sum
-}
-
-/// Runs `f` on `pool` while its second thread spins, taking tasks as they appear, instead of
-/// sleeping between them: waking a sleeping rayon worker took 46 us per task on this
-/// machine's VM, about 10% of a zoo update. Without a pool, `f` runs as is.
-///
-/// ```
-/// let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
-/// let (a, b) = trainer::agent::keep_threads_spinning(Some(&pool), || rayon::join(|| 1, || 2));
-/// assert_eq!(a + b, 3);
-/// ```
-pub fn keep_threads_spinning<R: Send>(
-    pool: Option<&rayon::ThreadPool>,
-    f: impl FnOnce() -> R + Send,
-) -> R {
-    /// Stops the spinning thread even if `f` panics (else the join would wait forever).
-    struct Done<'a>(&'a AtomicBool);
-    impl Drop for Done<'_> {
-        fn drop(&mut self) {
-            self.0.store(true, Ordering::Release);
-        }
-    }
-    let Some(pool) = pool else {
-        return f();
-    };
-    pool.install(|| {
-        let done = AtomicBool::new(false);
-        let (r, ()) = rayon::join(
-            || {
-                let _done = Done(&done);
-                f()
-            },
-            || {
-                while !done.load(Ordering::Acquire) {
-                    if rayon::yield_now() != Some(rayon::Yield::Executed) {
-                        std::hint::spin_loop();
-                    }
-                }
-            },
-        );
-        r
-    })
-}
-
-/// Runs `f` on every shard: on the caller's thread for one, side by side for two. Only the
-/// first shard gets `stats` (two shards exist only without batch norm).
-fn each_shard(
-    shards: &mut [Shard],
-    stats: RunningStats<'_>,
-    f: impl Fn(&mut Shard, RunningStats<'_>) + Sync,
-) {
-    match shards {
-        [one] => f(one, stats),
-        [a, b] => join(true, || f(a, stats), || f(b, None)),
-        _ => unreachable!("one shard, or two halves"),
-    }
-}
-
-/// Sums the second shard's gradient into the first's (fixed order, so deterministic), each
-/// half of the vector on one thread.
-fn sum_shards(shards: &mut [Shard], grads: impl Fn(&mut LearnScratch) -> &mut Vec<f32>) {
-    if let [a, b] = shards {
-        let (x, y) = (grads(&mut a.learn), grads(&mut b.learn));
-        let add = |x: &mut [f32], y: &[f32]| x.iter_mut().zip(y).for_each(|(x, y)| *x += *y);
-        let mid = x.len() / 2;
-        let ((x0, x1), (y0, y1)) = (x.split_at_mut(mid), y.split_at(mid));
-        join(true, || add(x0, y0), || add(x1, y1));
-    }
 }
 
 impl Agent {
@@ -604,61 +451,100 @@ impl Agent {
         self.pool.clone()
     }
 
+    /// Algorithm 1's inner loop, step by step in the paper's order and names. With
+    /// `parallel`, `crate::threads` runs the passes on two cores.
     fn update_with(&mut self, batch: &Batch, parallel: bool) -> UpdateStats {
-        let n = batch.size;
         let Agent {
             state: s,
             shards,
             target_noise,
             ..
         } = self;
-        let AgentState {
-            actor,
-            critic,
-            actor_params,
-            actor_stats,
-            actor_target,
-            actor_opt,
-            critics,
-            critic_stats,
-            rule,
-            updates,
-            rng,
-        } = s;
         // As Stable-Baselines3: the actor and targets move on every policy_delay-th update.
-        *updates += 1;
-        let actor_step = updates.is_multiple_of(rule.policy_delay);
-        // With one shard on two threads, independent passes and products run side by side.
-        let inner = parallel && shards.len() == 1;
+        s.updates += 1;
+        let actor_step = s.updates.is_multiple_of(s.rule.policy_delay);
         // TD3's target smoothing noise, drawn for the whole minibatch in row order.
-        if rule.target_policy_noise > 0.0 {
-            let clip = rule.target_noise_clip;
+        if s.rule.target_policy_noise > 0.0 {
+            let clip = s.rule.target_noise_clip;
             for e in target_noise.iter_mut() {
-                let z: f64 = rng.sample(StandardNormal);
-                *e = (z * rule.target_policy_noise).clamp(-clip, clip) as f32;
+                let z: f64 = s.rng.sample(StandardNormal);
+                *e = (z * s.rule.target_policy_noise).clamp(-clip, clip) as f32;
             }
         }
+        let step = Step {
+            batch,
+            noise: target_noise,
+            parallel,
+            // With one shard on two threads, independent passes run side by side.
+            inner: parallel && shards.len() == 1,
+        };
+        step.targets(s, shards, actor_step);
+        let critic_loss = step.critic(s, shards);
+        if !actor_step {
+            return UpdateStats {
+                critic_loss,
+                actor_loss: None,
+            };
+        }
+        let actor_loss = step.actor(s, shards);
+        step.soft_updates(s);
+        UpdateStats {
+            critic_loss,
+            actor_loss: Some(actor_loss),
+        }
+    }
+}
 
-        let n_critics = critics.len();
-        let noise: &[f32] = target_noise;
+/// What every step of one update shares: the minibatch, TD3's target noise for it, and how
+/// the work is spread over threads.
+struct Step<'a> {
+    batch: &'a Batch,
+    noise: &'a [f32],
+    /// Two threads are available.
+    parallel: bool,
+    /// Two threads share one shard's independent passes.
+    inner: bool,
+}
 
-        // The targets y_i, beside the forward passes that do not need them.
-        let nets = Nets::new(actor, critic, actor_params, actor_target, critics, rule);
-        each_shard(shards, Some((actor_stats, critic_stats)), |shard, stats| {
-            let rows = Rows::of(batch, noise, &shard.rows);
+impl Step<'_> {
+    /// Set y_i = r_i + gamma Q'(s_{i+1}, mu'(s_{i+1})) (see [`TargetScratch::compute`]),
+    /// beside the online forward passes Q(s_i, a_i) and mu(s_i), which do not need them.
+    fn targets(&self, s: &mut AgentState, shards: &mut [Shard], actor_step: bool) {
+        let nets = Nets::new(
+            &s.actor,
+            &s.critic,
+            &s.actor_params,
+            &s.actor_target,
+            &s.critics,
+            &s.rule,
+        );
+        let stats: RunningStats<'_> = Some((&mut s.actor_stats, &mut s.critic_stats));
+        each_shard(shards, stats, |shard, stats| {
+            let rows = Rows::of(self.batch, self.noise, &shard.rows);
             let (targets, learn) = (&mut shard.targets, &mut shard.learn);
             join(
-                inner,
+                self.inner,
                 || targets.compute(nets, &rows),
                 || learn.forward(nets, &rows, stats, actor_step),
             );
         });
+    }
 
-        // Update the critic by minimising L = 1/N sum_i (y_i - Q(s_i, a_i))^2, plus the L2
-        // penalty critic_l2 / 2 |W|^2 (in the gradient: critic_l2 W). Twin critics learn
-        // side by side.
+    /// Update the critic by minimising the loss L = 1/N sum_i (y_i - Q(s_i, a_i))^2, plus the
+    /// L2 penalty critic_l2 / 2 |W|^2 (in the gradient: critic_l2 W). Twin critics learn side
+    /// by side. Returns L averaged over the critics (without the penalty).
+    fn critic(&self, s: &mut AgentState, shards: &mut [Shard]) -> f64 {
+        let n = self.batch.size;
+        let nets = Nets::new(
+            &s.actor,
+            &s.critic,
+            &s.actor_params,
+            &s.actor_target,
+            &s.critics,
+            &s.rule,
+        );
         each_shard(shards, None, |shard, _| {
-            let rows = Rows::of(batch, noise, &shard.rows);
+            let rows = Rows::of(self.batch, self.noise, &shard.rows);
             let y = &shard.targets.y;
             let LearnScratch {
                 ws_critics,
@@ -675,7 +561,7 @@ impl Agent {
                 squared_errors,
             ) {
                 ([w0, w1], [d0, d1], [g0, g1], [e0, e1]) => join(
-                    inner,
+                    self.inner,
                     || *e0 = learn(0, w0, d0, g0),
                     || *e1 = learn(1, w1, d1, g1),
                 ),
@@ -683,6 +569,7 @@ impl Agent {
                 _ => unreachable!("one or two critics, each with its buffers"),
             }
         });
+        let n_critics = s.critics.len();
         let mut losses = [0.0f64; 2];
         for (k, loss) in losses.iter_mut().enumerate().take(n_critics) {
             sum_shards(shards, |l| &mut l.critic_grads[k]);
@@ -692,7 +579,7 @@ impl Agent {
                 .sum::<f64>()
                 / n as f64;
         }
-        let learn = &mut shards[0].learn;
+        let (critic, rule) = (&s.critic, &s.rule);
         let step = |c: &mut CriticState, grads: &mut Vec<f32>, halves: bool| {
             if rule.critic_l2 > 0.0 {
                 let layers = critic.weight_ranges().count() - usize::from(!rule.critic_l2_output);
@@ -704,45 +591,55 @@ impl Agent {
             }
             c.opt.step_on(&mut c.params, grads, halves);
         };
-        match (&mut critics[..], &mut learn.critic_grads[..]) {
+        let parallel = self.parallel;
+        match (&mut s.critics[..], &mut shards[0].learn.critic_grads[..]) {
             ([c0, c1], [g0, g1]) => join(parallel, || step(c0, g0, false), || step(c1, g1, false)),
             ([c0], [g0]) => step(c0, g0, parallel),
             _ => unreachable!("one or two critics, each with its gradient"),
         }
-        let critic_loss = losses[..n_critics].iter().sum::<f64>() / n_critics as f64;
-        if !actor_step {
-            return UpdateStats {
-                critic_loss,
-                actor_loss: None,
-            };
-        }
+        losses[..n_critics].iter().sum::<f64>() / n_critics as f64
+    }
 
-        // Update the actor with the sampled policy gradient, through the updated critic.
-        let nets = Nets::new(actor, critic, actor_params, actor_target, critics, rule);
+    /// Update the actor policy using the sampled policy gradient (see
+    /// [`LearnScratch::actor_gradient`]), through the updated critic. Returns
+    /// `-mean Q(s_i, mu(s_i))`.
+    fn actor(&self, s: &mut AgentState, shards: &mut [Shard]) -> f64 {
+        let n = self.batch.size;
+        let nets = Nets::new(
+            &s.actor,
+            &s.critic,
+            &s.actor_params,
+            &s.actor_target,
+            &s.critics,
+            &s.rule,
+        );
         each_shard(shards, None, |shard, _| {
-            let rows = Rows::of(batch, noise, &shard.rows);
+            let rows = Rows::of(self.batch, self.noise, &shard.rows);
             shard.learn.actor_gradient(nets, &rows, n);
         });
         sum_shards(shards, |l| &mut l.actor_grads);
         let actor_loss = -shards.iter().map(|s| s.learn.q_sum).sum::<f64>() / n as f64;
-        actor_opt.step_on(actor_params, &shards[0].learn.actor_grads, parallel);
+        s.actor_opt
+            .step_on(&mut s.actor_params, &shards[0].learn.actor_grads, self.parallel);
+        actor_loss
+    }
 
-        // Update the target networks: theta' <- tau theta + (1 - tau) theta'.
-        if rule.target_networks {
-            let tau = rule.tau;
-            join(
-                parallel,
-                || soft_update(actor_target, actor_params, tau),
-                || {
-                    for c in critics.iter_mut() {
-                        soft_update(&mut c.target, &c.params, tau);
-                    }
-                },
-            );
+    /// Update the target networks: theta' <- tau theta + (1 - tau) theta'.
+    fn soft_updates(&self, s: &mut AgentState) {
+        if !s.rule.target_networks {
+            return;
         }
-        UpdateStats {
-            critic_loss,
-            actor_loss: Some(actor_loss),
-        }
+        let tau = s.rule.tau;
+        let (actor_target, actor_params, critics) =
+            (&mut s.actor_target, &s.actor_params, &mut s.critics);
+        join(
+            self.parallel,
+            || soft_update(actor_target, actor_params, tau),
+            || {
+                for c in critics.iter_mut() {
+                    soft_update(&mut c.target, &c.params, tau);
+                }
+            },
+        );
     }
 }

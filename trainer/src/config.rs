@@ -7,14 +7,54 @@
 //! | `zoo` | RL-Zoo `Pendulum-v1` DDPG | 400-300 | 256 | Gaussian 0.1 | 1e-3 / 1e-3 | 0.005 | 0.98 |
 //! | `tiny` | MCU-sized actors (RLtools' Pendulum setting; action at the critic's input) | 64-64 | 100 | Gaussian 0.1 | 1e-3 / 1e-3 | 0.005 | 0.99 |
 //!
+//! Each field is declared once, in [`config_fields!`]'s list: the same doc comment is its TOML
+//! documentation and its `--help` line, and the macro makes both [`Config`] (every field)
+//! and [`Overrides`] (one optional flag per field).
+//!
 //! ```
-//! use trainer::config::{Config, Overrides};
-//! let cfg = Config::resolve("zoo", None, &Overrides { steps: Some(500), ..Default::default() }).unwrap();
-//! assert_eq!((cfg.batch_size, cfg.steps, cfg.gamma), (256, 500, 0.98));
+//! use trainer::config::{Config, Overrides, Preset};
+//! let flags = Overrides { preset: Some(Preset::Tiny), steps: Some(500), ..Default::default() };
+//! let cfg = Config::resolve(None, &flags).unwrap();
+//! assert_eq!((cfg.batch_size, cfg.steps, cfg.actor_hidden.as_slice()), (100, 500, &[64, 64][..]));
 //! ```
 
+use clap::builder::{PossibleValuesParser, TypedValueParser};
+use envs::EnvId;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
+
+/// The starting point of a configuration (see the table above).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Preset {
+    /// Lillicrap et al. 2015: 400-300 with batch norm, OU noise, tau 0.001, batch 64.
+    Paper,
+    /// RL-Zoo's Pendulum-v1 DDPG settings: 400-300, batch 256.
+    Zoo,
+    /// 64-64 actors small enough for the MCU (RLtools' Pendulum setting).
+    Tiny,
+}
+
+impl Preset {
+    /// The lowercase name, as in files and flags.
+    ///
+    /// ```
+    /// assert_eq!(trainer::config::Preset::Paper.name(), "paper");
+    /// ```
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Paper => "paper",
+            Preset::Zoo => "zoo",
+            Preset::Tiny => "tiny",
+        }
+    }
+}
+
+/// Parses `--env` against [`EnvId::ALL`], so `--help` lists the names.
+fn env_parser() -> impl TypedValueParser<Value = EnvId> {
+    PossibleValuesParser::new(EnvId::ALL.map(EnvId::name))
+        .try_map(|name| name.parse::<EnvId>().map_err(|e| e.to_string()))
+}
 
 /// The learning algorithm: DDPG, or TD3 (DDPG with its three fixes switched on).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -38,229 +78,126 @@ pub enum NoiseKind {
     None,
 }
 
-/// Every setting of a training run. Field docs say the unit; presets give the values.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Config {
-    /// Environment name (`pendulum`, `mountain-car`, `cartpole-swingup`, `reacher`).
-    pub env: String,
-    /// The preset this configuration started from.
-    pub preset: String,
-    /// `ddpg` or `td3`.
-    pub algo: Algo,
+/// Declares every configuration field once: `Config` gets it as is, `Overrides` as an
+/// optional `--flag` with the same doc comment. `#[arg(...)]` adds clap settings to the flag,
+/// `#[serde(...)]` serde settings to the field.
+macro_rules! config_fields {
+    ($(
+        $(#[doc = $doc:literal])*
+        $(#[arg($($arg:tt)*)])?
+        $(#[serde($($serde:tt)*)])?
+        $name:ident: $ty:ty,
+    )*) => {
+        /// Every setting of a training run. Field docs say the unit; presets give the values.
+        #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+        #[serde(deny_unknown_fields)]
+        pub struct Config {
+            $(
+                $(#[doc = $doc])*
+                $(#[serde($($serde)*)])?
+                pub $name: $ty,
+            )*
+        }
+
+        /// One flag per [`Config`] field; those given override the preset and the TOML file.
+        #[derive(Clone, Debug, Default, Serialize, clap::Args)]
+        pub struct Overrides {
+            $(
+                $(#[doc = $doc])*
+                #[arg(long $(, $($arg)*)?)]
+                #[serde(skip_serializing_if = "Option::is_none")]
+                pub $name: Option<$ty>,
+            )*
+        }
+    };
+}
+
+config_fields! {
+    /// Environment to train on.
+    #[arg(value_parser = env_parser())]
+    env: EnvId,
+    /// Preset the settings start from: paper (Lillicrap et al. 2015), zoo (RL-Zoo's
+    /// Pendulum-v1 DDPG, the default), tiny (64-64 actors for the MCU).
+    #[arg(value_enum)]
+    preset: Preset,
+    /// Algorithm: ddpg, or td3 (switches on twin critics, policy delay 2 and target smoothing,
+    /// which explicit fields may override).
+    #[arg(value_enum)]
+    algo: Algo,
     /// Seed of everything random in the run.
-    pub seed: u64,
+    seed: u64,
     /// Environment steps to train for.
-    pub steps: u64,
-    /// Actor hidden layer widths.
-    pub actor_hidden: Vec<usize>,
-    /// Critic hidden layer widths.
-    pub critic_hidden: Vec<usize>,
-    /// Hidden layer the action enters the critic at: 1 (the second, as in the paper) or 0.
-    pub critic_action_layer: usize,
-    /// Batch norm on the state input, the actor's layers and the critic's layers before the action.
-    pub batch_norm: bool,
+    steps: u64,
+    /// Actor hidden layer widths, e.g. 64,64.
+    #[arg(value_delimiter = ',')]
+    actor_hidden: Vec<usize>,
+    /// Critic hidden layer widths, e.g. 400,300.
+    #[arg(value_delimiter = ',')]
+    critic_hidden: Vec<usize>,
+    /// Hidden layer the action enters the critic at: 1 (the second, as in the paper) or 0
+    /// (with the state).
+    critic_action_layer: usize,
+    /// Batch norm on the state input, the actor's layers and the critic's layers before the
+    /// action (true/false).
+    batch_norm: bool,
     /// Batch norm running-statistics momentum (PyTorch's convention).
-    pub bn_momentum: f64,
-    /// Slow target networks (off: the paper's ablation, targets are the online networks).
-    pub target_networks: bool,
+    bn_momentum: f64,
+    /// Slow target networks (false: the paper's ablation, targets are the online networks).
+    target_networks: bool,
     /// Actor learning rate (Adam).
-    pub actor_lr: f64,
+    actor_lr: f64,
     /// Critic learning rate (Adam).
-    pub critic_lr: f64,
+    critic_lr: f64,
     /// Critic L2 penalty `critic_l2 / 2 * |W|^2` on weights, added to the loss.
-    pub critic_l2: f64,
-    /// Whether the L2 penalty also covers the critic's output layer (the paper does not say;
-    /// rllab's DDPG penalises every weight, OpenAI Baselines' leaves the output layer out).
-    #[serde(default = "penalise_output")]
-    pub critic_l2_output: bool,
+    critic_l2: f64,
+    /// Whether the L2 penalty also covers the critic's output layer (true/false; the paper
+    /// does not say: rllab's DDPG penalises every weight, OpenAI Baselines' leaves the output
+    /// layer out).
+    critic_l2_output: bool,
     /// Polyak averaging rate of the target networks.
-    pub tau: f64,
+    tau: f64,
     /// Discount factor.
-    pub gamma: f64,
+    gamma: f64,
     /// Minibatch size.
-    pub batch_size: usize,
+    batch_size: usize,
     /// Replay buffer capacity, transitions.
-    pub buffer_size: usize,
+    buffer_size: usize,
     /// Steps of uniform random actions before learning starts.
-    pub learning_starts: u64,
+    learning_starts: u64,
     /// Environment steps between rounds of updates.
-    pub train_freq: u64,
+    train_freq: u64,
     /// Gradient updates per round.
-    pub gradient_steps: u64,
-    /// Exploration noise kind.
-    pub noise: NoiseKind,
-    /// Exploration noise scale, in units of the action half-range.
-    pub noise_sigma: f64,
-    /// Ornstein-Uhlenbeck mean reversion rate.
-    pub ou_theta: f64,
-    /// Ornstein-Uhlenbeck time step.
-    pub ou_dt: f64,
-    /// TD3: two critics, the target takes their minimum.
-    pub twin_critics: bool,
-    /// TD3: critic updates per actor and target update (1 = DDPG).
-    pub policy_delay: u64,
-    /// TD3: std of the noise on the target action (0 = off), in action half-ranges.
-    pub target_policy_noise: f64,
-    /// TD3: clip of that noise.
-    pub target_noise_clip: f64,
-    /// Normalise observations with running statistics (they travel with the policy).
-    pub obs_norm: bool,
-    /// Environment steps between evaluations (0 = only at the end).
-    pub eval_freq: u64,
-    /// Episodes per evaluation.
-    pub eval_episodes: u32,
-    /// Environment steps between checkpoints (0 = only at the end).
-    pub checkpoint_freq: u64,
-    /// Stop once an evaluation's mean return reaches this.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub stop_reward_threshold: Option<f64>,
-}
-
-/// Runs saved before `critic_l2_output` existed penalised every weight.
-fn penalise_output() -> bool {
-    true
-}
-
-/// One flag per [`Config`] field; set ones override the preset and the TOML file.
-#[derive(Clone, Debug, Default, Serialize, clap::Args)]
-pub struct Overrides {
-    /// Environment: pendulum, mountain-car, cartpole-swingup, reacher.
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub env: Option<String>,
-    /// ddpg or td3 (td3 switches on twin critics, policy delay 2 and target smoothing).
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub algo: Option<Algo>,
-    /// Seed of everything random in the run.
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub seed: Option<u64>,
-    /// Environment steps to train for.
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub steps: Option<u64>,
-    /// Actor hidden widths, e.g. 64,64.
-    #[arg(long, value_delimiter = ',')]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub actor_hidden: Option<Vec<usize>>,
-    /// Critic hidden widths, e.g. 400,300.
-    #[arg(long, value_delimiter = ',')]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub critic_hidden: Option<Vec<usize>>,
-    /// Hidden layer the action enters the critic at (1: the paper's; 0: with the state).
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub critic_action_layer: Option<usize>,
-    /// Batch norm (true/false).
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub batch_norm: Option<bool>,
-    /// Batch norm running-statistics momentum.
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub bn_momentum: Option<f64>,
-    /// Slow target networks (false: the paper's ablation).
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub target_networks: Option<bool>,
-    /// Actor learning rate.
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub actor_lr: Option<f64>,
-    /// Critic learning rate.
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub critic_lr: Option<f64>,
-    /// Critic L2 penalty on weights.
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub critic_l2: Option<f64>,
-    /// Whether the L2 penalty covers the critic's output layer too (true/false).
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub critic_l2_output: Option<bool>,
-    /// Target network averaging rate.
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub tau: Option<f64>,
-    /// Discount factor.
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub gamma: Option<f64>,
-    /// Minibatch size.
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub batch_size: Option<usize>,
-    /// Replay buffer capacity.
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub buffer_size: Option<usize>,
-    /// Random-action steps before learning.
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub learning_starts: Option<u64>,
-    /// Environment steps between update rounds.
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub train_freq: Option<u64>,
-    /// Updates per round.
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub gradient_steps: Option<u64>,
+    gradient_steps: u64,
     /// Exploration noise: ou, gaussian or none.
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub noise: Option<NoiseKind>,
-    /// Exploration noise scale (action half-ranges).
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub noise_sigma: Option<f64>,
-    /// Ornstein-Uhlenbeck theta.
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub ou_theta: Option<f64>,
-    /// Ornstein-Uhlenbeck dt.
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub ou_dt: Option<f64>,
-    /// TD3 twin critics.
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub twin_critics: Option<bool>,
-    /// TD3 policy delay.
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub policy_delay: Option<u64>,
-    /// TD3 target policy noise (0 = off).
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub target_policy_noise: Option<f64>,
-    /// TD3 target noise clip.
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub target_noise_clip: Option<f64>,
-    /// Running observation normalisation.
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub obs_norm: Option<bool>,
-    /// Steps between evaluations (0 = only at the end).
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub eval_freq: Option<u64>,
+    #[arg(value_enum)]
+    noise: NoiseKind,
+    /// Exploration noise scale, in units of the action half-range.
+    noise_sigma: f64,
+    /// Ornstein-Uhlenbeck mean reversion rate.
+    ou_theta: f64,
+    /// Ornstein-Uhlenbeck time step.
+    ou_dt: f64,
+    /// TD3: two critics, the target takes their minimum (true/false).
+    twin_critics: bool,
+    /// TD3: critic updates per actor and target update (1: every update, as DDPG).
+    policy_delay: u64,
+    /// TD3: std of the noise on the target action (0 = off), in action half-ranges.
+    target_policy_noise: f64,
+    /// TD3: clip of that noise, in action half-ranges.
+    target_noise_clip: f64,
+    /// Normalise observations with running statistics, which travel with the policy
+    /// (true/false).
+    obs_norm: bool,
+    /// Environment steps between evaluations (0 = only at the end).
+    eval_freq: u64,
     /// Episodes per evaluation.
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub eval_episodes: Option<u32>,
-    /// Steps between checkpoints (0 = only at the end).
-    #[arg(long)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub checkpoint_freq: Option<u64>,
-    /// Stop when an evaluation's mean return reaches this.
-    #[arg(long, allow_hyphen_values = true)]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub stop_reward_threshold: Option<f64>,
+    eval_episodes: u32,
+    /// Environment steps between checkpoints (0 = only at the end; a run always checkpoints
+    /// at step 0).
+    checkpoint_freq: u64,
+    /// Stop once an evaluation's mean return reaches this (inf: never).
+    #[arg(allow_hyphen_values = true)]
+    stop_reward_threshold: f64,
 }
 
 impl Overrides {
@@ -280,17 +217,9 @@ impl Overrides {
 /// Why a configuration was refused.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    /// No preset of that name.
-    #[error("unknown preset '{0}'; expected one of paper, zoo, tiny")]
-    UnknownPreset(String),
     /// The TOML file could not be read.
-    #[error("{path}: {source}")]
-    Read {
-        /// The file.
-        path: String,
-        /// The reason.
-        source: std::io::Error,
-    },
+    #[error("{0}")]
+    Read(#[from] artifacts::ReadError),
     /// The TOML is malformed, or names an unknown field, or a value has the wrong type.
     #[error("{0}")]
     Toml(String),
@@ -304,17 +233,29 @@ pub enum ConfigError {
     },
 }
 
+/// The largest configuration file read: 1 MiB (a complete one is about 1 KiB).
+pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
+/// The widest hidden layer: ten times the paper's 400, and within a policy file's u16 widths.
+pub const MAX_HIDDEN_WIDTH: usize = 4096;
+/// The most hidden layers of a network (a policy file holds at most 8 layers).
+pub const MAX_HIDDEN_LAYERS: usize = policy_core::format::MAX_FILE_LAYERS - 1;
+/// The most memory the replay buffer may take: 8 GiB of this machine's 24 GiB.
+pub const MAX_REPLAY_BYTES: u64 = 8 << 30;
+/// The largest minibatch.
+pub const MAX_BATCH_SIZE: usize = 1 << 16;
+
 impl Config {
     /// A preset's configuration for Pendulum.
     ///
     /// ```
-    /// let paper = trainer::config::Config::preset("paper").unwrap();
+    /// use trainer::config::{Config, Preset};
+    /// let paper = Config::preset(Preset::Paper);
     /// assert!(paper.batch_norm && paper.tau == 0.001);
     /// ```
-    pub fn preset(name: &str) -> Result<Config, ConfigError> {
+    pub fn preset(preset: Preset) -> Config {
         let zoo = Config {
-            env: "pendulum".into(),
-            preset: "zoo".into(),
+            env: EnvId::Pendulum,
+            preset: Preset::Zoo,
             algo: Algo::Ddpg,
             seed: 0,
             steps: 20_000,
@@ -347,12 +288,12 @@ impl Config {
             eval_freq: 5_000,
             eval_episodes: 10,
             checkpoint_freq: 5_000,
-            stop_reward_threshold: None,
+            stop_reward_threshold: f64::INFINITY,
         };
-        match name {
-            "zoo" => Ok(zoo),
-            "paper" => Ok(Config {
-                preset: "paper".into(),
+        match preset {
+            Preset::Zoo => zoo,
+            Preset::Paper => Config {
+                preset,
                 steps: 100_000,
                 batch_norm: true,
                 actor_lr: 1e-4,
@@ -370,9 +311,9 @@ impl Config {
                 // The discrete process the paper's implementations use: x += theta (mu - x) + sigma N.
                 ou_dt: 1.0,
                 ..zoo
-            }),
-            "tiny" => Ok(Config {
-                preset: "tiny".into(),
+            },
+            Preset::Tiny => Config {
+                preset,
                 steps: 10_000,
                 actor_hidden: vec![64, 64],
                 critic_hidden: vec![64, 64],
@@ -384,34 +325,47 @@ impl Config {
                 buffer_size: 500_000,
                 learning_starts: 100,
                 ..zoo
-            }),
-            other => Err(ConfigError::UnknownPreset(other.to_string())),
+            },
         }
     }
 
-    /// Layers the preset, the TOML file (if any) and the flags, then validates.
-    /// `--algo td3` (from the file or a flag) first switches on TD3's three fixes, which
-    /// explicit fields may then override.
-    pub fn resolve(
-        preset: &str,
-        file: Option<&Path>,
-        overrides: &Overrides,
-    ) -> Result<Config, ConfigError> {
-        let base = Config::preset(preset)?;
-        let mut table =
-            toml::Table::try_from(&base).map_err(|e| ConfigError::Toml(e.to_string()))?;
+    /// Layers the preset, the TOML file (if any) and the flags, then validates. The preset is
+    /// the flag's, else the file's `preset`, else `zoo`. `algo = "td3"` (from the file or a
+    /// flag) first switches on TD3's three fixes, which explicit fields may then override.
+    ///
+    /// ```
+    /// use trainer::config::{Config, Overrides, Preset};
+    /// let dir = tempfile::tempdir().unwrap();
+    /// let file = dir.path().join("run.toml");
+    /// std::fs::write(&file, "preset = \"paper\"\nseed = 4\n").unwrap();
+    /// let cfg = Config::resolve(Some(&file), &Overrides::default()).unwrap();
+    /// assert_eq!((cfg.preset, cfg.batch_size, cfg.seed), (Preset::Paper, 64, 4));
+    /// ```
+    pub fn resolve(file: Option<&Path>, overrides: &Overrides) -> Result<Config, ConfigError> {
+        let in_file = |e: &dyn std::fmt::Display| match file {
+            Some(p) => format!("{}: {e}", p.display()),
+            None => e.to_string(),
+        };
         let file_table = match file {
             Some(path) => {
-                let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
-                    path: path.display().to_string(),
-                    source,
-                })?;
-                text.parse::<toml::Table>().map_err(|e| {
-                    ConfigError::Toml(format!("{}: {}", path.display(), e.message()))
-                })?
+                let bytes = artifacts::read_bounded(path, MAX_CONFIG_BYTES)?;
+                String::from_utf8_lossy(&bytes)
+                    .parse::<toml::Table>()
+                    .map_err(|e| ConfigError::Toml(in_file(&e.message())))?
             }
             None => toml::Table::new(),
         };
+        let preset = match (overrides.preset, file_table.get("preset")) {
+            (Some(p), _) => p,
+            (None, Some(v)) => v
+                .clone()
+                .try_into()
+                .map_err(|e: toml::de::Error| ConfigError::Toml(in_file(&format!("preset: {}", e.message()))))?,
+            (None, None) => Preset::Zoo,
+        };
+        let base = Config::preset(preset);
+        let mut table =
+            toml::Table::try_from(&base).map_err(|e| ConfigError::Toml(e.to_string()))?;
         let flag_table =
             toml::Table::try_from(overrides).map_err(|e| ConfigError::Toml(e.to_string()))?;
         let algo = flag_table
@@ -426,29 +380,27 @@ impl Config {
         }
         table.extend(file_table);
         table.extend(flag_table);
-        let config: Config = table.try_into().map_err(|e: toml::de::Error| {
-            ConfigError::Toml(match file {
-                Some(p) => format!("{}: {}", p.display(), e.message()),
-                None => e.message().to_string(),
-            })
-        })?;
+        table.insert("preset".into(), preset.name().into());
+        let config: Config = table
+            .try_into()
+            .map_err(|e: toml::de::Error| ConfigError::Toml(in_file(&e.message())))?;
         config.validate()?;
         Ok(config)
     }
 
-    /// Checks every value's range.
+    /// Checks every value's range, and that the run's memory is sensible.
     ///
     /// ```
-    /// let mut c = trainer::config::Config::preset("zoo").unwrap();
+    /// let mut c = trainer::config::Config::preset(trainer::config::Preset::Zoo);
     /// c.actor_lr = -1.0;
     /// assert!(c.validate().unwrap_err().to_string().contains("`actor_lr`"));
+    /// c.actor_lr = 1e-3;
+    /// c.buffer_size = 10_000_000_000;
+    /// assert!(c.validate().unwrap_err().to_string().contains("`buffer_size`"));
     /// ```
     pub fn validate(&self) -> Result<(), ConfigError> {
         fn bad(field: &'static str, reason: String) -> Result<(), ConfigError> {
             Err(ConfigError::Invalid { field, reason })
-        }
-        if self.env.parse::<envs::EnvId>().is_err() {
-            return bad("env", format!("'{}': {}", self.env, envs::UnknownEnv));
         }
         for (field, v) in [
             ("actor_lr", self.actor_lr),
@@ -489,11 +441,11 @@ impl Config {
             return bad("steps", "must be at least 1".into());
         }
         let min_batch = if self.batch_norm { 2 } else { 1 };
-        if self.batch_size < min_batch {
+        if !(min_batch..=MAX_BATCH_SIZE).contains(&self.batch_size) {
             return bad(
                 "batch_size",
                 format!(
-                    "must be at least {min_batch} (batch norm needs two samples), got {}",
+                    "must be {min_batch} to {MAX_BATCH_SIZE} (batch norm needs two samples), got {}",
                     self.batch_size
                 ),
             );
@@ -507,6 +459,21 @@ impl Config {
                 ),
             );
         }
+        let spec = self.env.spec();
+        let replay_bytes = (self.buffer_size as u64)
+            .saturating_mul((2 * spec.obs_dim + spec.act_dim + 2) as u64 * 4);
+        if replay_bytes > MAX_REPLAY_BYTES {
+            return bad(
+                "buffer_size",
+                format!(
+                    "{} transitions of {} would need {:.1} GiB; the replay buffer may take at most {} GiB",
+                    self.buffer_size,
+                    spec.name,
+                    replay_bytes as f64 / f64::from(1u32 << 30),
+                    MAX_REPLAY_BYTES >> 30
+                ),
+            );
+        }
         for (field, hidden, min_layers) in [
             ("actor_hidden", &self.actor_hidden, 1),
             (
@@ -515,11 +482,12 @@ impl Config {
                 self.critic_action_layer + 1,
             ),
         ] {
-            if hidden.len() < min_layers || hidden.contains(&0) {
+            let widths_ok = hidden.iter().all(|w| (1..=MAX_HIDDEN_WIDTH).contains(w));
+            if !(min_layers..=MAX_HIDDEN_LAYERS).contains(&hidden.len()) || !widths_ok {
                 return bad(
                     field,
                     format!(
-                        "needs at least {min_layers} layer(s) of nonzero width, got {hidden:?}"
+                        "needs {min_layers} to {MAX_HIDDEN_LAYERS} layers of width 1 to {MAX_HIDDEN_WIDTH}, got {hidden:?}"
                     ),
                 );
             }
@@ -536,18 +504,24 @@ impl Config {
         if self.eval_episodes == 0 {
             return bad("eval_episodes", "must be at least 1".into());
         }
-        if self.stop_reward_threshold.is_some_and(|t| !t.is_finite()) {
-            return bad("stop_reward_threshold", "must be finite".into());
+        if self.stop_reward_threshold.is_nan() {
+            return bad("stop_reward_threshold", "must be a number (inf: never stop)".into());
         }
         Ok(())
     }
 
     /// The environment.
-    pub fn env_id(&self) -> envs::EnvId {
-        self.env.parse().expect("validated")
+    pub fn env_id(&self) -> EnvId {
+        self.env
     }
 
     /// The configuration as TOML, as saved in a run's `config.toml`.
+    ///
+    /// ```
+    /// use trainer::config::{Config, Preset};
+    /// let c = Config::preset(Preset::Tiny);
+    /// assert_eq!(Config::from_toml(&c.to_toml()).unwrap(), c);
+    /// ```
     pub fn to_toml(&self) -> String {
         toml::to_string(self).expect("a Config always serialises")
     }

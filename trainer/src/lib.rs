@@ -6,7 +6,8 @@
 //!
 //! The pieces, in the order a run uses them: [`config`] (presets, TOML, flags), [`train`]
 //! (the loop, run folder, checkpoints), [`agent`] (the update, Algorithm 1), [`nn`] (layers
-//! with explicit backward passes, Adam, soft updates), [`replay`], [`noise`], [`obs_norm`],
+//! with explicit backward passes, Adam, soft updates), [`threads`] (how an update uses two
+//! cores), [`replay`], [`noise`], [`obs_norm`],
 //! [`eval`], [`plot`], and [`rollout`] for replaying actions through an environment.
 //!
 //! ```
@@ -21,7 +22,6 @@
 //! ```
 
 pub mod agent;
-pub mod atomic;
 pub mod config;
 pub mod eval;
 pub mod export;
@@ -31,4 +31,5 @@ pub mod obs_norm;
 pub mod plot;
 pub mod replay;
 pub mod rollout;
+pub mod threads;
 pub mod train;

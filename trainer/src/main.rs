@@ -1,20 +1,24 @@
 //! The `trainer` command.
 
+use artifacts::exit;
 use clap::{Parser, Subcommand};
 use envs::EnvId;
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use trainer::agent::Agent;
-use trainer::config::{Config, Overrides};
+use trainer::config::{Config, ConfigError, Overrides};
 use trainer::eval::{EVAL_SEED_BASE, evaluate_agent};
-use trainer::export::{ExportOptions, HostPolicy, evaluate_policy, export_run};
+use trainer::export::{ExportError, ExportOptions, HostPolicy, evaluate_policy, export_run};
 use trainer::rollout::{Reset, RolloutError, parse_actions, parse_state, rollout};
 use trainer::train::{Run, RunOptions, TrainError, load_checkpoint};
 
 /// Train, evaluate, export and replay continuous-control policies.
+///
+/// Exit status, the same for every subcommand and for firmware-sim: 0 ok; 1 the work ran and
+/// a check failed (training diverged); 2 bad input (arguments, files, values) or an I/O error.
 #[derive(Parser)]
-#[command(version, about, long_about = None)]
+#[command(version, about, long_about)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -26,25 +30,29 @@ struct Cli {
 enum Command {
     /// Train a policy with DDPG or TD3 and write a run folder.
     ///
-    /// Settings come from a preset (paper, zoo, tiny), then an optional TOML file (--config),
-    /// then flags; the resolved configuration is saved as OUT/config.toml. The run folder also
-    /// gets metrics.csv, checkpoint.bin (atomic, every --checkpoint-freq steps),
-    /// summary.json and learning_curve.png. Examples:
+    /// Every setting has a default from the preset (--preset, or `preset` in the --config
+    /// file; zoo if neither), which the TOML file (--config) overrides, which flags override;
+    /// `--print-config` prints the result and exits. The resolved configuration is saved as
+    /// OUT/config.toml. The run folder also gets metrics.csv, checkpoint.bin (atomic, at step
+    /// 0 and every --checkpoint-freq steps), summary.json and learning_curve.png. A folder is
+    /// locked while a run trains in it. Examples:
     ///
     ///   trainer train --env pendulum --preset zoo --steps 20000 --seed 0 --out runs/pendulum
     ///   trainer train --preset tiny --algo td3 --out runs/td3-tiny
+    ///   trainer train --preset paper --env cartpole-swingup --print-config
     ///   trainer train --resume runs/pendulum      # continue after a crash or kill -9
     #[command(verbatim_doc_comment, allow_negative_numbers = true)]
     Train {
-        /// Preset to start from: paper (Lillicrap et al.), zoo (RL-Zoo Pendulum), tiny (64-64).
-        #[arg(long, default_value = "zoo")]
-        preset: String,
         /// TOML file with any configuration fields (applied over the preset).
         #[arg(long)]
         config: Option<PathBuf>,
         /// Run folder to create.
-        #[arg(long, required_unless_present = "resume")]
+        #[arg(long, required_unless_present_any = ["resume", "print_config"])]
         out: Option<PathBuf>,
+        /// Print the resolved configuration (preset, then --config, then flags) as TOML and
+        /// exit.
+        #[arg(long, conflicts_with = "resume")]
+        print_config: bool,
         /// Continue the run in this folder from its last checkpoint (other settings are the run's).
         #[arg(long, conflicts_with_all = ["out", "config"])]
         resume: Option<PathBuf>,
@@ -70,7 +78,7 @@ enum Command {
     ///   trainer eval --policy pendulum.policy --episodes 10
     #[command(verbatim_doc_comment)]
     Eval {
-        /// The run folder.
+        /// The run folder (its checkpoint's float actor).
         #[arg(long, required_unless_present = "policy", conflicts_with = "policy")]
         run: Option<PathBuf>,
         /// A policy file from `trainer export` (its environment is recorded in the file).
@@ -92,10 +100,11 @@ enum Command {
     /// Export a run's actor as a policy-core int8 policy file.
     ///
     /// Folds batch norm and observation normalisation into the layers, calibrates activation
-    /// ranges on replay states, quantises per output channel, and writes OUT (atomically),
-    /// OUT.golden (observations and exact int8 actions, for bit-exactness checks on the
-    /// target) and OUT.parity.json (int8 against float: action errors and evaluation returns),
-    /// whose figures it also prints. Example:
+    /// ranges on rollouts of the float actor, quantises per output channel, and writes OUT
+    /// (atomically), OUT.golden (observations and exact int8 actions, for bit-exactness checks
+    /// on the target) and OUT.parity.json (int8 against float: action errors, and the mean
+    /// return's change (int8 - float) / |float|, "better" or "worse"), whose figures it also
+    /// prints. OUT may not be one of the run's own files. Example:
     ///
     ///   trainer export --run runs/pendulum --out pendulum.policy
     #[command(verbatim_doc_comment)]
@@ -122,10 +131,10 @@ enum Command {
     ///   trainer rollout --env pendulum --init-state 0.86,-0.46 --actions actions.csv
     #[command(verbatim_doc_comment)]
     Rollout {
-        /// Environment: pendulum, mountain-car, cartpole-swingup or reacher.
-        #[arg(long)]
+        /// Environment.
+        #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(EnvId::ALL.map(EnvId::name)))]
         env: String,
-        /// Initial physical state, comma-separated (pendulum: theta,thetadot;
+        /// Initial physical state, comma-separated, each within ±1e6 (pendulum: theta,thetadot;
         /// mountain car: position,velocity; cartpole-swingup: x,theta,xdot,thetadot;
         /// reacher: q1,q2,q1dot,q2dot,target_x,target_y).
         #[arg(long, allow_hyphen_values = true, conflicts_with = "seed")]
@@ -139,44 +148,66 @@ enum Command {
     },
 }
 
-/// Exit code for bad input: unknown environment, unreadable or malformed files, bad values.
-const EXIT_BAD_INPUT: u8 = 2;
-/// Exit code for failing to write output (e.g. a full disk).
-const EXIT_IO: u8 = 1;
+/// Every way a command can fail, mapped to its exit status in one place.
+#[derive(Debug, thiserror::Error)]
+enum Failure {
+    #[error(transparent)]
+    Train(#[from] TrainError),
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error(transparent)]
+    Export(#[from] ExportError),
+    #[error(transparent)]
+    Read(#[from] artifacts::ReadError),
+    #[error("{0}")]
+    Rollout(String),
+    #[error("{0}")]
+    Usage(String),
+}
 
-fn main() -> ExitCode {
-    let cli = Cli::parse();
-    match run(cli) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err((code, message)) => {
-            eprintln!("trainer: {message}");
-            ExitCode::from(code)
+impl Failure {
+    /// 1 when the work ran and a check failed (a training that diverged), 2 for bad input or
+    /// I/O: the same meanings as firmware-sim's.
+    fn exit_code(&self) -> u8 {
+        match self {
+            Failure::Train(TrainError::Diverged { .. }) => exit::CHECK_FAILED,
+            _ => exit::BAD_INPUT,
         }
     }
 }
 
-/// The exit code and message for a training error: bad input is 2, failing I/O is 1.
-fn train_error(e: TrainError) -> (u8, String) {
-    let code = match &e {
-        TrainError::Io { source, .. } if source.kind() != std::io::ErrorKind::NotFound => EXIT_IO,
-        TrainError::Plot(_) | TrainError::Env(_) => EXIT_IO,
-        _ => EXIT_BAD_INPUT,
-    };
-    (code, e.to_string())
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => ExitCode::from(exit::OK),
+        Err(failure) => {
+            eprintln!("trainer: {failure}");
+            ExitCode::from(failure.exit_code())
+        }
+    }
 }
 
-fn run(cli: Cli) -> Result<(), (u8, String)> {
-    let bad = |m: String| (EXIT_BAD_INPUT, m);
+/// The largest policy file read: 16 MiB holds a 1024-wide, 8-layer actor with f32 weights.
+const MAX_POLICY_BYTES: u64 = 16 << 20;
+/// The largest actions file read.
+const MAX_ACTIONS_BYTES: u64 = 64 << 20;
+
+fn run(cli: Cli) -> Result<(), Failure> {
+    let bad = Failure::Usage;
     match cli.command {
         Command::Train {
-            preset,
             config,
             out,
+            print_config,
             resume,
             quiet,
             threads,
             overrides,
         } => {
+            if print_config {
+                print!("{}", Config::resolve(config.as_deref(), &overrides)?.to_toml());
+                return Ok(());
+            }
             let options = RunOptions {
                 quiet,
                 threads: usize::from(threads),
@@ -190,15 +221,12 @@ fn run(cli: Cli) -> Result<(), (u8, String)> {
                             given.join(" --").replace('_', "-")
                         )));
                     }
-                    Run::resume(&dir)
+                    Run::resume(&dir)?
                 }
-                (None, Some(out)) => Config::resolve(&preset, config.as_deref(), &overrides)
-                    .map_err(TrainError::from)
-                    .and_then(|cfg| Run::create(&out, cfg)),
+                (None, Some(out)) => Run::create(&out, Config::resolve(config.as_deref(), &overrides)?)?,
                 (None, None) => unreachable!("clap requires --out without --resume"),
-            }
-            .map_err(train_error)?;
-            let summary = run.train(&options).map_err(train_error)?;
+            };
+            let summary = run.train(&options)?;
             println!(
                 "eval return {:.2} ± {:.2} after {} steps and {} updates ({:.1} s wall, {:.1} s CPU)",
                 summary.eval_return_mean,
@@ -224,9 +252,12 @@ fn run(cli: Cli) -> Result<(), (u8, String)> {
                 episodes,
                 ..ExportOptions::default()
             };
-            let r = export_run(&run, &out, &options).map_err(train_error)?;
+            let r = export_run(&run, &out, &options)?;
+            for w in &r.warnings {
+                eprintln!("trainer: warning: {w}");
+            }
             println!(
-                "{}: {} bytes ({} MACs); held-out |int8 - float| max {:.4} mean {:.4}; return float {:.2}, int8 {:.2} ({:+.2}%){}",
+                "{}: {} bytes ({} MACs); held-out |int8 - float| max {:.4} mean {:.4}; return float {:.2}, int8 {:.2} ({}){}",
                 out.display(),
                 r.file_bytes,
                 r.macs,
@@ -234,7 +265,7 @@ fn run(cli: Cli) -> Result<(), (u8, String)> {
                 r.mean_abs_error,
                 r.float_actor.eval_return_mean,
                 r.int8_path.eval_return_mean,
-                100.0 * r.int8_return_change,
+                r.int8_return_change,
                 r.f32_path
                     .as_ref()
                     .map(|f| format!(", f32 path {:.2}", f.eval_return_mean))
@@ -256,19 +287,18 @@ fn run(cli: Cli) -> Result<(), (u8, String)> {
             let _ftz = trainer::nn::flush_denormals();
             let (name, result) = match (run, policy) {
                 (Some(run), _) => {
-                    let state = load_checkpoint(&run).map_err(train_error)?;
+                    let state = load_checkpoint(&run)?;
                     let id = state.config.env_id();
                     let mut agent = Agent::from_state(state.agent, 1);
                     let r = evaluate_agent(id, &mut agent, state.obs_rms.as_ref(), episodes, seed)
-                        .map_err(|e| (EXIT_IO, e.to_string()))?;
+                        .map_err(TrainError::from)?;
                     (id.name().to_string(), r)
                 }
                 (None, Some(path)) => {
-                    let bytes = std::fs::read(&path)
-                        .map_err(|e| bad(format!("{}: {e}", path.display())))?;
+                    let bytes = artifacts::read_bounded(&path, MAX_POLICY_BYTES)?;
                     let policy = HostPolicy::load(&bytes)
                         .map_err(|e| bad(format!("{}: {e}", path.display())))?;
-                    let r = evaluate_policy(&policy, episodes, seed, f32).map_err(train_error)?;
+                    let r = evaluate_policy(&policy, episodes, seed, f32)?;
                     (policy.env().to_string(), r)
                 }
                 (None, None) => unreachable!("clap requires --run or --policy"),
@@ -302,8 +332,9 @@ fn run(cli: Cli) -> Result<(), (u8, String)> {
                 }
                 None => Reset::Seed(seed),
             };
-            let text = std::fs::read_to_string(&actions)
-                .map_err(|e| bad(format!("{}: {e}", actions.display())))?;
+            let bytes = artifacts::read_bounded(&actions, MAX_ACTIONS_BYTES)?;
+            let text = String::from_utf8(bytes)
+                .map_err(|_| bad(format!("{}: not UTF-8 text", actions.display())))?;
             let actions_list = parse_actions(&text, id.spec().act_dim)
                 .map_err(|e| bad(format!("{}: {e}", actions.display())))?;
             let stdout = std::io::stdout();
@@ -315,9 +346,10 @@ fn run(cli: Cli) -> Result<(), (u8, String)> {
             match result {
                 Ok(()) => Ok(()),
                 Err(RolloutError::Write(e)) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
-                Err(e @ RolloutError::Write(_)) => Err((EXIT_IO, e.to_string())),
-                Err(e @ RolloutError::InitialState(_)) => Err(bad(e.to_string())),
-                Err(e) => Err(bad(format!("{}: {e}", actions.display()))),
+                Err(e @ (RolloutError::Write(_) | RolloutError::InitialState(_))) => {
+                    Err(Failure::Rollout(e.to_string()))
+                }
+                Err(e) => Err(Failure::Rollout(format!("{}: {e}", actions.display()))),
             }
         }
     }

@@ -1,5 +1,7 @@
-//! `learning_curve.png`: evaluation return against environment steps, with the spread of
-//! the evaluation episodes. Text uses the embedded DejaVu Sans, so no system fonts are needed.
+//! `learning_curve.png`: every training episode's return (with exploration noise) as faint
+//! points, and over them the evaluations' mean return (deterministic policy) with the spread
+//! of the evaluation episodes, against environment steps. Text uses the embedded DejaVu Sans,
+//! so no system fonts are needed.
 
 use plotters::prelude::*;
 use std::path::Path;
@@ -15,31 +17,54 @@ pub struct EvalPoint {
     pub std: f64,
 }
 
-fn register_font() {
-    static ONCE: std::sync::Once = std::sync::Once::new();
-    ONCE.call_once(|| {
-        // The embedded font is valid; failing here would be a packaging bug.
-        let _ = plotters::style::register_font(
-            "sans-serif",
-            FontStyle::Normal,
-            dejavu::sans::regular(),
-        );
-    });
+/// One finished training episode: steps at its end and its return.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EpisodePoint {
+    /// Environment steps when it ended.
+    pub step: u64,
+    /// Its return.
+    pub ret: f64,
 }
 
 /// Draws the learning curve to `path` (PNG, 900 x 500).
-pub fn learning_curve(path: &Path, title: &str, points: &[EvalPoint]) -> Result<(), String> {
-    register_font();
+///
+/// ```
+/// use trainer::plot::{EpisodePoint, EvalPoint, learning_curve};
+/// let dir = tempfile::tempdir().unwrap();
+/// let path = dir.path().join("curve.png");
+/// let episodes = [EpisodePoint { step: 200, ret: -1400.0 }, EpisodePoint { step: 400, ret: -900.0 }];
+/// let evals = [EvalPoint { step: 400, mean: -800.0, std: 90.0 }];
+/// learning_curve(&path, "pendulum", &episodes, &evals).unwrap();
+/// assert!(std::fs::metadata(&path).unwrap().len() > 1000);
+/// ```
+pub fn learning_curve(
+    path: &Path,
+    title: &str,
+    episodes: &[EpisodePoint],
+    points: &[EvalPoint],
+) -> Result<(), String> {
+    artifacts::register_font();
     let root = BitMapBackend::new(path, (900, 500)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| e.to_string())?;
-    let max_step = points.iter().map(|p| p.step).max().unwrap_or(1).max(1) as f64;
+    let max_step = points
+        .iter()
+        .map(|p| p.step)
+        .chain(episodes.iter().map(|e| e.step))
+        .max()
+        .unwrap_or(1)
+        .max(1) as f64;
+    let finite = |v: &f64| v.is_finite();
     let lo = points
         .iter()
         .map(|p| p.mean - p.std)
+        .chain(episodes.iter().map(|e| e.ret))
+        .filter(finite)
         .fold(f64::INFINITY, f64::min);
     let hi = points
         .iter()
         .map(|p| p.mean + p.std)
+        .chain(episodes.iter().map(|e| e.ret))
+        .filter(finite)
         .fold(f64::NEG_INFINITY, f64::max);
     let (lo, hi) = if lo.is_finite() && hi.is_finite() && hi > lo {
         let pad = 0.05 * (hi - lo);
@@ -57,10 +82,20 @@ pub fn learning_curve(path: &Path, title: &str, points: &[EvalPoint]) -> Result<
     chart
         .configure_mesh()
         .x_desc("environment steps")
-        .y_desc("evaluation return")
+        .y_desc("episode return")
         .label_style(("sans-serif", 14))
         .draw()
         .map_err(|e| e.to_string())?;
+    let grey = RGBColor(120, 120, 120);
+    chart
+        .draw_series(
+            episodes
+                .iter()
+                .map(|e| Circle::new((e.step as f64, e.ret), 2, grey.mix(0.5).filled())),
+        )
+        .map_err(|e| e.to_string())?
+        .label("training episodes (with exploration noise)")
+        .legend(move |(x, y)| Circle::new((x + 10, y), 3, grey.filled()));
     let band: Vec<(f64, f64)> = points
         .iter()
         .map(|p| (p.step as f64, p.mean + p.std))
@@ -75,7 +110,7 @@ pub fn learning_curve(path: &Path, title: &str, points: &[EvalPoint]) -> Result<
             BLUE.stroke_width(2),
         ))
         .map_err(|e| e.to_string())?
-        .label("mean ± std over evaluation episodes")
+        .label("evaluation: mean ± std, deterministic policy")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
     chart
         .draw_series(

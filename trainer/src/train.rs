@@ -2,10 +2,17 @@
 //!
 //! A run folder holds `config.toml` (the resolved configuration), `metrics.csv` (a row per
 //! episode and per evaluation), `checkpoint.bin` (everything needed to continue, written
-//! atomically), `summary.json` and `learning_curve.png`. A run stopped at any point, even by
-//! `kill -9`, resumes from its last checkpoint and ends exactly as an uninterrupted run:
-//! everything random is seeded, the checkpoint holds every stream's state, and rows written
-//! after the checkpoint are cut before they are written again.
+//! atomically under a CRC-32), `summary.json` and `learning_curve.png`. A run stopped at any
+//! point, even by `kill -9`, resumes from its last checkpoint and ends exactly as an
+//! uninterrupted run: everything random is seeded, the checkpoint holds every stream's state,
+//! `metrics.csv` is on disk before each checkpoint, and rows written after the checkpoint
+//! are cut before they are written again. The first checkpoint is taken at step 0, so a
+//! run killed at any moment can be resumed.
+//!
+//! While a process trains in a folder it holds an advisory lock on `.lock` there; a second
+//! training into the same folder is refused. The operating system drops the lock when the
+//! process dies, so a killed run's folder resumes at once. A fresh `train --out` takes over a
+//! folder only if it holds no checkpoint, or a run that diverged.
 //!
 //! ```no_run
 //! use trainer::{config::{Config, Overrides}, train::{Run, RunOptions}};
@@ -15,17 +22,17 @@
 //! ```
 
 use crate::agent::{Agent, AgentState};
-use crate::atomic;
 use crate::config::{Config, ConfigError};
 use crate::eval::{EVAL_SEED_BASE, EvalResult, evaluate_agent, scale_action};
 use crate::noise::ExplorationNoise;
 use crate::obs_norm::RunningMeanStd;
-use crate::plot::{EvalPoint, learning_curve};
+use crate::plot::{EpisodePoint, EvalPoint, learning_curve};
 use crate::replay::{Batch, ReplayBuffer};
 use envs::{AnyEnv, Env, EnvError};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+use policy_core::format::{CRC_LEN, CRC32};
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -52,13 +59,38 @@ pub enum TrainError {
     /// The output folder already holds a run.
     #[error("{0} already holds a run; continue it with --resume or choose another --out")]
     RunExists(PathBuf),
-    /// The checkpoint is missing, truncated or from an incompatible version.
+    /// The path is not a run folder (a file, or a folder without a checkpoint).
+    #[error("{path}: not a run folder ({why})")]
+    NotARunFolder {
+        /// The path given.
+        path: PathBuf,
+        /// What it is instead.
+        why: String,
+    },
+    /// Another process is training in the folder.
+    #[error("{0}: another process is training in this folder (its .lock is held)")]
+    Locked(PathBuf),
+    /// The checkpoint is corrupt, truncated or from an incompatible version.
     #[error("{path}: not a usable checkpoint ({reason})")]
     BadCheckpoint {
         /// The file.
         path: PathBuf,
         /// What is wrong.
         reason: String,
+    },
+    /// Training produced a non-finite action or loss.
+    #[error(
+        "training diverged at step {step} (episode {episode}): {what}; the last checkpoint is at step {checkpoint_step}, and a fresh `train --out` may take over the folder"
+    )]
+    Diverged {
+        /// The environment step at which it was seen.
+        step: u64,
+        /// The episode it was in (counting from 1).
+        episode: u64,
+        /// What was not finite.
+        what: String,
+        /// The step of the last checkpoint.
+        checkpoint_step: u64,
     },
     /// An environment refused an input (a bug if it ever happens during training).
     #[error("environment: {0}")]
@@ -115,6 +147,8 @@ pub struct TrainState {
     pub evals: Vec<EvalPoint>,
     /// Bytes of `metrics.csv` that belong to the state up to this checkpoint.
     pub metrics_len: u64,
+    /// Environment step of this checkpoint.
+    pub checkpoint_step: u64,
     /// Wall-clock and CPU seconds spent before this process (earlier sessions of the run).
     pub wall_s: f64,
     /// CPU seconds spent before this process.
@@ -123,7 +157,10 @@ pub struct TrainState {
     pub stopped_early: bool,
 }
 
-const CHECKPOINT_VERSION: u32 = 1;
+/// Version 2: a CRC-32 trailer over the postcard bytes.
+const CHECKPOINT_VERSION: u32 = 2;
+/// The largest checkpoint read: the replay buffer's limit and room for the largest networks.
+const MAX_CHECKPOINT_BYTES: u64 = crate::config::MAX_REPLAY_BYTES + (8 << 30);
 
 mod config_as_toml {
     use crate::config::Config;
@@ -168,6 +205,17 @@ pub struct Summary {
     pub stopped_early: bool,
 }
 
+/// What `summary.json` holds for a run that diverged, so that a fresh start may take over.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DivergedSummary {
+    /// Always `diverged`.
+    pub status: String,
+    /// The environment step at which it diverged.
+    pub step: u64,
+    /// What was not finite.
+    pub what: String,
+}
+
 /// How the loop runs and reports: settings that never change the results.
 #[derive(Clone, Debug)]
 pub struct RunOptions {
@@ -186,9 +234,13 @@ impl Default for RunOptions {
     }
 }
 
-/// A run: its folder, state and the live agent.
+/// A run: its folder (locked), state and the live agent.
 pub struct Run {
     dir: PathBuf,
+    /// Held open for the run's lifetime: its advisory lock keeps other trainings out.
+    _lock: std::fs::File,
+    /// `metrics.csv`, open for appending.
+    metrics: std::fs::File,
     /// Wall and CPU seconds the run had spent before this session.
     session_start: (f64, f64),
     state: TrainState,
@@ -209,14 +261,69 @@ pub fn cpu_seconds() -> f64 {
     t(usage.ru_utime) + t(usage.ru_stime)
 }
 
+/// Locks `dir/.lock`, refusing if another process holds it.
+fn lock(dir: &Path) -> Result<std::fs::File, TrainError> {
+    let path = dir.join(".lock");
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .map_err(io_err(&path))?;
+    match file.try_lock() {
+        Ok(()) => Ok(file),
+        Err(std::fs::TryLockError::WouldBlock) => Err(TrainError::Locked(dir.to_path_buf())),
+        Err(std::fs::TryLockError::Error(e)) => Err(io_err(&path)(e)),
+    }
+}
+
+/// Checks that `dir` is a folder (or does not exist yet, with `missing_ok`).
+fn require_folder(dir: &Path, missing_ok: bool) -> Result<(), TrainError> {
+    match std::fs::metadata(dir) {
+        Ok(m) if m.is_dir() => Ok(()),
+        Ok(_) => Err(TrainError::NotARunFolder {
+            path: dir.to_path_buf(),
+            why: "it is a file; a run folder holds config.toml, metrics.csv and checkpoint.bin"
+                .into(),
+        }),
+        Err(e) if missing_ok && e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Err(TrainError::NotARunFolder {
+            path: dir.to_path_buf(),
+            why: "no such folder".into(),
+        }),
+        Err(e) => Err(io_err(dir)(e)),
+    }
+}
+
+/// Whether `dir`'s run diverged (its summary.json says so).
+fn diverged(dir: &Path) -> bool {
+    artifacts::read_bounded(&dir.join("summary.json"), 1 << 16)
+        .ok()
+        .and_then(|b| serde_json::from_slice::<DivergedSummary>(&b).ok())
+        .is_some_and(|s| s.status == "diverged")
+}
+
 impl Run {
-    /// Starts a new run in `dir` (created if missing; refused if it already holds a run).
+    /// Starts a new run in `dir` (created if missing). Refused if `dir` holds a run with a
+    /// checkpoint that has not diverged; a folder without one (a run killed before it
+    /// started, say) is taken over.
     pub fn create(dir: &Path, config: Config) -> Result<Run, TrainError> {
         config.validate()?;
-        if dir.join("config.toml").exists() {
+        require_folder(dir, true)?;
+        std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+        let lock = lock(dir)?;
+        if dir.join("checkpoint.bin").exists() && !diverged(dir) {
             return Err(TrainError::RunExists(dir.to_path_buf()));
         }
-        std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+        // What a taken-over run left behind must not pair with this one.
+        for stale in ["summary.json", "learning_curve.png"] {
+            match std::fs::remove_file(dir.join(stale)) {
+                Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                    return Err(io_err(&dir.join(stale))(e));
+                }
+                _ => {}
+            }
+        }
         let id = config.env_id();
         let spec = id.spec();
         let mut env = id.make();
@@ -251,45 +358,73 @@ impl Run {
             actor_loss_sum: (0.0, 0),
             evals: Vec::new(),
             metrics_len: 0,
+            checkpoint_step: 0,
             wall_s: 0.0,
             cpu_s: 0.0,
             stopped_early: false,
             config,
         };
-        atomic::write(&dir.join("config.toml"), state.config.to_toml().as_bytes())
-            .map_err(io_err(&dir.join("config.toml")))?;
+        let config_path = dir.join("config.toml");
+        artifacts::write_atomic(&config_path, state.config.to_toml().as_bytes())
+            .map_err(io_err(&config_path))?;
         let metrics = dir.join("metrics.csv");
-        atomic::write(&metrics, format!("{METRICS_HEADER}\n").as_bytes())
+        artifacts::write_atomic(&metrics, format!("{METRICS_HEADER}\n").as_bytes())
             .map_err(io_err(&metrics))?;
-        let mut run = Run::from_state(dir, state);
-        run.state.metrics_len = METRICS_HEADER.len() as u64 + 1;
+        let mut run = Run::from_state(dir, state, lock)?;
+        // Step 0's checkpoint: from here on the folder always resumes.
+        run.checkpoint(Instant::now(), cpu_seconds())?;
         Ok(run)
     }
 
     /// Reopens a run at its last checkpoint, cutting metrics rows written after it.
     pub fn resume(dir: &Path) -> Result<Run, TrainError> {
+        require_folder(dir, false)?;
+        let lock = lock(dir)?;
         let state = load_checkpoint(dir)?;
         let metrics = dir.join("metrics.csv");
         let f = std::fs::OpenOptions::new()
             .write(true)
             .open(&metrics)
             .map_err(io_err(&metrics))?;
+        let len = f.metadata().map_err(io_err(&metrics))?.len();
+        // The checkpoint is written only after metrics.csv is on disk, so a shorter file was
+        // cut or replaced by something else: refuse rather than pad it.
+        if len < state.metrics_len {
+            return Err(TrainError::BadCheckpoint {
+                path: metrics,
+                reason: format!(
+                    "{len} bytes, shorter than the {} the checkpoint accounts for",
+                    state.metrics_len
+                ),
+            });
+        }
         f.set_len(state.metrics_len).map_err(io_err(&metrics))?;
         f.sync_all().map_err(io_err(&metrics))?;
-        Ok(Run::from_state(dir, state))
+        Run::from_state(dir, state, lock)
     }
 
-    fn from_state(dir: &Path, mut state: TrainState) -> Run {
+    fn from_state(
+        dir: &Path,
+        mut state: TrainState,
+        lock: std::fs::File,
+    ) -> Result<Run, TrainError> {
         state.replay.reserve_capacity();
         let spec = state.config.env_id().spec();
         let agent = Agent::from_state(state.agent.clone(), state.config.batch_size);
-        Run {
+        let path = dir.join("metrics.csv");
+        let metrics = std::fs::OpenOptions::new()
+            .append(true)
+            .open(&path)
+            .map_err(io_err(&path))?;
+        Ok(Run {
             dir: dir.to_path_buf(),
+            _lock: lock,
+            metrics,
             session_start: (state.wall_s, state.cpu_s),
             batch: Batch::new(state.config.batch_size, spec.obs_dim, spec.act_dim),
             agent,
             state,
-        }
+        })
     }
 
     /// The run's state (as of the last step).
@@ -298,13 +433,9 @@ impl Run {
     }
 
     fn append_metrics(&mut self, line: &str) -> Result<(), TrainError> {
-        let path = self.dir.join("metrics.csv");
-        let mut f = std::fs::OpenOptions::new()
-            .append(true)
-            .open(&path)
-            .map_err(io_err(&path))?;
-        f.write_all(line.as_bytes()).map_err(io_err(&path))?;
-        Ok(())
+        self.metrics
+            .write_all(line.as_bytes())
+            .map_err(io_err(&self.dir.join("metrics.csv")))
     }
 
     fn normalized(&self, obs: &mut [f32]) {
@@ -330,7 +461,30 @@ impl Run {
     pub fn train(mut self, options: &RunOptions) -> Result<Summary, TrainError> {
         self.agent.set_threads(options.threads);
         let pool = self.agent.pool();
-        crate::agent::keep_threads_spinning(pool.as_deref(), move || self.train_loop(options))
+        let dir = self.dir.clone();
+        let result =
+            crate::threads::keep_threads_spinning(pool.as_deref(), move || self.train_loop(options));
+        if let Err(TrainError::Diverged { step, what, .. }) = &result {
+            let summary = DivergedSummary {
+                status: "diverged".into(),
+                step: *step,
+                what: what.clone(),
+            };
+            let path = dir.join("summary.json");
+            let json = serde_json::to_string_pretty(&summary).expect("serialisable");
+            artifacts::write_atomic(&path, format!("{json}\n").as_bytes()).map_err(io_err(&path))?;
+        }
+        result
+    }
+
+    /// The error for a non-finite action or loss seen at the current step.
+    fn diverged(&self, what: &str) -> TrainError {
+        TrainError::Diverged {
+            step: self.state.env_steps,
+            episode: self.state.episodes + 1,
+            what: what.into(),
+            checkpoint_step: self.state.checkpoint_step,
+        }
     }
 
     fn train_loop(mut self, options: &RunOptions) -> Result<Summary, TrainError> {
@@ -366,7 +520,12 @@ impl Run {
             }
             env_action.copy_from_slice(&action);
             scale_action(&mut env_action, spec.action_low, spec.action_high);
-            let step = self.state.env.step(&env_action, &mut next_obs)?;
+            let step = match self.state.env.step(&env_action, &mut next_obs) {
+                Err(EnvError::NonFiniteAction) => {
+                    return Err(self.diverged("the actor's action is not finite"));
+                }
+                r => r?,
+            };
             if let Some(rms) = self.state.obs_rms.as_mut() {
                 rms.update(&next_obs);
             }
@@ -403,6 +562,9 @@ impl Run {
                         rms.normalize(&mut self.batch.next_obs);
                     }
                     let stats = self.agent.update(&self.batch);
+                    if !stats.critic_loss.is_finite() {
+                        return Err(self.diverged("the critic's loss is not finite"));
+                    }
                     self.state.critic_loss_sum.0 += stats.critic_loss;
                     self.state.critic_loss_sum.1 += 1;
                     if let Some(a) = stats.actor_loss {
@@ -444,23 +606,41 @@ impl Run {
             cpu_s: s.cpu_s,
             steps_per_s: s.env_steps as f64 / s.wall_s.max(1e-9),
             seed: cfg.seed,
-            preset: cfg.preset.clone(),
-            env: cfg.env.clone(),
+            preset: cfg.preset.name().to_string(),
+            env: cfg.env.name().to_string(),
             algo: format!("{:?}", cfg.algo).to_lowercase(),
             stopped_early: s.stopped_early,
         };
         let path = self.dir.join("summary.json");
         let json = serde_json::to_string_pretty(&summary).expect("a Summary always serialises");
-        atomic::write(&path, format!("{json}\n").as_bytes()).map_err(io_err(&path))?;
+        artifacts::write_atomic(&path, format!("{json}\n").as_bytes()).map_err(io_err(&path))?;
         let png = self.dir.join("learning_curve.png");
-        let tmp = self.dir.join(".learning_curve.tmp.png");
         let title = format!(
             "{} {} on {} (seed {})",
-            cfg.preset, summary.algo, cfg.env, cfg.seed
+            summary.preset, summary.algo, summary.env, cfg.seed
         );
-        learning_curve(&tmp, &title, &self.state.evals).map_err(TrainError::Plot)?;
-        std::fs::rename(&tmp, &png).map_err(io_err(&png))?;
+        let episodes = self.episode_points()?;
+        artifacts::replace_with(&png, |tmp| {
+            learning_curve(tmp, &title, &episodes, &self.state.evals).map_err(std::io::Error::other)
+        })
+        .map_err(|e| TrainError::Plot(e.to_string()))?;
         Ok(summary)
+    }
+
+    /// Every training episode's return so far, from `metrics.csv`.
+    fn episode_points(&self) -> Result<Vec<EpisodePoint>, TrainError> {
+        let path = self.dir.join("metrics.csv");
+        let text = std::fs::read_to_string(&path).map_err(io_err(&path))?;
+        Ok(text
+            .lines()
+            .filter_map(|line| {
+                let mut cols = line.split(',');
+                (cols.next() == Some("episode")).then_some(())?;
+                let step = cols.next()?.parse().ok()?;
+                let ret = cols.nth(1)?.parse().ok()?;
+                Some(EpisodePoint { step, ret })
+            })
+            .collect())
     }
 
     fn finish_episode(
@@ -527,7 +707,7 @@ impl Run {
                 self.session_start.0
             ),
         );
-        if threshold.is_some_and(|t| r.eval_return_mean >= t) {
+        if r.eval_return_mean >= threshold {
             s.stopped_early = true;
         }
         progress.eval(s.env_steps, &r);
@@ -536,17 +716,22 @@ impl Run {
 
     fn checkpoint(&mut self, wall_start: Instant, cpu_start: f64) -> Result<(), TrainError> {
         let path = self.dir.join("metrics.csv");
-        let len = std::fs::metadata(&path).map_err(io_err(&path))?.len();
+        // Every row the checkpoint accounts for is on disk before the checkpoint is.
+        self.metrics.sync_data().map_err(io_err(&path))?;
+        let len = self.metrics.metadata().map_err(io_err(&path))?.len();
         // The live agent is the authority; its slot in the state is refreshed only here, and
         // the state is serialised in place (no copy of the replay buffer).
         let state = &mut self.state;
         state.agent = self.agent.state().clone();
         state.metrics_len = len;
+        state.checkpoint_step = state.env_steps;
         state.wall_s = self.session_start.0 + wall_start.elapsed().as_secs_f64();
         state.cpu_s = self.session_start.1 + cpu_seconds() - cpu_start;
-        let bytes = postcard::to_stdvec(&*state).expect("a TrainState always serialises");
+        let mut bytes = postcard::to_stdvec(&*state).expect("a TrainState always serialises");
+        let crc = CRC32.checksum(&bytes);
+        bytes.extend(crc.to_le_bytes());
         let ckpt = self.dir.join("checkpoint.bin");
-        atomic::write(&ckpt, &bytes).map_err(io_err(&ckpt))?;
+        artifacts::write_atomic(&ckpt, &bytes).map_err(io_err(&ckpt))?;
         Ok(())
     }
 }
@@ -561,23 +746,42 @@ fn wall_columns(wall_start: Instant, steps_this_session: u64, wall_before: f64) 
     )
 }
 
-/// Reads a run's checkpoint.
+/// Reads a run's checkpoint, checking its CRC-32 before decoding any of it.
 pub fn load_checkpoint(dir: &Path) -> Result<TrainState, TrainError> {
+    require_folder(dir, false)?;
     let path = dir.join("checkpoint.bin");
-    let bytes = std::fs::read(&path).map_err(io_err(&path))?;
-    let state: TrainState =
-        postcard::from_bytes(&bytes).map_err(|e| TrainError::BadCheckpoint {
-            path: path.clone(),
-            reason: e.to_string(),
-        })?;
+    let bad = |reason: String| TrainError::BadCheckpoint {
+        path: path.clone(),
+        reason,
+    };
+    let bytes = match artifacts::read_bounded(&path, MAX_CHECKPOINT_BYTES) {
+        Ok(b) => b,
+        Err(artifacts::ReadError::Io { source, .. })
+            if source.kind() == std::io::ErrorKind::NotFound =>
+        {
+            return Err(TrainError::NotARunFolder {
+                path: dir.to_path_buf(),
+                why: "it holds no checkpoint.bin".into(),
+            });
+        }
+        Err(e) => return Err(bad(e.to_string())),
+    };
+    let Some(split) = bytes.len().checked_sub(CRC_LEN) else {
+        return Err(bad("shorter than its CRC".into()));
+    };
+    let (body, crc) = bytes.split_at(split);
+    let expected = u32::from_le_bytes([crc[0], crc[1], crc[2], crc[3]]);
+    if CRC32.checksum(body) != expected {
+        return Err(bad(
+            "CRC mismatch: the file was changed or cut after it was written".into(),
+        ));
+    }
+    let state: TrainState = postcard::from_bytes(body).map_err(|e| bad(e.to_string()))?;
     if state.version != CHECKPOINT_VERSION {
-        return Err(TrainError::BadCheckpoint {
-            path,
-            reason: format!(
-                "version {} (this trainer reads {CHECKPOINT_VERSION})",
-                state.version
-            ),
-        });
+        return Err(bad(format!(
+            "version {} (this trainer reads {CHECKPOINT_VERSION})",
+            state.version
+        )));
     }
     Ok(state)
 }

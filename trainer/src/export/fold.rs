@@ -1,0 +1,215 @@
+//! Stage 1, **fold**: batch norm (eval statistics) into the linear layer before it, the
+//! actor's input batch norm into its first layer, and observation normalisation into the
+//! input transform, leaving a plain float MLP.
+
+use crate::agent::AgentState;
+use crate::nn::{BN_EPS, Mlp};
+use crate::obs_norm::{CLIP, EPSILON, RunningMeanStd};
+use policy_core::format::Activation;
+
+/// A plain float layer: `y = act(x W + b)`, `W` stored output-major (`out x in`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct FloatLayer {
+    /// Input width.
+    pub inputs: usize,
+    /// Output width.
+    pub outputs: usize,
+    /// Weights, one output's row after another.
+    pub weights: Vec<f64>,
+    /// Biases.
+    pub bias: Vec<f64>,
+    /// Hidden layers use ReLU, the last tanh.
+    pub activation: Activation,
+}
+
+/// The actor with batch norm folded away, and its observation transform.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FoldedActor {
+    /// Per observation component: `x = clamp(obs * scale + offset, low, high)`.
+    pub input_scale: Vec<f64>,
+    /// See `input_scale`.
+    pub input_offset: Vec<f64>,
+    /// Lower clamp per component (may be -inf).
+    pub input_low: Vec<f64>,
+    /// Upper clamp per component (may be +inf).
+    pub input_high: Vec<f64>,
+    /// The layers.
+    pub layers: Vec<FloatLayer>,
+}
+
+impl FoldedActor {
+    /// Folds an actor's batch norms and the observation normalisation.
+    pub fn from_agent(state: &AgentState, obs_rms: Option<&RunningMeanStd>) -> FoldedActor {
+        let mlp = &state.actor;
+        let p: Vec<f64> = state.actor_params.iter().map(|v| f64::from(*v)).collect();
+        let s: Vec<f64> = state.actor_stats.iter().map(|v| f64::from(*v)).collect();
+        let obs_dim = mlp.input_dim;
+        let (input_scale, input_offset, clip): (Vec<f64>, Vec<f64>, f64) = match obs_rms {
+            Some(rms) => (
+                rms.var()
+                    .iter()
+                    .map(|v| 1.0 / (v + EPSILON).sqrt())
+                    .collect::<Vec<_>>(),
+                rms.mean()
+                    .iter()
+                    .zip(rms.var())
+                    .map(|(m, v)| -m / (v + EPSILON).sqrt())
+                    .collect(),
+                CLIP,
+            ),
+            None => (vec![1.0; obs_dim], vec![0.0; obs_dim], f64::INFINITY),
+        };
+        let bn = mlp_affines(mlp, &p, &s);
+        let mut layers = Vec::new();
+        let n = mlp.layers.len();
+        for (i, l) in mlp.layers.iter().enumerate() {
+            let (n_in, n_out) = (l.main_in, l.outputs);
+            let (w, b) = layer_params(mlp, &p, i);
+            let mut weights = vec![0.0; n_in * n_out];
+            let mut bias = b.to_vec();
+            // The input batch norm x' = a x + c feeds layer 0: W' = diag(a) W, b' = b + c W.
+            let (in_a, in_c) = match (i, &bn.input) {
+                (0, Some((a, c))) => (a.clone(), c.clone()),
+                _ => (vec![1.0; n_in], vec![0.0; n_in]),
+            };
+            for j in 0..n_out {
+                for k in 0..n_in {
+                    let wkj = w[k * n_out + j];
+                    weights[j * n_in + k] = in_a[k] * wkj;
+                    bias[j] += in_c[k] * wkj;
+                }
+            }
+            // A batch norm after the layer, y = g (z - m) / sqrt(v + eps) + beta, folds in too.
+            if let Some((a, c)) = &bn.layers[i] {
+                for j in 0..n_out {
+                    for k in 0..n_in {
+                        weights[j * n_in + k] *= a[j];
+                    }
+                    bias[j] = a[j] * bias[j] + c[j];
+                }
+            }
+            layers.push(FloatLayer {
+                inputs: n_in,
+                outputs: n_out,
+                weights,
+                bias,
+                activation: if i + 1 == n {
+                    Activation::Tanh
+                } else {
+                    Activation::Relu
+                },
+            });
+        }
+        FoldedActor {
+            input_scale,
+            input_offset,
+            input_low: vec![-clip; obs_dim],
+            input_high: vec![clip; obs_dim],
+            layers,
+        }
+    }
+
+    /// Maps each input component's range over `calibration` onto `[-1, 1]`, folding the map
+    /// into the input transform and the first layer (the network computes the same function).
+    /// Then one int8 scale serves every component: an angle's cosine in `[-1, 1]` and an
+    /// angular rate in `[-8, 8]` each get the full 255 levels.
+    pub fn rescale_inputs(&mut self, calibration: &[Vec<f32>]) {
+        let n = self.input_scale.len();
+        let mut lo = vec![f64::INFINITY; n];
+        let mut hi = vec![f64::NEG_INFINITY; n];
+        for obs in calibration {
+            for (i, x) in self.normalize(obs).into_iter().enumerate() {
+                lo[i] = lo[i].min(x);
+                hi[i] = hi[i].max(x);
+            }
+        }
+        let first = &mut self.layers[0];
+        for i in 0..n {
+            if !(lo[i].is_finite() && hi[i].is_finite()) {
+                continue;
+            }
+            let centre = (hi[i] + lo[i]) / 2.0;
+            let half = ((hi[i] - lo[i]) / 2.0).max(1e-6);
+            // x' = (x - centre) / half, and W x = (W half) x' + W centre.
+            self.input_scale[i] /= half;
+            self.input_offset[i] = (self.input_offset[i] - centre) / half;
+            self.input_low[i] = (self.input_low[i] - centre) / half;
+            self.input_high[i] = (self.input_high[i] - centre) / half;
+            for j in 0..first.outputs {
+                let w = &mut first.weights[j * first.inputs + i];
+                first.bias[j] += *w * centre;
+                *w *= half;
+            }
+        }
+    }
+
+    /// The normalised input for a raw observation.
+    pub fn normalize(&self, obs: &[f32]) -> Vec<f64> {
+        obs.iter()
+            .zip(self.input_scale.iter().zip(&self.input_offset))
+            .zip(self.input_low.iter().zip(&self.input_high))
+            .map(|((o, (s, b)), (lo, hi))| (f64::from(*o) * s + b).max(*lo).min(*hi))
+            .collect()
+    }
+
+    /// Every layer's output for one raw observation (the last is the tanh output in `[-1, 1]`).
+    pub fn activations(&self, obs: &[f32]) -> Vec<Vec<f64>> {
+        let mut x = self.normalize(obs);
+        let mut out = Vec::with_capacity(self.layers.len());
+        for l in &self.layers {
+            let y: Vec<f64> = (0..l.outputs)
+                .map(|j| {
+                    let z = l.bias[j]
+                        + (0..l.inputs)
+                            .map(|k| l.weights[j * l.inputs + k] * x[k])
+                            .sum::<f64>();
+                    match l.activation {
+                        Activation::Relu => z.max(0.0),
+                        Activation::Tanh => z.tanh(),
+                        Activation::Identity => z,
+                    }
+                })
+                .collect();
+            out.push(y.clone());
+            x = y;
+        }
+        out
+    }
+}
+
+/// Per-feature affine maps `y = a z + c` of an MLP's batch norms in eval mode.
+struct Affines {
+    input: Option<(Vec<f64>, Vec<f64>)>,
+    layers: Vec<Option<(Vec<f64>, Vec<f64>)>>,
+}
+
+fn mlp_affines(mlp: &Mlp, p: &[f64], s: &[f64]) -> Affines {
+    // In eval mode, y = gamma (z - mean) / sqrt(var + eps) + beta = a z + c per feature.
+    let probe = |stats_at: usize, gamma_at: usize, beta_at: usize, n: usize| {
+        let a: Vec<f64> = (0..n)
+            .map(|j| p[gamma_at + j] / (s[stats_at + n + j] + BN_EPS).sqrt())
+            .collect();
+        let c: Vec<f64> = (0..n)
+            .map(|j| p[beta_at + j] - a[j] * s[stats_at + j])
+            .collect();
+        (a, c)
+    };
+    let offsets = mlp.batch_norm_offsets();
+    Affines {
+        input: offsets
+            .input
+            .map(|(g, b, st)| probe(st, g, b, mlp.input_dim)),
+        layers: offsets
+            .layers
+            .iter()
+            .zip(&mlp.layers)
+            .map(|(o, l)| o.map(|(g, b, st)| probe(st, g, b, l.outputs)))
+            .collect(),
+    }
+}
+
+fn layer_params<'p>(mlp: &Mlp, p: &'p [f64], i: usize) -> (&'p [f64], &'p [f64]) {
+    let (w, b) = mlp.linear_offsets(i);
+    let l = &mlp.layers[i];
+    (&p[w..w + l.main_in * l.outputs], &p[b..b + l.outputs])
+}

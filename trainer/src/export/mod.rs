@@ -1,0 +1,274 @@
+//! `trainer export`: from a trained actor to a `policy-core` int8 policy file.
+//!
+//! 1. **Fold.** Batch norm (eval statistics) folds into the linear layer before it, and the
+//!    actor's input batch norm into its first layer. Observation normalisation becomes the
+//!    file's input transform. What remains is a plain float MLP: ReLU hidden layers and a tanh
+//!    output.
+//! 2. **Calibrate.** Rollouts of the deterministic float actor (on seeds of their own,
+//!    [`CALIBRATION_SEED_BASE`]) give the states the deployed policy visits; they run through
+//!    the folded network. Each input component's range is mapped onto `[-1, 1]` (folded into
+//!    the first layer), and every activation tensor's range (its minimum and maximum, always
+//!    including 0) sets its int8 scale and zero point, asymmetric per tensor as in TFLite.
+//! 3. **Quantise.** Weights are symmetric int8 per output channel (`[-127, 127]`). Biases are
+//!    int32 in accumulator units, with the input zero point folded in and corrected for the
+//!    mean shift that quantisation leaves in each output over the calibration states (bias
+//!    correction). The hidden layers requantise with a Q31 multiplier and shift
+//!    (`policy_core::quant::quantize_multiplier`), and the output layer's accumulators are
+//!    dequantised in float for tanh.
+//!
+//! 4. **Parity.** The int8 path (and the f32 path) against the trainer's own float actor:
+//!    action errors over the newest replay states (the final policy with its exploration
+//!    noise), and returns over the evaluation seeds.
+//!
+//! Each stage is a module: [`fold`], [`calibrate`], [`quantize`], [`parity`].
+//!
+//! ```no_run
+//! use trainer::export::{ExportOptions, export_run};
+//! let report = export_run("runs/pendulum".as_ref(), "pendulum.policy".as_ref(), &ExportOptions::default()).unwrap();
+//! println!("max |int8 - float| = {}", report.max_abs_error);
+//! ```
+
+
+pub mod calibrate;
+pub mod fold;
+pub mod parity;
+pub mod quantize;
+
+pub use calibrate::CALIBRATION_SEED_BASE;
+pub use fold::{FloatLayer, FoldedActor};
+pub use parity::{ParityReport, ReturnChange, evaluate_policy};
+pub use quantize::{golden_vectors, quantize};
+
+use crate::agent::Agent;
+use crate::eval::{EVAL_SEED_BASE, evaluate_agent};
+use calibrate::rollout_states;
+use crate::train::{TrainError, load_checkpoint};
+use policy_core::{LoadError, Policy};
+use std::path::{Path, PathBuf};
+
+/// Layer capacity the host uses to load exported policies.
+pub const HOST_LAYERS: usize = 8;
+/// Width capacity the host uses to load exported policies.
+pub const HOST_WIDTH: usize = 1024;
+/// A policy as the host loads it.
+pub type HostPolicy<'a> = Policy<'a, HOST_LAYERS, HOST_WIDTH>;
+
+
+/// Why an export failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ExportError {
+    /// The run folder or its checkpoint could not be used.
+    #[error(transparent)]
+    Run(#[from] TrainError),
+    /// The replay buffer holds no transition to compare the paths on.
+    #[error("{0}: the run has taken no step yet; train before exporting")]
+    NoSteps(PathBuf),
+    /// `--out` (or the file beside it) is one of the run's own files.
+    #[error("{0}: that is the run's own file; choose an --out outside the run's files")]
+    WouldOverwriteRun(PathBuf),
+    /// The file written does not load back (an export bug).
+    #[error("{path}: the exported policy does not load: {source}")]
+    DoesNotLoad {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: LoadError,
+    },
+    /// A policy file names an environment this trainer does not have.
+    #[error("the policy was trained on `{0}`, which is not an environment here")]
+    UnknownEnv(String),
+    /// An environment refused an input during calibration or evaluation.
+    #[error("environment: {0}")]
+    Env(#[from] envs::EnvError),
+    /// Writing an output file failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The reason.
+        source: std::io::Error,
+    },
+}
+
+/// Export settings.
+#[derive(Clone, Debug)]
+pub struct ExportOptions {
+    /// Leave out the f32 weights (a smaller file for int8-only firmware).
+    pub int8_only: bool,
+    /// States from rollouts of the deterministic actor that calibrate activation ranges and
+    /// bias correction; as many of the newest replay states are held out for the parity
+    /// report's action errors.
+    pub calibration_states: usize,
+    /// Evaluation episodes in the parity report.
+    pub episodes: usize,
+    /// Golden vectors written beside the policy.
+    pub golden: usize,
+}
+
+impl Default for ExportOptions {
+    fn default() -> Self {
+        ExportOptions {
+            int8_only: false,
+            calibration_states: 8192,
+            episodes: 10,
+            golden: 64,
+        }
+    }
+}
+
+/// Fewer held-out states than this make the action-error figures a warning's matter.
+const MIN_HELD_OUT: usize = 1000;
+
+/// `path` with `suffix` appended to its file name: the files export writes beside the policy.
+fn with_suffix(path: &Path, suffix: &str) -> PathBuf {
+    let mut name = path.as_os_str().to_owned();
+    name.push(suffix);
+    PathBuf::from(name)
+}
+
+/// The files a run folder owns, which no export may replace.
+const RUN_FILES: [&str; 6] = [
+    "checkpoint.bin",
+    "config.toml",
+    "metrics.csv",
+    "summary.json",
+    "learning_curve.png",
+    ".lock",
+];
+
+/// Refuses an output path that names one of the run's own files.
+fn check_not_run_file(run: &Path, path: &Path) -> Result<(), ExportError> {
+    let canonical = |p: &Path| {
+        let parent = p.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        Some(std::fs::canonicalize(parent).ok()?.join(p.file_name()?))
+    };
+    let target = canonical(path);
+    let owned = RUN_FILES.iter().any(|f| canonical(&run.join(f)) == target && target.is_some());
+    if owned {
+        return Err(ExportError::WouldOverwriteRun(path.to_path_buf()));
+    }
+    Ok(())
+}
+
+/// Exports a run's actor to `out` (and `out.golden`, `out.parity.json`), atomically.
+pub fn export_run(
+    run: &Path,
+    out: &Path,
+    options: &ExportOptions,
+) -> Result<ParityReport, ExportError> {
+    let _ftz = crate::nn::flush_denormals();
+    for path in [out.to_path_buf(), with_suffix(out, ".golden"), with_suffix(out, ".parity.json")] {
+        check_not_run_file(run, &path)?;
+    }
+    let state = load_checkpoint(run)?;
+    let id = state.config.env_id();
+    let spec = id.spec();
+    let mut actor = FoldedActor::from_agent(&state.agent, state.obs_rms.as_ref());
+    // Calibration states: rollouts of the deterministic float actor, the states the deployed
+    // policy visits. Held-out states: the newest in the replay buffer (the final policy with
+    // exploration noise), for the action-error figures.
+    let mut agent = Agent::from_state(state.agent.clone(), 1);
+    let rms = state.obs_rms.clone();
+    let calibration = rollout_states(id, &mut agent, rms.as_ref(), options.calibration_states)?;
+    let held_out: Vec<Vec<f32>> = state
+        .replay
+        .recent(options.calibration_states)
+        .into_iter()
+        .map(|o| o.to_vec())
+        .collect();
+    if held_out.is_empty() {
+        return Err(ExportError::NoSteps(run.to_path_buf()));
+    }
+    let mut warnings = Vec::new();
+    if held_out.len() < MIN_HELD_OUT {
+        warnings.push(format!(
+            "the run took only {} steps: the action errors rest on {} held-out states (train for at least {MIN_HELD_OUT} steps for figures to trust)",
+            state.env_steps,
+            held_out.len()
+        ));
+    }
+    actor.rescale_inputs(&calibration);
+    let bytes = quantize(
+        &actor,
+        &calibration,
+        id.name(),
+        spec.action_low,
+        spec.action_high,
+        !options.int8_only,
+    );
+    let policy = HostPolicy::load(&bytes).map_err(|source| ExportError::DoesNotLoad {
+        path: out.to_path_buf(),
+        source,
+    })?;
+
+    // Parity over held-out states: the trainer's own float actor against both paths.
+    let errors = parity::action_errors(&policy, &held_out, !options.int8_only, |obs, action| {
+        let mut x = obs.to_vec();
+        if let Some(r) = &rms {
+            r.normalize(&mut x);
+        }
+        agent.act(&x, action);
+        crate::eval::scale_action(action, spec.action_low, spec.action_high);
+    });
+    let float_actor = evaluate_agent(
+        id,
+        &mut agent,
+        rms.as_ref(),
+        options.episodes,
+        EVAL_SEED_BASE,
+    )?;
+    let int8_path = evaluate_policy(&policy, options.episodes, EVAL_SEED_BASE, false)?;
+    let f32_path = if options.int8_only {
+        None
+    } else {
+        Some(evaluate_policy(
+            &policy,
+            options.episodes,
+            EVAL_SEED_BASE,
+            true,
+        )?)
+    };
+    let int8_bytes: usize = policy
+        .header()
+        .layers
+        .iter()
+        .map(|l| l.macs() + 9 * usize::from(l.outputs))
+        .sum();
+    let report = ParityReport {
+        env: id.name().to_string(),
+        widths: std::iter::once(spec.obs_dim)
+            .chain(actor.layers.iter().map(|l| l.outputs))
+            .collect(),
+        macs: policy.macs(),
+        file_bytes: bytes.len(),
+        int8_bytes,
+        held_out_states: held_out.len(),
+        max_abs_error: errors.max,
+        mean_abs_error: errors.mean,
+        f32_max_abs_error: errors.f32_max,
+        int8_return_change: ReturnChange::of(
+            float_actor.eval_return_mean,
+            int8_path.eval_return_mean,
+        ),
+        warnings,
+        float_actor,
+        f32_path,
+        int8_path,
+    };
+    let golden: Vec<Vec<f32>> = held_out.iter().take(options.golden).cloned().collect();
+    let golden = golden_vectors(&policy, &golden)
+        .expect("held-out replay states are finite and the buffer is sized for them");
+    let io = |p: &Path| {
+        let p = p.to_path_buf();
+        move |source| ExportError::Io { path: p, source }
+    };
+    let json = serde_json::to_string_pretty(&report).expect("a report always serialises");
+    for (path, bytes) in [
+        (out.to_path_buf(), bytes.clone()),
+        (with_suffix(out, ".golden"), golden),
+        (with_suffix(out, ".parity.json"), format!("{json}\n").into_bytes()),
+    ] {
+        artifacts::write_atomic(&path, &bytes).map_err(io(&path))?;
+    }
+    Ok(report)
+}
