@@ -38,6 +38,42 @@ pub mod exit {
     pub const BAD_INPUT: u8 = 2;
 }
 
+/// Parses the command line; a usage error (an unknown flag, a value not among the possible
+/// ones) is printed as one line on stderr and exits with [`exit::BAD_INPUT`], like every
+/// other bad input. `--help` and `--version` print and exit 0 as usual.
+pub fn parse_args<C: clap::Parser>(command: &str) -> C {
+    match C::try_parse() {
+        Ok(c) => c,
+        Err(e) if !e.use_stderr() => e.exit(),
+        Err(e) => {
+            eprintln!(
+                "{command}: {}",
+                one_line_usage_error(&e.render().to_string())
+            );
+            std::process::exit(i32::from(exit::BAD_INPUT));
+        }
+    }
+}
+
+/// Folds clap's multi-line error into one line, without its "error:" prefix and the hint to
+/// try `--help`.
+///
+/// ```
+/// let text = "error: invalid value 'walker' for '--env <ENV>'\n  [possible values: pendulum, reacher]\n\nFor more information, try '--help'.\n";
+/// assert_eq!(
+///     artifacts::one_line_usage_error(text),
+///     "invalid value 'walker' for '--env <ENV>' [possible values: pendulum, reacher]"
+/// );
+/// ```
+pub fn one_line_usage_error(text: &str) -> String {
+    text.lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty() && !l.starts_with("For more information"))
+        .map(|l| l.strip_prefix("error: ").unwrap_or(l))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
 /// Why a file could not be read.
 ///
 /// ```

@@ -43,7 +43,7 @@ pub enum BootError {
         plant: &'static str,
     },
     /// The filter could not be built from the scenario's bounds.
-    #[error("safety filter: {0:?}")]
+    #[error("safety filter: {0}")]
     Filter(FilterError),
     /// clarabel could not be set up.
     #[error("{0}")]

@@ -72,7 +72,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli: Cli = artifacts::parse_args("firmware-sim");
     match execute(cli) {
         Ok(code) => ExitCode::from(code),
         Err(e) => {

@@ -52,9 +52,8 @@ pub struct QpRecorder {
 
 impl Default for QpRecorder {
     fn default() -> Self {
-        let histogram = || {
-            hdrhistogram::Histogram::new(3).expect("3 significant digits is a valid precision")
-        };
+        let histogram =
+            || hdrhistogram::Histogram::new(3).expect("3 significant digits is a valid precision");
         QpRecorder {
             nanos: histogram(),
             iterations: histogram(),

@@ -207,7 +207,11 @@ pub fn run(
                     let c = &scenario.channels[k];
                     let noise: f64 = rng.sample(StandardNormal);
                     let v = truth[k] + c.noise_std * noise;
-                    let v = if c.wrap { envs::wrap(v, c.low, c.high) } else { v };
+                    let v = if c.wrap {
+                        envs::wrap(v, c.low, c.high)
+                    } else {
+                        v
+                    };
                     adc(v, c.bits, c.low, c.high)
                 })
                 .collect();

@@ -70,7 +70,7 @@ fn bad_input_exits_2_with_one_line() {
     let d = dir.path().to_str().unwrap();
     let garbage = dir.path().join("garbage.policy");
     std::fs::write(&garbage, b"not a policy").unwrap();
-    let cases: [(&[&str], &str); 4] = [
+    let cases: [(&[&str], &str); 8] = [
         (
             &[
                 "run",
@@ -119,6 +119,58 @@ fn bad_input_exits_2_with_one_line() {
             ],
             "policy file rejected",
         ),
+        (
+            &[
+                "run",
+                "--policy",
+                POLICY,
+                "--scenario",
+                "pendulum",
+                "--episodes",
+                "0",
+                "--report",
+                d,
+            ],
+            "--episodes must be at least 1",
+        ),
+        (
+            &[
+                "run",
+                "--policy",
+                "/dev/zero",
+                "--scenario",
+                "pendulum",
+                "--report",
+                d,
+            ],
+            "not a regular file",
+        ),
+        (
+            &[
+                "run",
+                "--policy",
+                POLICY,
+                "--scenario",
+                "pendulum",
+                "--report",
+                "/dev/null/out",
+            ],
+            "/dev/null/out",
+        ),
+        (
+            &[
+                "run",
+                "--policy",
+                POLICY,
+                "--scenario",
+                "pendulum",
+                "--filter",
+                "qp",
+                "--report",
+                d,
+            ],
+            "invalid value 'qp'",
+        ),
     ];
     for (args, needle) in cases {
         let o = firmware_sim(args);
@@ -129,6 +181,50 @@ fn bad_input_exits_2_with_one_line() {
             "{err}"
         );
     }
+}
+
+#[test]
+fn a_stale_trajectory_does_not_survive_beside_a_new_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path().to_str().unwrap();
+    let png = dir.path().join("trajectory.png");
+    let o = firmware_sim(&[
+        "run",
+        "--policy",
+        POLICY,
+        "--scenario",
+        "pendulum",
+        "--episodes",
+        "2",
+        "--report",
+        d,
+    ]);
+    assert_eq!(o.status.code(), Some(0));
+    assert!(png.exists());
+    let o = firmware_sim(&[
+        "run",
+        "--policy",
+        POLICY,
+        "--scenario",
+        "pendulum-corrupt-policy",
+        "--report",
+        d,
+    ]);
+    assert_eq!(o.status.code(), Some(0));
+    assert!(
+        !png.exists(),
+        "a trajectory of the earlier run sits beside a report without episodes"
+    );
+    use std::os::unix::fs::PermissionsExt;
+    let mode = std::fs::metadata(dir.path().join("report.json"))
+        .unwrap()
+        .permissions()
+        .mode();
+    assert_ne!(
+        mode & 0o044,
+        0,
+        "report.json is not readable by others: {mode:o}"
+    );
 }
 
 #[test]

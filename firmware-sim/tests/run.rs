@@ -101,6 +101,28 @@ fn with_fault(fault: Fault) -> Scenario {
 }
 
 #[test]
+fn a_run_in_which_the_policy_never_acted_fails() {
+    // theta reads NaN on every tick: the firmware never has an estimate, so every tick
+    // applies the safe action and nothing about the policy is checked.
+    let r = go(
+        with_fault(Fault::NonFiniteSensor {
+            state: "theta".into(),
+            start: 0,
+            end: 200,
+        }),
+        FilterKind::Embedded,
+        2,
+    );
+    assert_eq!((r.policy_ticks, r.violations), (0, 0));
+    assert!(!r.passed);
+    assert!(
+        r.failures.iter().any(|f| f.contains("commanded no tick")),
+        "{:?}",
+        r.failures
+    );
+}
+
+#[test]
 fn a_non_finite_reading_is_predicted_then_the_safe_action() {
     // Within the prediction horizon (10 ticks): the firmware acts on its prediction.
     let r = go(

@@ -36,8 +36,9 @@ pub const CRC_LEN: usize = 4;
 pub const MAX_FILE_LAYERS: usize = 8;
 /// The longest environment name a file may carry.
 pub const MAX_ENV_NAME: usize = 32;
-/// CRC-32 as zlib and PNG use it (ISO-HDLC).
-pub const CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+/// CRC-32 as zlib and PNG use it (ISO-HDLC). A `static`, so that its 1 KiB table is in
+/// flash once however many checks use it (a `const` copies it into each crate that does).
+pub static CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
 
 /// A layer's nonlinearity.
 ///

@@ -66,9 +66,7 @@ impl core::fmt::Display for GoldenError {
         match self {
             GoldenError::BadMagic => f.write_str("not a golden-vector file (bad magic)"),
             GoldenError::Truncated => f.write_str("golden-vector file is truncated"),
-            GoldenError::TrailingBytes => {
-                f.write_str("golden-vector file has bytes after its CRC")
-            }
+            GoldenError::TrailingBytes => f.write_str("golden-vector file has bytes after its CRC"),
             GoldenError::BadCrc => f.write_str("golden-vector file CRC mismatch"),
             GoldenError::OutOfRange => {
                 f.write_str("golden record index or buffer length out of range")

@@ -1,5 +1,6 @@
 //! The `micromath` feature's tanh against libm's: its worst error over the range policies
-//! use. Runs only with `--features micromath`; without it `tanh` is libm's own.
+//! use. With `--features micromath` (as `tests/tests/micromath.rs` runs it) the bound is
+//! checked; without it `tanh` must be libm's own, bit for bit.
 
 #[test]
 fn micromath_tanh_error_against_libm() {
@@ -18,6 +19,8 @@ fn micromath_tanh_error_against_libm() {
     if cfg!(feature = "micromath") {
         // Measured: 1.06e-3 at x = -0.35 (see the crate docs).
         assert!(worst < 1.2e-3, "micromath tanh error {worst}");
+        // tests/tests/micromath.rs reads this line to know the feature was on.
+        println!("micromath tanh within the documented bound");
     } else {
         assert_eq!(worst, 0.0);
     }

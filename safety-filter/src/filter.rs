@@ -14,7 +14,9 @@ const DEFAULT_SLACK_WEIGHT: f64 = 1e4;
 /// use safety_filter::{BarrierFilter, FilterError, LinearBarrier};
 /// let f = BarrierFilter::new(&[LinearBarrier::upper(1, 6.0, 2)], 2, 5.0, [-2.0, 2.0]).unwrap();
 /// let plant = envs::pendulum::Pendulum::default();
-/// assert_eq!(f.filter(&plant, &[f64::NAN, 0.0], 0.0), Err(FilterError::NonFiniteState));
+/// let err = f.filter(&plant, &[f64::NAN, 0.0], 0.0).unwrap_err();
+/// assert_eq!(err, FilterError::NonFiniteState);
+/// assert_eq!(err.to_string(), "the state given to the safety filter is not finite");
 /// ```
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum FilterError {
@@ -33,6 +35,25 @@ pub enum FilterError {
     /// `low <= high`.
     BadSettings,
 }
+
+impl core::fmt::Display for FilterError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(match self {
+            FilterError::NonFiniteState => "the state given to the safety filter is not finite",
+            FilterError::NonFiniteAction => "the action given to the safety filter is not finite",
+            FilterError::NonFiniteCondition => {
+                "the barrier conditions are not finite at this state (the model overflowed)"
+            }
+            FilterError::TooManyBarriers => "more barriers than the safety filter holds",
+            FilterError::StateLength => "the state's length is not the safety filter's",
+            FilterError::BadSettings => {
+                "bad safety filter settings (no barriers, a state dimension out of range, a non-positive alpha or slack weight, or input bounds out of order)"
+            }
+        })
+    }
+}
+
+impl core::error::Error for FilterError {}
 
 /// The filter's answer for one tick.
 ///

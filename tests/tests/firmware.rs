@@ -3,7 +3,8 @@
 //! int8 actions and filtered actions bit for bit, the closed-loop return exactly, and the
 //! instruction counts, flash and RAM against `firmware/budgets.toml`.
 //!
-//! Skipped, with a message, only when `qemu-system-arm` is missing (`.ci/run` installs it).
+//! Ignored (the test counts say so) when `qemu-system-arm` is missing on a developer's
+//! machine; under `CI=true` a missing QEMU fails it. `.ci/run` installs QEMU.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -160,18 +161,16 @@ fn within_budget(budgets: &toml::Value, key: &str, figure: u64, failures: &mut V
 }
 
 #[test]
+#[cfg_attr(
+    no_qemu,
+    ignore = "qemu-system-arm not found: install it (apt-get install -y qemu-system-arm, as .ci/run does)"
+)]
 fn firmware_is_bit_exact_and_within_budget_under_qemu() {
-    if Command::new("qemu-system-arm")
-        .arg("--version")
-        .output()
-        .is_err()
-    {
-        eprintln!(
-            "SKIPPED: qemu-system-arm not found. Install it (`apt-get install -y qemu-system-arm`, \
-             as .ci/run does) to run the firmware under QEMU."
-        );
-        return;
-    }
+    let qemu = Command::new("qemu-system-arm").arg("--version").output();
+    assert!(
+        qemu.is_ok_and(|o| o.status.success()),
+        "qemu-system-arm not found: install it (apt-get install -y qemu-system-arm, as .ci/run does)"
+    );
     let elf = build_firmware();
     let (code, stdout) = run_qemu(&elf);
     assert_eq!(code, Some(0), "firmware exited {code:?}:\n{stdout}");

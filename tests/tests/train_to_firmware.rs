@@ -14,10 +14,10 @@ fn trained_policy_runs_filtered_in_the_firmware_simulator() {
     let run_dir = dir.path().join("run");
     // The README's main job, smaller: TD3 `tiny` on pendulum (the RLtools configuration).
     let cfg = Config::resolve(
-        "tiny",
         None,
         &Overrides {
-            env: Some("pendulum".into()),
+            preset: Some(trainer::config::Preset::Tiny),
+            env: Some(envs::EnvId::Pendulum),
             algo: Some(trainer::config::Algo::Td3),
             steps: Some(10_000),
             eval_episodes: Some(3),
@@ -49,7 +49,7 @@ fn trained_policy_runs_filtered_in_the_firmware_simulator() {
     )
     .unwrap();
     assert!(
-        parity.max_abs_error < 2.0 && parity.int8_return_change.abs() < 0.05,
+        parity.max_abs_error < 2.0 && parity.int8_return_change.relative.abs() < 0.05,
         "{parity:?}"
     );
 

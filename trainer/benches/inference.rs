@@ -5,14 +5,14 @@ use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use policy_core::{Policy, Scratch, ScratchF32};
 use std::hint::black_box;
 use trainer::agent::Agent;
-use trainer::config::Config;
+use trainer::config::{Config, Preset};
 use trainer::export::{FoldedActor, quantize};
 
 fn inference(c: &mut Criterion) {
     let _ftz = trainer::nn::flush_denormals();
     let mut group = c.benchmark_group("act");
     for hidden in [[64usize, 64], [400, 300]] {
-        let mut cfg = Config::preset("zoo").unwrap();
+        let mut cfg = Config::preset(Preset::Zoo);
         cfg.actor_hidden = hidden.to_vec();
         let mut agent = Agent::new(&cfg, 3, 1);
         let folded = FoldedActor::from_agent(agent.state(), None);

@@ -5,7 +5,7 @@ use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_m
 use envs::{Env, EnvId, MAX_ACT_DIM, MAX_OBS_DIM};
 use std::hint::black_box;
 use trainer::agent::Agent;
-use trainer::config::Config;
+use trainer::config::{Config, Preset};
 
 fn env_steps(c: &mut Criterion) {
     let mut group = c.benchmark_group("env_step");
@@ -35,14 +35,14 @@ fn acting_steps(c: &mut Criterion) {
     let _ftz = trainer::nn::flush_denormals();
     let mut group = c.benchmark_group("act_and_step");
     group.throughput(Throughput::Elements(1));
-    for preset in ["tiny", "zoo"] {
-        let cfg = Config::preset(preset).unwrap();
+    for preset in [Preset::Tiny, Preset::Zoo] {
+        let cfg = Config::preset(preset);
         let mut agent = Agent::new(&cfg, 3, 1);
         let mut env = EnvId::Pendulum.make();
         let mut obs = [0.0f32; 3];
         let mut action = [0.0f32; 1];
         env.reset(Some(0), &mut obs).unwrap();
-        group.bench_function(BenchmarkId::new("pendulum", preset), |b| {
+        group.bench_function(BenchmarkId::new("pendulum", preset.name()), |b| {
             b.iter(|| {
                 agent.act(&obs, &mut action);
                 let scaled = [2.0 * action[0]];

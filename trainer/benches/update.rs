@@ -7,7 +7,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::hint::black_box;
 use trainer::agent::Agent;
-use trainer::config::Config;
+use trainer::config::{Config, Preset};
 use trainer::nn::gemm::{Op, matmul};
 use trainer::replay::Batch;
 
@@ -53,7 +53,7 @@ fn update_step(c: &mut Criterion) {
         (3, 1, [400, 300], 256),
         (3, 1, [64, 64], 100),
     ] {
-        let mut cfg = Config::preset("zoo").unwrap();
+        let mut cfg = Config::preset(Preset::Zoo);
         cfg.actor_hidden = hidden.to_vec();
         cfg.critic_hidden = hidden.to_vec();
         cfg.batch_size = batch;

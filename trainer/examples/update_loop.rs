@@ -1,7 +1,7 @@
 //! Runs the pendulum-sized zoo update in a loop, for profilers: `cargo run --release -p trainer --example update_loop`.
 use trainer::{agent::Agent, config::Config, replay::Batch};
 fn main() {
-    let cfg = Config::preset("zoo").unwrap();
+    let cfg = Config::preset(trainer::config::Preset::Zoo);
     let mut agent = Agent::new(&cfg, 3, 1);
     let mut b = Batch::new(cfg.batch_size, 3, 1);
     for (i, v) in b.obs.iter_mut().chain(&mut b.next_obs).enumerate() {

@@ -7,7 +7,7 @@
 //!
 //! ```
 //! use trainer::{agent::Agent, config::Config, replay::Batch};
-//! let mut cfg = Config::preset("tiny").unwrap();
+//! let mut cfg = Config::preset(trainer::config::Preset::Tiny);
 //! cfg.batch_size = 4;
 //! let mut agent = Agent::new(&cfg, 3, 1);
 //! let batch = Batch::new(4, 3, 1);
@@ -18,7 +18,9 @@
 use crate::config::Config;
 use crate::nn::{Adam, Gradients, Mlp, Norm, Workspace, join, soft_update};
 use crate::replay::Batch;
-use crate::threads::{Nets, Rows, RunningStats, Shard, each_shard, keep_threads_spinning, sum_shards};
+use crate::threads::{
+    Nets, Rows, RunningStats, Shard, each_shard, keep_threads_spinning, sum_shards,
+};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -619,8 +621,11 @@ impl Step<'_> {
         });
         sum_shards(shards, |l| &mut l.actor_grads);
         let actor_loss = -shards.iter().map(|s| s.learn.q_sum).sum::<f64>() / n as f64;
-        s.actor_opt
-            .step_on(&mut s.actor_params, &shards[0].learn.actor_grads, self.parallel);
+        s.actor_opt.step_on(
+            &mut s.actor_params,
+            &shards[0].learn.actor_grads,
+            self.parallel,
+        );
         actor_loss
     }
 

@@ -357,10 +357,9 @@ impl Config {
         };
         let preset = match (overrides.preset, file_table.get("preset")) {
             (Some(p), _) => p,
-            (None, Some(v)) => v
-                .clone()
-                .try_into()
-                .map_err(|e: toml::de::Error| ConfigError::Toml(in_file(&format!("preset: {}", e.message()))))?,
+            (None, Some(v)) => v.clone().try_into().map_err(|e: toml::de::Error| {
+                ConfigError::Toml(in_file(&format!("preset: {}", e.message())))
+            })?,
             (None, None) => Preset::Zoo,
         };
         let base = Config::preset(preset);
@@ -505,7 +504,10 @@ impl Config {
             return bad("eval_episodes", "must be at least 1".into());
         }
         if self.stop_reward_threshold.is_nan() {
-            return bad("stop_reward_threshold", "must be a number (inf: never stop)".into());
+            return bad(
+                "stop_reward_threshold",
+                "must be a number (inf: never stop)".into(),
+            );
         }
         Ok(())
     }

@@ -12,7 +12,7 @@
 //!
 //! ```
 //! use trainer::{agent::Agent, config::Config, replay::Batch};
-//! let cfg = Config::preset("tiny").unwrap();
+//! let cfg = Config::preset(trainer::config::Preset::Tiny);
 //! let mut agent = Agent::new(&cfg, 3, 1);
 //! let stats = agent.update(&Batch::new(cfg.batch_size, 3, 1));
 //! assert!(stats.critic_loss.is_finite());

@@ -177,7 +177,7 @@ impl Failure {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli: Cli = artifacts::parse_args("trainer");
     match run(cli) {
         Ok(()) => ExitCode::from(exit::OK),
         Err(failure) => {
@@ -205,7 +205,10 @@ fn run(cli: Cli) -> Result<(), Failure> {
             overrides,
         } => {
             if print_config {
-                print!("{}", Config::resolve(config.as_deref(), &overrides)?.to_toml());
+                print!(
+                    "{}",
+                    Config::resolve(config.as_deref(), &overrides)?.to_toml()
+                );
                 return Ok(());
             }
             let options = RunOptions {
@@ -223,7 +226,9 @@ fn run(cli: Cli) -> Result<(), Failure> {
                     }
                     Run::resume(&dir)?
                 }
-                (None, Some(out)) => Run::create(&out, Config::resolve(config.as_deref(), &overrides)?)?,
+                (None, Some(out)) => {
+                    Run::create(&out, Config::resolve(config.as_deref(), &overrides)?)?
+                }
                 (None, None) => unreachable!("clap requires --out without --resume"),
             };
             let summary = run.train(&options)?;

@@ -19,8 +19,14 @@ use std::io::{self, Write};
 /// How the episode starts.
 ///
 /// ```
-/// let r = trainer::rollout::Reset::Seed(7);
-/// assert_eq!(r, trainer::rollout::Reset::Seed(7));
+/// use trainer::rollout::{Reset, parse_actions, rollout};
+/// let actions = parse_actions("0.0\n", 1).unwrap();
+/// // Gymnasium's reset(seed=7), or an explicit (theta, thetadot).
+/// for reset in [Reset::Seed(7), Reset::State(vec![3.0, 0.0])] {
+///     let mut csv = Vec::new();
+///     rollout("pendulum".parse().unwrap(), reset, &actions, &mut csv).unwrap();
+///     assert_eq!(String::from_utf8(csv).unwrap().lines().count(), 3);
+/// }
 /// ```
 #[derive(Clone, Debug, PartialEq)]
 pub enum Reset {

@@ -20,7 +20,6 @@ pub(crate) struct Shard {
     pub(crate) learn: LearnScratch,
 }
 
-
 impl Shard {
     /// The buffers for `rows` of the minibatch.
     pub(crate) fn new(state: &AgentState, rows: Range<usize>) -> Self {
@@ -174,4 +173,3 @@ pub(crate) fn sum_shards(shards: &mut [Shard], grads: impl Fn(&mut LearnScratch)
         join(true, || add(x0, y0), || add(x1, y1));
     }
 }
-

@@ -15,8 +15,9 @@
 //! folder only if it holds no checkpoint, or a run that diverged.
 //!
 //! ```no_run
-//! use trainer::{config::{Config, Overrides}, train::{Run, RunOptions}};
-//! let cfg = Config::resolve("tiny", None, &Overrides::default()).unwrap();
+//! use trainer::{config::{Config, Overrides, Preset}, train::{Run, RunOptions}};
+//! let flags = Overrides { preset: Some(Preset::Tiny), ..Default::default() };
+//! let cfg = Config::resolve(None, &flags).unwrap();
 //! let summary = Run::create("runs/pendulum".as_ref(), cfg).unwrap().train(&RunOptions::default()).unwrap();
 //! println!("{}", summary.eval_return_mean);
 //! ```
@@ -29,10 +30,10 @@ use crate::obs_norm::RunningMeanStd;
 use crate::plot::{EpisodePoint, EvalPoint, learning_curve};
 use crate::replay::{Batch, ReplayBuffer};
 use envs::{AnyEnv, Env, EnvError};
+use policy_core::format::{CRC_LEN, CRC32};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use policy_core::format::{CRC_LEN, CRC32};
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -462,8 +463,9 @@ impl Run {
         self.agent.set_threads(options.threads);
         let pool = self.agent.pool();
         let dir = self.dir.clone();
-        let result =
-            crate::threads::keep_threads_spinning(pool.as_deref(), move || self.train_loop(options));
+        let result = crate::threads::keep_threads_spinning(pool.as_deref(), move || {
+            self.train_loop(options)
+        });
         if let Err(TrainError::Diverged { step, what, .. }) = &result {
             let summary = DivergedSummary {
                 status: "diverged".into(),
@@ -472,7 +474,8 @@ impl Run {
             };
             let path = dir.join("summary.json");
             let json = serde_json::to_string_pretty(&summary).expect("serialisable");
-            artifacts::write_atomic(&path, format!("{json}\n").as_bytes()).map_err(io_err(&path))?;
+            artifacts::write_atomic(&path, format!("{json}\n").as_bytes())
+                .map_err(io_err(&path))?;
         }
         result
     }

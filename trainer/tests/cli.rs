@@ -133,7 +133,7 @@ fn bad_input_is_one_line_on_stderr_and_exit_code_2() {
     let cases: [(&[&str], &str); 6] = [
         (
             &["rollout", "--env", "walker", "--actions", good],
-            "unknown environment",
+            "invalid value 'walker' for '--env <ENV>'",
         ),
         (
             &[

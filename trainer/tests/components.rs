@@ -3,7 +3,7 @@
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use trainer::config::{Config, ConfigError, Overrides};
+use trainer::config::{Config, Overrides, Preset};
 use trainer::nn::{Adam, soft_update};
 use trainer::noise::OrnsteinUhlenbeck;
 use trainer::replay::{Batch, ReplayBuffer};
@@ -137,7 +137,7 @@ fn adam_matches_its_bias_corrected_formula_over_several_steps() {
 }
 
 fn refused(o: Overrides) -> String {
-    match Config::resolve("zoo", None, &o) {
+    match Config::resolve(None, &o) {
         Err(e) => e.to_string(),
         Ok(_) => panic!("accepted {o:?}"),
     }
@@ -159,15 +159,24 @@ fn bad_values_are_refused_naming_the_field() {
         })
         .contains("`critic_lr`")
     );
+    let msg = refused(Overrides {
+        buffer_size: Some(10_000_000_000),
+        ..Default::default()
+    });
+    assert!(
+        msg.contains("`buffer_size`") && msg.contains("GiB"),
+        "{msg}"
+    );
     assert!(
         refused(Overrides {
-            env: Some("walker".into()),
+            actor_hidden: Some(vec![100_000, 100_000]),
             ..Default::default()
         })
-        .contains("`env`")
+        .contains("`actor_hidden`")
     );
     let msg = refused(Overrides {
-        batch_size: Some(300_000),
+        batch_size: Some(5_000),
+        buffer_size: Some(1_000),
         ..Default::default()
     });
     assert!(
@@ -195,10 +204,38 @@ fn bad_values_are_refused_naming_the_field() {
         })
         .contains("`critic_hidden`")
     );
-    assert!(matches!(
-        Config::resolve("fast", None, &Overrides::default()),
-        Err(ConfigError::UnknownPreset(_))
-    ));
+}
+
+#[test]
+fn a_preset_in_a_toml_file_is_honoured_and_a_flag_goes_over_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("run.toml");
+    std::fs::write(&file, "preset = \"paper\"\nsteps = 500\n").unwrap();
+    let cfg = Config::resolve(Some(&file), &Overrides::default()).unwrap();
+    assert_eq!(
+        (cfg.preset, cfg.batch_size, cfg.tau),
+        (Preset::Paper, 64, 1e-3)
+    );
+    assert_eq!(cfg.steps, 500);
+    let flags = Overrides {
+        preset: Some(Preset::Tiny),
+        ..Default::default()
+    };
+    let cfg = Config::resolve(Some(&file), &flags).unwrap();
+    assert_eq!(
+        (cfg.preset, cfg.batch_size, cfg.steps),
+        (Preset::Tiny, 100, 500)
+    );
+    std::fs::write(&file, "preset = \"fast\"\n").unwrap();
+    let err = Config::resolve(Some(&file), &Overrides::default())
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("preset") && err.contains("fast"), "{err}");
+    std::fs::write(&file, "env = \"walker\"\n").unwrap();
+    let err = Config::resolve(Some(&file), &Overrides::default())
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("walker"), "{err}");
 }
 
 #[test]
@@ -207,7 +244,6 @@ fn toml_files_layer_over_presets_and_flags_over_files() {
     let file = dir.path().join("run.toml");
     std::fs::write(&file, "algo = \"td3\"\nactor_lr = 3e-4\nbatch_size = 128\n").unwrap();
     let cfg = Config::resolve(
-        "zoo",
         Some(&file),
         &Overrides {
             batch_size: Some(64),
@@ -221,7 +257,7 @@ fn toml_files_layer_over_presets_and_flags_over_files() {
     // The saved form reads back to the same configuration.
     assert_eq!(Config::from_toml(&cfg.to_toml()).unwrap(), cfg);
     std::fs::write(&file, "actor_lrr = 1.0\n").unwrap();
-    let err = Config::resolve("zoo", Some(&file), &Overrides::default())
+    let err = Config::resolve(Some(&file), &Overrides::default())
         .unwrap_err()
         .to_string();
     assert!(
@@ -229,7 +265,7 @@ fn toml_files_layer_over_presets_and_flags_over_files() {
         "{err}"
     );
     std::fs::write(&file, "batch_size = \"big\"\n").unwrap();
-    let err = Config::resolve("zoo", Some(&file), &Overrides::default())
+    let err = Config::resolve(Some(&file), &Overrides::default())
         .unwrap_err()
         .to_string();
     assert!(

@@ -7,7 +7,7 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use trainer::agent::{Agent, AgentState};
-use trainer::config::{Config, NoiseKind};
+use trainer::config::{Config, NoiseKind, Preset};
 use trainer::nn::{Mlp, Norm, Workspace};
 use trainer::replay::Batch;
 
@@ -16,7 +16,7 @@ const OBS: usize = 3;
 const ACT: usize = 1;
 
 fn config() -> Config {
-    let mut c = Config::preset("zoo").unwrap();
+    let mut c = Config::preset(Preset::Zoo);
     c.actor_hidden = vec![8, 6];
     c.critic_hidden = vec![8, 6];
     c.batch_size = N;
@@ -424,8 +424,11 @@ fn a_panic_beside_the_spinning_thread_propagates_instead_of_hanging() {
         .build()
         .unwrap();
     let caught = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        trainer::agent::keep_threads_spinning(Some(&pool), || panic!("update failed"))
+        trainer::threads::keep_threads_spinning(Some(&pool), || panic!("update failed"))
     }));
     assert!(caught.is_err());
-    assert_eq!(trainer::agent::keep_threads_spinning(Some(&pool), || 7), 7);
+    assert_eq!(
+        trainer::threads::keep_threads_spinning(Some(&pool), || 7),
+        7
+    );
 }

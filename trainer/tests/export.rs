@@ -15,9 +15,9 @@ use trainer::train::{Run, RunOptions};
 fn trained(name: &str, overrides: Overrides) -> TempPath {
     let dir = TempPath::new(name);
     let cfg = Config::resolve(
-        "tiny",
         None,
         &Overrides {
+            preset: Some(trainer::config::Preset::Tiny),
             steps: Some(3000),
             eval_freq: Some(0),
             eval_episodes: Some(3),

@@ -13,7 +13,7 @@ fn zoo_preset_learns_pendulum_within_20k_steps() {
         steps: Some(20_000),
         ..Default::default()
     };
-    let cfg = Config::resolve("zoo", None, &overrides).unwrap();
+    let cfg = Config::resolve(None, &overrides).unwrap();
     let summary = Run::create(&dir, cfg)
         .unwrap()
         .train(&RunOptions {

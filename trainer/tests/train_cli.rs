@@ -205,7 +205,10 @@ fn bad_input_is_refused_with_exit_code_2_and_the_field_named() {
             vec!["train", "--out", d, "--actor-lr", "-0.001"],
             "`actor_lr`",
         ),
-        (vec!["train", "--out", d, "--env", "walker"], "`env`"),
+        (
+            vec!["train", "--out", d, "--env", "walker"],
+            "'walker' for '--env",
+        ),
         (
             vec![
                 "train",
@@ -218,14 +221,11 @@ fn bad_input_is_refused_with_exit_code_2_and_the_field_named() {
             ],
             "`batch_size`",
         ),
-        (
-            vec!["train", "--out", d, "--preset", "fast"],
-            "unknown preset",
-        ),
-        (vec!["eval", "--run", "/nonexistent/run"], "checkpoint.bin"),
+        (vec!["train", "--out", d, "--preset", "fast"], "'fast'"),
+        (vec!["eval", "--run", "/nonexistent/run"], "no such folder"),
         (
             vec!["train", "--resume", "/nonexistent/run"],
-            "checkpoint.bin",
+            "no such folder",
         ),
     ] {
         let out = trainer(&args);
@@ -296,4 +296,158 @@ fn observation_normalisation_travels_with_the_run() {
     // Pendulum's cos/sin observations have means inside [-1, 1] and positive variances.
     assert!(rms.mean().iter().take(2).all(|m| m.abs() <= 1.0));
     assert!(rms.var().iter().all(|v| *v > 0.0));
+}
+
+/// A tiny run of `steps` steps.
+fn short_run(out: &Path, steps: &str) -> Output {
+    let d = out.to_str().unwrap();
+    trainer(&[
+        "train", "--out", d, "--preset", "tiny", "--steps", steps, "--quiet",
+    ])
+}
+
+/// One line on stderr and exit code 2.
+fn refused(args: &[&str], needle: &str) {
+    let out = trainer(args);
+    let stderr = String::from_utf8(out.stderr).unwrap();
+    assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+    assert_eq!(stderr.lines().count(), 1, "{args:?}: {stderr}");
+    assert!(stderr.contains(needle), "{args:?}: {stderr}");
+}
+
+#[test]
+fn a_run_folder_is_locked_while_a_run_trains_in_it() {
+    let dir = TempPath::new("locked");
+    let d = dir.to_str().unwrap();
+    let mut first = Command::new(env!("CARGO_BIN_EXE_trainer"))
+        .args([
+            "train", "--out", d, "--preset", "tiny", "--steps", "200000", "--quiet",
+        ])
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // The step-0 checkpoint exists once the run owns the folder.
+    let start = Instant::now();
+    while !dir.join("checkpoint.bin").exists() {
+        assert!(start.elapsed() < Duration::from_secs(60), "no checkpoint");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    refused(&["train", "--resume", d], "another process is training");
+    refused(
+        &["train", "--out", d, "--preset", "tiny"],
+        "another process is training",
+    );
+    first.kill().unwrap();
+    first.wait().unwrap();
+    // A killed run's lock is gone with its process, and its checkpoint resumes: the resumed
+    // run is still training two seconds later (a refusal would have exited at once).
+    let mut resumed = Command::new(env!("CARGO_BIN_EXE_trainer"))
+        .args(["train", "--resume", d, "--quiet"])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(2));
+    let exited = resumed.try_wait().unwrap();
+    resumed.kill().unwrap();
+    let out = resumed.wait_with_output().unwrap();
+    assert!(
+        exited.is_none(),
+        "resume exited: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn a_corrupted_checkpoint_is_refused_and_so_is_a_run_folder_that_is_a_file() {
+    let dir = TempPath::new("corrupt-ckpt");
+    let d = dir.to_str().unwrap();
+    assert!(short_run(&dir, "600").status.success());
+    let ckpt = dir.join("checkpoint.bin");
+    let mut bytes = std::fs::read(&ckpt).unwrap();
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0x01;
+    std::fs::write(&ckpt, &bytes).unwrap();
+    refused(&["train", "--resume", d], "CRC mismatch");
+    refused(&["eval", "--run", d], "CRC mismatch");
+    refused(
+        &["export", "--run", d, "--out", "/tmp/never.policy"],
+        "CRC mismatch",
+    );
+    let file = dir.join("config.toml");
+    let f = file.to_str().unwrap();
+    refused(&["train", "--resume", f], "not a run folder");
+    refused(&["eval", "--run", f], "not a run folder");
+    refused(&["train", "--out", f, "--preset", "tiny"], "it is a file");
+    refused(
+        &["train", "--out", "/dev/null", "--preset", "tiny"],
+        "it is a file",
+    );
+}
+
+#[test]
+fn export_refuses_to_overwrite_the_runs_own_files_and_a_flipped_header_bit_is_refused() {
+    let dir = TempPath::new("export-guard");
+    let d = dir.to_str().unwrap();
+    assert!(short_run(&dir, "1200").status.success());
+    let ckpt = dir.join("checkpoint.bin");
+    let before = std::fs::read(&ckpt).unwrap();
+    refused(
+        &["export", "--run", d, "--out", ckpt.to_str().unwrap()],
+        "the run's own file",
+    );
+    assert_eq!(std::fs::read(&ckpt).unwrap(), before);
+    let policy = dir.join("p.policy");
+    let p = policy.to_str().unwrap();
+    let out = trainer(&["export", "--run", d, "--out", p]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    assert!(
+        stdout.contains("better") || stdout.contains("worse") || stdout.contains("the same"),
+        "{stdout}"
+    );
+    // A flipped bit in the header (an activation, a width, the env name) no longer loads.
+    let mut bytes = std::fs::read(&policy).unwrap();
+    bytes[11] ^= 0x02;
+    std::fs::write(&policy, &bytes).unwrap();
+    refused(&["eval", "--policy", p, "--f32"], "CRC mismatch");
+    refused(&["eval", "--policy", "/dev/zero"], "not a regular file");
+    refused(&["eval", "--run", p], "not a run folder");
+}
+
+#[test]
+fn print_config_shows_the_resolved_settings_and_a_preset_in_a_file_is_used() {
+    let dir = TempPath::new("print-config");
+    std::fs::create_dir_all(&*dir).unwrap();
+    let file = dir.join("run.toml");
+    std::fs::write(&file, "preset = \"paper\"\nseed = 9\n").unwrap();
+    let out = trainer(&[
+        "train",
+        "--config",
+        file.to_str().unwrap(),
+        "--steps",
+        "77",
+        "--print-config",
+    ]);
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    for line in [
+        "preset = \"paper\"",
+        "seed = 9",
+        "steps = 77",
+        "batch_size = 64",
+        "tau = 0.001",
+    ] {
+        assert!(
+            text.lines().any(|l| l == line),
+            "{line} missing in:\n{text}"
+        );
+    }
+    refused(
+        &["train", "--config", "/dev/zero", "--print-config"],
+        "not a regular file",
+    );
 }

@@ -28,7 +28,6 @@
 //! println!("max |int8 - float| = {}", report.max_abs_error);
 //! ```
 
-
 pub mod calibrate;
 pub mod fold;
 pub mod parity;
@@ -41,8 +40,8 @@ pub use quantize::{golden_vectors, quantize};
 
 use crate::agent::Agent;
 use crate::eval::{EVAL_SEED_BASE, evaluate_agent};
-use calibrate::rollout_states;
 use crate::train::{TrainError, load_checkpoint};
+use calibrate::rollout_states;
 use policy_core::{LoadError, Policy};
 use std::path::{Path, PathBuf};
 
@@ -52,7 +51,6 @@ pub const HOST_LAYERS: usize = 8;
 pub const HOST_WIDTH: usize = 1024;
 /// A policy as the host loads it.
 pub type HostPolicy<'a> = Policy<'a, HOST_LAYERS, HOST_WIDTH>;
-
 
 /// Why an export failed.
 #[derive(Debug, thiserror::Error)]
@@ -139,11 +137,16 @@ const RUN_FILES: [&str; 6] = [
 /// Refuses an output path that names one of the run's own files.
 fn check_not_run_file(run: &Path, path: &Path) -> Result<(), ExportError> {
     let canonical = |p: &Path| {
-        let parent = p.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        let parent = p
+            .parent()
+            .filter(|d| !d.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
         Some(std::fs::canonicalize(parent).ok()?.join(p.file_name()?))
     };
     let target = canonical(path);
-    let owned = RUN_FILES.iter().any(|f| canonical(&run.join(f)) == target && target.is_some());
+    let owned = RUN_FILES
+        .iter()
+        .any(|f| canonical(&run.join(f)) == target && target.is_some());
     if owned {
         return Err(ExportError::WouldOverwriteRun(path.to_path_buf()));
     }
@@ -157,7 +160,11 @@ pub fn export_run(
     options: &ExportOptions,
 ) -> Result<ParityReport, ExportError> {
     let _ftz = crate::nn::flush_denormals();
-    for path in [out.to_path_buf(), with_suffix(out, ".golden"), with_suffix(out, ".parity.json")] {
+    for path in [
+        out.to_path_buf(),
+        with_suffix(out, ".golden"),
+        with_suffix(out, ".parity.json"),
+    ] {
         check_not_run_file(run, &path)?;
     }
     let state = load_checkpoint(run)?;
@@ -266,7 +273,10 @@ pub fn export_run(
     for (path, bytes) in [
         (out.to_path_buf(), bytes.clone()),
         (with_suffix(out, ".golden"), golden),
-        (with_suffix(out, ".parity.json"), format!("{json}\n").into_bytes()),
+        (
+            with_suffix(out, ".parity.json"),
+            format!("{json}\n").into_bytes(),
+        ),
     ] {
         artifacts::write_atomic(&path, &bytes).map_err(io(&path))?;
     }

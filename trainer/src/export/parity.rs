@@ -109,8 +109,11 @@ pub fn action_errors(
     let act_dim = usize::from(policy.header().act_dim);
     let mut scratch = Box::new(Scratch::<HOST_WIDTH>::new());
     let mut scratch_f32 = Box::new(ScratchF32::<HOST_WIDTH>::new());
-    let (mut float, mut int8, mut f32_path) =
-        (vec![0.0f32; act_dim], vec![0.0f32; act_dim], vec![0.0f32; act_dim]);
+    let (mut float, mut int8, mut f32_path) = (
+        vec![0.0f32; act_dim],
+        vec![0.0f32; act_dim],
+        vec![0.0f32; act_dim],
+    );
     let (mut e, mut sum, mut count) = (ActionErrors::default(), 0.0f64, 0usize);
     for obs in observations {
         float_action(obs, &mut float);

@@ -3,9 +3,9 @@
 //! policy file and its golden vectors.
 
 use super::{FoldedActor, HOST_WIDTH, HostPolicy};
+use policy_core::Scratch;
 use policy_core::format::{self, Activation, Header, Input, LayerData, LayerShape, Payload};
 use policy_core::quant::quantize_multiplier;
-use policy_core::Scratch;
 
 /// Symmetric int8 scale for a value range: `max |x| / 127`.
 fn symmetric_scale(max_abs: f64) -> f64 {
