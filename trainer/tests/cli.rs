@@ -130,7 +130,7 @@ fn bad_input_is_one_line_on_stderr_and_exit_code_2() {
         bad_line.to_str().unwrap(),
         nan_line.to_str().unwrap(),
     );
-    let cases: [(&[&str], &str); 6] = [
+    let cases: [(&[&str], &str); 8] = [
         (
             &["rollout", "--env", "walker", "--actions", good],
             "invalid value 'walker' for '--env <ENV>'",
@@ -158,6 +158,22 @@ fn bad_input_is_one_line_on_stderr_and_exit_code_2() {
                 good,
             ],
             "'x' is not a number",
+        ),
+        (
+            &[
+                "rollout",
+                "--env",
+                "pendulum",
+                "--init-state",
+                "1e300,1e300",
+                "--actions",
+                good,
+            ],
+            "beyond 1e6",
+        ),
+        (
+            &["rollout", "--env", "pendulum", "--actions", "/dev/zero"],
+            "not a regular file",
         ),
         (
             &[

@@ -451,3 +451,56 @@ fn print_config_shows_the_resolved_settings_and_a_preset_in_a_file_is_used() {
         "not a regular file",
     );
 }
+
+#[test]
+fn a_diverged_run_exits_1_saying_where_and_a_fresh_start_takes_over_its_folder() {
+    let dir = TempPath::new("diverged");
+    let d = dir.to_str().unwrap();
+    let out = trainer(&[
+        "train",
+        "--out",
+        d,
+        "--preset",
+        "tiny",
+        "--steps",
+        "3000",
+        "--actor-lr",
+        "1e30",
+        "--critic-lr",
+        "1e30",
+        "--quiet",
+    ]);
+    let stderr = String::from_utf8(out.stderr).unwrap();
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("diverged at step") && stderr.contains("not finite"),
+        "{stderr}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["status"], "diverged");
+    // A run that diverged is not one to protect: a fresh start with other settings takes over.
+    assert!(short_run(&dir, "300").status.success());
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["env_steps"], 300);
+    // A finished run is protected.
+    refused(
+        &["train", "--out", d, "--preset", "tiny"],
+        "already holds a run",
+    );
+}
+
+#[test]
+fn a_folder_left_without_a_checkpoint_is_taken_over_by_a_fresh_start() {
+    let dir = TempPath::new("no-checkpoint");
+    std::fs::create_dir_all(&*dir).unwrap();
+    std::fs::write(
+        dir.join("config.toml"),
+        "left by a run killed before its first checkpoint",
+    )
+    .unwrap();
+    std::fs::write(dir.join("metrics.csv"), "kind\n").unwrap();
+    assert!(short_run(&dir, "300").status.success());
+    assert!(dir.join("checkpoint.bin").exists());
+}
