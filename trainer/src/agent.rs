@@ -512,15 +512,12 @@ impl Step<'_> {
     /// Set y_i = r_i + gamma Q'(s_{i+1}, mu'(s_{i+1})) (see [`TargetScratch::compute`]),
     /// beside the online forward passes Q(s_i, a_i) and mu(s_i), which do not need them.
     fn targets(&self, s: &mut AgentState, shards: &mut [Shard], actor_step: bool) {
-        let nets = Nets::new(
-            &s.actor,
-            &s.critic,
-            &s.actor_params,
-            &s.actor_target,
-            &s.critics,
-            &s.rule,
-        );
-        let stats: RunningStats<'_> = Some((&mut s.actor_stats, &mut s.critic_stats));
+        // The passes update the batch norm statistics while reading the networks: move the
+        // statistics out of the state for the step.
+        let mut actor_stats = std::mem::take(&mut s.actor_stats);
+        let mut critic_stats = std::mem::take(&mut s.critic_stats);
+        let nets = Nets::of(s);
+        let stats: RunningStats<'_> = Some((&mut actor_stats, &mut critic_stats));
         each_shard(shards, stats, |shard, stats| {
             let rows = Rows::of(self.batch, self.noise, &shard.rows);
             let (targets, learn) = (&mut shard.targets, &mut shard.learn);
@@ -530,6 +527,8 @@ impl Step<'_> {
                 || learn.forward(nets, &rows, stats, actor_step),
             );
         });
+        s.actor_stats = actor_stats;
+        s.critic_stats = critic_stats;
     }
 
     /// Update the critic by minimising the loss L = 1/N sum_i (y_i - Q(s_i, a_i))^2, plus the
@@ -537,14 +536,7 @@ impl Step<'_> {
     /// by side. Returns L averaged over the critics (without the penalty).
     fn critic(&self, s: &mut AgentState, shards: &mut [Shard]) -> f64 {
         let n = self.batch.size;
-        let nets = Nets::new(
-            &s.actor,
-            &s.critic,
-            &s.actor_params,
-            &s.actor_target,
-            &s.critics,
-            &s.rule,
-        );
+        let nets = Nets::of(s);
         each_shard(shards, None, |shard, _| {
             let rows = Rows::of(self.batch, self.noise, &shard.rows);
             let y = &shard.targets.y;
@@ -607,14 +599,7 @@ impl Step<'_> {
     /// `-mean Q(s_i, mu(s_i))`.
     fn actor(&self, s: &mut AgentState, shards: &mut [Shard]) -> f64 {
         let n = self.batch.size;
-        let nets = Nets::new(
-            &s.actor,
-            &s.critic,
-            &s.actor_params,
-            &s.actor_target,
-            &s.critics,
-            &s.rule,
-        );
+        let nets = Nets::of(s);
         each_shard(shards, None, |shard, _| {
             let rows = Rows::of(self.batch, self.noise, &shard.rows);
             shard.learn.actor_gradient(nets, &rows, n);

@@ -71,24 +71,19 @@ pub(crate) struct Nets<'a> {
 }
 
 impl<'a> Nets<'a> {
-    pub(crate) fn new(
-        actor: &'a Mlp,
-        critic: &'a Mlp,
-        actor_params: &'a [f32],
-        actor_target: &'a [f32],
-        critics: &'a [CriticState],
-        rule: &'a UpdateRule,
-    ) -> Self {
+    /// The networks of `state`, with the targets each pass reads.
+    pub(crate) fn of(state: &'a AgentState) -> Self {
+        let rule = &state.rule;
         Nets {
-            actor,
-            critic,
-            actor_params,
+            actor: &state.actor,
+            critic: &state.critic,
+            actor_params: &state.actor_params,
             target_actor: if rule.target_networks {
-                actor_target
+                &state.actor_target
             } else {
-                actor_params
+                &state.actor_params
             },
-            critics,
+            critics: &state.critics,
             rule,
         }
     }
