@@ -50,6 +50,7 @@ pub struct ParityReport {
 /// assert_eq!(c.to_string(), "0.10% better");
 /// let c = ReturnChange::of(-158.96, -158.99);
 /// assert_eq!(c.to_string(), "0.02% worse");
+/// assert_eq!(ReturnChange::of(-157.8204, -157.8217).to_string(), "8.2e-4% worse");
 /// ```
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ReturnChange {
@@ -81,7 +82,12 @@ impl std::fmt::Display for ReturnChange {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self.verdict {
             "same" => f.write_str("the same"),
-            v => write!(f, "{:.2}% {v}", 100.0 * self.relative.abs()),
+            // Two decimals, or two significant digits below 0.01%, so a tiny change still
+            // shows its size.
+            v => match 100.0 * self.relative.abs() {
+                pct if pct >= 0.01 => write!(f, "{pct:.2}% {v}"),
+                pct => write!(f, "{pct:.1e}% {v}"),
+            },
         }
     }
 }
