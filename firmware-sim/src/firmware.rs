@@ -1,56 +1,34 @@
-//! The firmware's control task, as it would run on the MCU: it owns the policy (loaded from
-//! the file's bytes at boot), turns each sensor sample into an observation, runs `policy-core`,
-//! applies the safety filter and commands the actuator. It sees only what the MCU would:
-//! samples, never the true state.
+//! The firmware as firmware-sim runs it: the `controller` crate, the very control task that
+//! ships on the MCU, at the MCU's capacities ([`controller::mcu`]), booted from the policy file
+//! and the deployment config built from the scenario. With `--filter cbf-qp`, clarabel solves
+//! the same CBF-QP on every tick as the reference that checks the embedded filter's answer.
 
-use envs::{AnyEnv, Env, EnvId};
-use policy_core::{LoadError, Policy, Scratch};
-use safety_filter::{Barrier, BarrierFilter, FilterError, LinearBarrier};
+use controller::{Controller, Status, mcu};
+use policy_core::Policy;
 
-use crate::estimator::{Source, StateEstimator};
 use crate::qp::{QpError, QpFilter, QpSolve};
-use crate::scenario::Resolved;
-
-/// Layer capacity of the simulated firmware's policy.
-pub const LAYERS: usize = 8;
-/// Width capacity of the simulated firmware's policy (the scratch is `2 * WIDTH` bytes).
-pub const WIDTH: usize = 1024;
 
 /// Which safety filter the firmware runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum FilterKind {
-    /// No filter: the policy's action goes to the actuator.
+    /// No filter: the policy's action, range- and slew-limited, goes to the actuator.
     None,
-    /// The CBF-QP solved by clarabel (the embedded closed form runs beside it for comparison).
+    /// The embedded closed form, checked on every tick against the CBF-QP solved by clarabel.
     CbfQp,
-    /// The closed-form filter of `safety-filter`, as on the MCU.
+    /// The embedded closed form only, as on the MCU.
     Embedded,
 }
 
 /// Why the firmware refused to start.
 #[derive(Debug, thiserror::Error)]
 pub enum BootError {
-    /// The policy file failed its checks (magic, version, capacity, CRC, ...).
-    #[error("policy file rejected: {0}")]
-    Policy(LoadError),
-    /// The policy was trained on another plant.
-    #[error("policy was trained on `{policy}`, the scenario's plant is `{plant}`")]
-    WrongPlant {
-        /// The policy's environment.
-        policy: String,
-        /// The scenario's plant.
-        plant: &'static str,
-    },
-    /// The filter could not be built from the scenario's bounds.
-    #[error("safety filter: {0}")]
-    Filter(FilterError),
+    /// The controller refused the policy file or the deployment config.
+    #[error("{0}")]
+    Controller(controller::BootError),
     /// clarabel could not be set up.
     #[error("{0}")]
     Qp(QpError),
-    /// The plant has no control-affine model, or more than one input, which the filter needs.
-    #[error("plant `{0}` has no one-input control-affine model for the safety filter")]
-    NoModel(&'static str),
 }
 
 /// Why a tick fell back to the safe action.
@@ -72,6 +50,10 @@ pub struct TickOutput {
     pub u_policy: f64,
     /// The commanded action.
     pub u_command: f64,
+    /// The actuator's reachable range the controller used.
+    pub bounds: [f64; 2],
+    /// The controller's status word.
+    pub status: Status,
     /// Whether the filter changed the (clipped) policy action.
     pub intervened: bool,
     /// Whether the hard filter problem was infeasible.
@@ -86,181 +68,78 @@ pub struct TickOutput {
     pub predicted: bool,
 }
 
-/// The control task.
-pub struct Firmware<'a> {
-    policy: Policy<'a, LAYERS, WIDTH>,
-    scratch: Scratch<WIDTH>,
-    model: AnyEnv,
-    kind: FilterKind,
-    filter: Option<BarrierFilter>,
-    qp: Option<QpFilter>,
-    safe_action: f64,
-    estimator: StateEstimator,
-    obs: Vec<f32>,
-}
+/// The MCU's controller.
+pub type McuController<'a> = Controller<'a, { mcu::LAYERS }, { mcu::WIDTH }, { mcu::QUEUE }>;
 
-/// The filter's barriers for a scenario, on each bound tightened by the margin: two per rate or
-/// position bound, one (the energy form) per swing-rate bound.
-pub fn barriers(scenario: &Resolved) -> Vec<Barrier> {
-    let n = scenario.env.spec().state_dim;
-    let margin = scenario.scenario.safety.margin;
-    let mut out = Vec::new();
-    for b in &scenario.bounds {
-        let (lo, hi) = (b.low + margin, b.high - margin);
-        match (b.rate, b.swing) {
-            (_, Some((angle, gravity_gain))) => out.push(Barrier::SwingRate {
-                angle,
-                rate: b.index,
-                max_rate: hi,
-                gravity_gain,
-            }),
-            (Some(rate), None) => {
-                out.push(
-                    LinearBarrier::position_upper(b.index, rate, hi, b.position_gain, n).into(),
-                );
-                out.push(
-                    LinearBarrier::position_lower(b.index, rate, lo, b.position_gain, n).into(),
-                );
-            }
-            (None, None) => {
-                out.push(LinearBarrier::upper(b.index, hi, n).into());
-                out.push(LinearBarrier::lower(b.index, lo, n).into());
-            }
-        }
-    }
-    out
+/// The control task, with clarabel beside it as the filter's reference.
+pub struct Firmware<'a> {
+    controller: McuController<'a>,
+    qp: Option<QpFilter>,
 }
 
 impl<'a> Firmware<'a> {
-    /// Boots: checks the policy file completely and builds the filter.
-    pub fn boot(bytes: &'a [u8], scenario: &Resolved, kind: FilterKind) -> Result<Self, BootError> {
-        let policy = Policy::<LAYERS, WIDTH>::load(bytes).map_err(BootError::Policy)?;
-        let env: EnvId = scenario.env;
-        if policy.env() != env.name() {
-            return Err(BootError::WrongPlant {
-                policy: policy.env().to_string(),
-                plant: env.name(),
-            });
-        }
-        let spec = env.spec();
-        let model = env.make();
-        let (mut filter, mut qp) = (None, None);
-        if kind != FilterKind::None {
-            if spec.act_dim != 1 || model.control_affine().is_none() {
-                return Err(BootError::NoModel(env.name()));
-            }
-            let bounds = [scenario.actuator_low[0], scenario.actuator_high[0]];
-            let bf = BarrierFilter::new(
-                &barriers(scenario),
-                spec.state_dim,
-                scenario.scenario.safety.alpha,
-                bounds,
-            )
-            .and_then(|f| f.with_slack_weight(scenario.scenario.safety.slack_weight))
-            .map_err(BootError::Filter)?;
-            if kind == FilterKind::CbfQp {
-                qp = Some(
-                    QpFilter::new(bf.barriers().len(), bounds, bf.slack_weight)
-                        .map_err(BootError::Qp)?,
-                );
-            }
-            filter = Some(bf);
-        }
-        Ok(Firmware {
-            policy,
-            scratch: Scratch::new(),
-            model,
-            kind,
-            filter,
-            qp,
-            safe_action: scenario.scenario.safe_action[0],
-            estimator: StateEstimator::new(scenario, scenario.scenario.safe_action[0]),
-            obs: vec![0.0; spec.obs_dim],
-        })
+    /// Boots from the policy file's bytes and the deployment config's, as the MCU does.
+    pub fn boot(policy: &'a [u8], config: &[u8], kind: FilterKind) -> Result<Self, BootError> {
+        let controller = McuController::boot(policy, config).map_err(BootError::Controller)?;
+        let qp = match (kind, &controller.config().filter) {
+            (FilterKind::CbfQp, Some(f)) => Some(
+                QpFilter::new(
+                    f.barriers.len(),
+                    controller.config().actuator,
+                    f.slack_weight,
+                )
+                .map_err(BootError::Qp)?,
+            ),
+            _ => None,
+        };
+        Ok(Firmware { controller, qp })
     }
 
     /// The loaded policy.
-    pub fn policy(&self) -> &Policy<'a, LAYERS, WIDTH> {
-        &self.policy
+    pub fn policy(&self) -> &Policy<'a, { mcu::LAYERS }, { mcu::WIDTH }> {
+        self.controller.policy()
     }
 
-    /// Forgets its estimate (a new episode).
+    /// Power-up state (a new episode).
     pub fn reset(&mut self) {
-        self.estimator.reset(self.safe_action);
+        self.controller.reset();
     }
 
-    fn fallback(&self, why: Fallback, u_policy: f64, predicted: bool) -> TickOutput {
-        TickOutput {
-            u_policy,
-            u_command: self.safe_action,
-            intervened: true,
-            infeasible: false,
-            fallback: Some(why),
-            qp: None,
-            embedded_diff: None,
-            predicted,
-        }
-    }
-
-    /// One tick: `sample` is the newest sensor sample (`None` if none arrived), `bounds` the
-    /// actuator's reachable range this tick (its limits narrowed by its rate limit).
-    pub fn tick(&mut self, sample: Option<&[f64]>, bounds: [f64; 2]) -> TickOutput {
-        let out = self.decide(sample, bounds);
-        self.estimator.commanded(out.u_command);
-        out
-    }
-
-    fn decide(&mut self, sample: Option<&[f64]>, bounds: [f64; 2]) -> TickOutput {
-        let (source, estimate) = self.estimator.update(sample);
-        let predicted = source == Source::Predicted;
-        let Some(x) = estimate.map(<[f64]>::to_vec) else {
-            return self.fallback(Fallback::NoEstimate, f64::NAN, predicted);
+    /// One tick: `sample` is the newest sensor sample (`None` if none arrived).
+    pub fn tick(&mut self, sample: Option<&[f64]>) -> TickOutput {
+        let t = self.controller.tick(sample);
+        let s = t.status;
+        let fallback = if s.has(Status::NO_ESTIMATE) {
+            Some(Fallback::NoEstimate)
+        } else if s.has(Status::POLICY_REFUSED) {
+            Some(Fallback::Policy)
+        } else if s.has(Status::FILTER_FAILED) {
+            Some(Fallback::Filter)
+        } else {
+            None
         };
-        if self.model.reset_to_state(&x, &mut self.obs).is_err() {
-            return self.fallback(Fallback::NoEstimate, f64::NAN, predicted);
-        }
-        let mut action = [0.0f32];
-        if self
-            .policy
-            .act(&self.obs, &mut self.scratch, &mut action)
-            .is_err()
-        {
-            return self.fallback(Fallback::Policy, f64::NAN, predicted);
-        }
-        let u_policy = f64::from(action[0]);
-        let clipped = u_policy.clamp(bounds[0], bounds[1]);
-        let (Some(filter), Some(model)) = (&self.filter, self.model.control_affine()) else {
-            return TickOutput {
-                u_policy,
-                u_command: clipped,
-                intervened: false,
-                infeasible: false,
-                fallback: None,
-                qp: None,
-                embedded_diff: None,
-                predicted,
-            };
-        };
-        let Ok(conditions) = filter.conditions(model, &x) else {
-            return self.fallback(Fallback::Filter, u_policy, predicted);
-        };
-        let embedded = safety_filter::solve(&conditions, u_policy, bounds, filter.slack_weight);
-        let (filtered, qp, diff) = match (self.kind, self.qp.as_mut()) {
-            (FilterKind::CbfQp, Some(qp)) => match qp.solve(&conditions, u_policy, bounds) {
-                Ok(s) => (s.filtered, Some(s), Some((s.filtered.u - embedded.u).abs())),
-                Err(_) => return self.fallback(Fallback::Filter, u_policy, predicted),
-            },
-            _ => (embedded, None, None),
+        let (qp, embedded_diff) = match self.qp.as_mut() {
+            Some(qp) if !t.conditions.is_empty() => {
+                match qp.solve(&t.conditions, t.policy_action, t.bounds) {
+                    Ok(solve) => (Some(solve), Some((solve.filtered.u - t.command).abs())),
+                    // The reference failed where the embedded filter did not: report the
+                    // largest possible disagreement rather than none.
+                    Err(_) => (None, Some(f64::INFINITY)),
+                }
+            }
+            _ => (None, None),
         };
         TickOutput {
-            u_policy,
-            u_command: filtered.u,
-            intervened: filtered.intervened,
-            infeasible: !filtered.feasible,
-            fallback: None,
+            u_policy: t.policy_action,
+            u_command: t.command,
+            bounds: t.bounds,
+            status: s,
+            intervened: s.has(Status::INTERVENED),
+            infeasible: s.has(Status::INFEASIBLE),
+            fallback,
             qp,
-            embedded_diff: diff,
-            predicted,
+            embedded_diff,
+            predicted: s.has(Status::PREDICTED),
         }
     }
 }

@@ -69,6 +69,27 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Write a scenario's deployment config: the controller's part of it (sensor channels,
+    /// latency, prediction horizon, actuator range and slew, safe action, barriers and filter
+    /// gains, tick period) as postcard under a CRC-32, for the firmware to embed next to the
+    /// policy file.
+    ///
+    /// Examples:
+    ///
+    ///   firmware-sim bundle --scenario pendulum --out pendulum.config
+    ///
+    ///   FIRMWARE_CONFIG=$PWD/pendulum.config cargo run --release   # in firmware/
+    Bundle {
+        /// Built-in scenario or a TOML file.
+        #[arg(long)]
+        scenario: String,
+        /// Leave the safety filter out (as `run --filter none`).
+        #[arg(long)]
+        no_filter: bool,
+        /// The file to write (atomically).
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 fn main() -> ExitCode {
@@ -83,15 +104,31 @@ fn main() -> ExitCode {
 }
 
 fn execute(cli: Cli) -> Result<u8, String> {
-    let Command::Run {
-        policy,
-        scenario,
-        episodes,
-        filter,
-        seed,
-        report,
-        json,
-    } = cli.command;
+    let (policy, scenario, episodes, filter, seed, report, json) = match cli.command {
+        Command::Run {
+            policy,
+            scenario,
+            episodes,
+            filter,
+            seed,
+            report,
+            json,
+        } => (policy, scenario, episodes, filter, seed, report, json),
+        Command::Bundle {
+            scenario,
+            no_filter,
+            out,
+        } => {
+            let scenario = Scenario::load(&scenario)
+                .and_then(Scenario::resolve)
+                .map_err(|e| e.to_string())?;
+            let bytes = scenario.deployment_bytes(!no_filter);
+            artifacts::write_atomic(&out, &bytes)
+                .map_err(|e| format!("{}: {e}", out.display()))?;
+            println!("{}: {} bytes", out.display(), bytes.len());
+            return Ok(exit::OK);
+        }
+    };
     let scenario = Scenario::load(&scenario)
         .and_then(Scenario::resolve)
         .map_err(|e| e.to_string())?;

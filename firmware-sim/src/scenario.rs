@@ -2,7 +2,9 @@
 //!
 //! Every field is checked when the file is read; an error names the field.
 
+use controller::deployment::{Deployment, FilterSettings};
 use envs::{EnvId, Spec};
+use safety_filter::{Barrier, LinearBarrier};
 use serde::Deserialize;
 
 /// The scenarios that ship with the simulator, by name.
@@ -324,8 +326,8 @@ impl ActiveFault {
 pub const MAX_SCENARIO_BYTES: u64 = 1 << 20;
 /// The most control ticks an episode may have: 10^7 ticks is 2.8 hours at 1 kHz.
 pub const MAX_TICKS: u32 = 10_000_000;
-/// The most ticks of sensor latency: samples in flight are held in a queue this long.
-pub const MAX_LATENCY_TICKS: u32 = 10_000;
+/// The most ticks of sensor latency: the controller's command history holds one more.
+pub const MAX_LATENCY_TICKS: u32 = controller::mcu::QUEUE as u32 - 1;
 
 /// A checked scenario with names resolved to indices.
 #[derive(Clone, Debug)]
@@ -367,6 +369,90 @@ pub struct ResolvedBound {
     pub position_gain: f64,
     /// For a swing-rate bound: the angle's index and `G`.
     pub swing: Option<(usize, f64)>,
+}
+
+impl Resolved {
+    /// The filter's barriers, on each bound tightened by the margin: two per rate or position
+    /// bound, one (the energy form) per swing-rate bound.
+    pub fn barriers(&self) -> Vec<Barrier> {
+        let n = self.env.spec().state_dim;
+        let margin = self.scenario.safety.margin;
+        let mut out = Vec::new();
+        for b in &self.bounds {
+            let (lo, hi) = (b.low + margin, b.high - margin);
+            match (b.rate, b.swing) {
+                (_, Some((angle, gravity_gain))) => out.push(Barrier::SwingRate {
+                    angle,
+                    rate: b.index,
+                    max_rate: hi,
+                    gravity_gain,
+                }),
+                (Some(rate), None) => {
+                    out.push(
+                        LinearBarrier::position_upper(b.index, rate, hi, b.position_gain, n).into(),
+                    );
+                    out.push(
+                        LinearBarrier::position_lower(b.index, rate, lo, b.position_gain, n).into(),
+                    );
+                }
+                (None, None) => {
+                    out.push(LinearBarrier::upper(b.index, hi, n).into());
+                    out.push(LinearBarrier::lower(b.index, lo, n).into());
+                }
+            }
+        }
+        out
+    }
+
+    /// The controller's part of the scenario: what the firmware embeds next to the policy.
+    /// Without `filtered`, it carries no filter.
+    ///
+    /// ```
+    /// let s = firmware_sim::scenario::Scenario::load("pendulum").unwrap().resolve().unwrap();
+    /// let d = s.deployment(true);
+    /// assert_eq!((d.plant.as_str(), d.latency_ticks), ("pendulum", 1));
+    /// assert_eq!(d.filter.unwrap().barriers.len(), 1);
+    /// ```
+    pub fn deployment(&self, filtered: bool) -> Deployment {
+        let sc = &self.scenario;
+        let mut channels = heapless::Vec::new();
+        for c in &self.channels {
+            // One channel per state component: the plant's state dimension fits.
+            let _ = channels.push(controller::deployment::Channel {
+                low: c.low,
+                high: c.high,
+                wrap: c.wrap,
+                max_residual: c.max_residual,
+            });
+        }
+        let filter = filtered.then(|| FilterSettings {
+            alpha: sc.safety.alpha,
+            slack_weight: sc.safety.slack_weight,
+            barriers: self.barriers().into_iter().collect(),
+        });
+        Deployment {
+            plant: heapless::String::try_from(self.env.name()).unwrap_or_default(),
+            control_period_s: sc.control_period_s,
+            plant_dt_s: sc.plant_dt_s,
+            substeps: self.substeps,
+            safe_action: sc.safe_action[0],
+            actuator: [self.actuator_low[0], self.actuator_high[0]],
+            rate_limit: sc.actuator.rate_limit.as_ref().map(|r| r[0]),
+            channels,
+            latency_ticks: sc.sensor.latency_ticks,
+            max_predicted_ticks: sc.sensor.max_predicted_ticks,
+            filter,
+        }
+    }
+
+    /// [`Resolved::deployment`], encoded as the firmware reads it.
+    pub fn deployment_bytes(&self, filtered: bool) -> Vec<u8> {
+        let mut out = vec![0u8; 4096];
+        let n = controller::deployment::encode(&self.deployment(filtered), &mut out)
+            .expect("a deployment config fits in 4 KiB");
+        out.truncate(n);
+        out
+    }
 }
 
 fn positive(name: &str, v: f64) -> Result<(), ScenarioError> {

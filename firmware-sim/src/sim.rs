@@ -125,7 +125,8 @@ pub fn run(
             .ok_or(RunError::CorruptByteOutside { byte, len })? ^= mask;
     }
     let mut report = Report::new(scenario, options.filter, options.episodes, options.seed);
-    let mut firmware = match Firmware::boot(&bytes, scenario, options.filter) {
+    let config = scenario.deployment_bytes(options.filter != FilterKind::None);
+    let mut firmware = match Firmware::boot(&bytes, &config, options.filter) {
         Ok(fw) => fw,
         // A corrupted file must never run; whichever check catches it is a refusal.
         Err(e) if corrupt.is_some() => {
@@ -144,7 +145,7 @@ pub fn run(
     let barriers = if options.filter == FilterKind::None {
         0
     } else {
-        crate::firmware::barriers(scenario).len()
+        scenario.barriers().len()
     };
     let cost = TickCost::model(
         OpCount::of(firmware.policy().header()),
@@ -253,7 +254,7 @@ pub fn run(
                     (applied[0] + step).min(bounds[1]).max(bounds[0]),
                 ];
             }
-            let out = firmware.tick(sample.as_deref(), bounds);
+            let out = firmware.tick(sample.as_deref());
 
             // Actuator: the command within the reachable range, then any saturation fault.
             let mut u = out.u_command.clamp(bounds[0], bounds[1]);
@@ -286,7 +287,8 @@ pub fn run(
             }
             if out.fallback.is_none() && out.intervened {
                 report.interventions += 1;
-                let correction = (out.u_command - out.u_policy.clamp(bounds[0], bounds[1])).abs();
+                let correction =
+                    (out.u_command - out.u_policy.clamp(out.bounds[0], out.bounds[1])).abs();
                 report.largest_correction = report.largest_correction.max(correction);
                 ep_correction = ep_correction.max(correction);
             }

@@ -18,6 +18,7 @@ pub const MAX_BARRIERS: usize = 4;
 /// assert_eq!(b.value(&[0.0, 4.0]), 2.0);
 /// ```
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct LinearBarrier {
     /// Coefficients `c` over the state (unused entries zero).
     pub c: [f64; MAX_STATE_DIM],
@@ -201,6 +202,7 @@ impl Constraint {
 /// assert_eq!(b.value(&[0.0, 5.0]), 1.0);
 /// ```
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub enum Barrier {
     /// `h = c·x + d`.
     Linear(LinearBarrier),

@@ -1,0 +1,281 @@
+//! The deployment config: the controller's part of a scenario (sensor channels, latency and
+//! prediction horizon, actuator range and slew, safe action, barriers and filter gains, tick
+//! period) as data, written by `firmware-sim bundle` and embedded in the firmware next to the
+//! policy file.
+//!
+//! ```text
+//! "DCFG"  u16 version (LE)  postcard(Deployment)  u32 CRC-32 (LE) over every byte before it
+//! ```
+//!
+//! ```
+//! use controller::deployment::{Deployment, decode, encode};
+//! # let config = controller::testing::pendulum_deployment();
+//! let mut buf = [0u8; 1024];
+//! let n = encode(&config, &mut buf).unwrap();
+//! assert_eq!(decode(&buf[..n]).unwrap(), config);
+//! buf[n / 2] ^= 1;
+//! assert!(decode(&buf[..n]).is_err());
+//! ```
+
+use envs::{EnvId, MAX_STATE_DIM};
+use policy_core::format::{CRC_LEN, CRC32};
+use safety_filter::{Barrier, MAX_BARRIERS};
+use serde::{Deserialize, Serialize};
+
+/// The first four bytes of a deployment config.
+pub const MAGIC: [u8; 4] = *b"DCFG";
+/// The format version this crate reads and writes.
+pub const VERSION: u16 = 1;
+/// The longest plant name.
+pub const MAX_PLANT_NAME: usize = 32;
+/// The most plant steps per tick the prediction integrates (a 1 kHz model over a 100 s tick).
+pub const MAX_SUBSTEPS: u32 = 100_000;
+
+/// One sensor channel as the firmware sees it: the ADC's range, whether it wraps (an angle),
+/// and how far a reading may be from the model's prediction before it is rejected.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Channel {
+    /// Lowest reading, state units.
+    pub low: f64,
+    /// Highest reading, state units.
+    pub high: f64,
+    /// The component is an angle, wrapped into `[low, high)`.
+    pub wrap: bool,
+    /// Largest plausible |reading - prediction|; a reading further off is rejected. None:
+    /// never rejected for implausibility.
+    pub max_residual: Option<f64>,
+}
+
+/// The safety filter's settings: the barriers (bounds already tightened by the scenario's
+/// margin), the class-K gain and the slack weight.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FilterSettings {
+    /// Class-K gain of the CBF condition, 1/s.
+    pub alpha: f64,
+    /// Weight of the normalised slack's square when the hard problem is infeasible.
+    pub slack_weight: f64,
+    /// The barriers.
+    pub barriers: heapless::Vec<Barrier, MAX_BARRIERS>,
+}
+
+/// Everything the control task needs besides the policy.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Deployment {
+    /// The `envs` plant whose model the firmware predicts with; the policy must be trained on it.
+    pub plant: heapless::String<MAX_PLANT_NAME>,
+    /// Control period, s.
+    pub control_period_s: f64,
+    /// The model's integration step for prediction, s.
+    pub plant_dt_s: f64,
+    /// Integration steps per control period.
+    pub substeps: u32,
+    /// The action applied when no estimate is usable or the policy or filter fails, actuator
+    /// units.
+    pub safe_action: f64,
+    /// The actuator's range `[low, high]`, actuator units.
+    pub actuator: [f64; 2],
+    /// The actuator's slew limit, units per second (None: none).
+    pub rate_limit: Option<f64>,
+    /// One channel per state component, in the plant's state order.
+    pub channels: heapless::Vec<Channel, MAX_STATE_DIM>,
+    /// Ticks between a measurement and the tick that receives it.
+    pub latency_ticks: u32,
+    /// Most ticks in a row the firmware acts on predicted channels before it gives up on its
+    /// estimate and applies the safe action until a fully valid sample arrives.
+    pub max_predicted_ticks: u32,
+    /// The safety filter (None: the policy's clipped action goes to the actuator).
+    pub filter: Option<FilterSettings>,
+}
+
+/// Why a deployment config was refused, or could not be written.
+///
+/// ```
+/// use controller::deployment::{DeploymentError, decode};
+/// assert_eq!(decode(b"DPOL..").unwrap_err(), DeploymentError::BadMagic);
+/// assert_eq!(DeploymentError::BadMagic.to_string(), "not a deployment config (bad magic)");
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DeploymentError {
+    /// It does not start with `DCFG`.
+    BadMagic,
+    /// A format version this build does not read.
+    UnsupportedVersion(u16),
+    /// Shorter than its contents.
+    Truncated,
+    /// The CRC-32 at the end does not match the bytes before it.
+    BadCrc,
+    /// The bytes do not decode as a deployment config, or there are bytes after it.
+    Malformed,
+    /// A value is out of range or disagrees with another; says which.
+    Invalid(&'static str),
+    /// The output buffer cannot hold the config.
+    BufferTooSmall,
+}
+
+impl core::fmt::Display for DeploymentError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            DeploymentError::BadMagic => f.write_str("not a deployment config (bad magic)"),
+            DeploymentError::UnsupportedVersion(v) => {
+                write!(f, "unsupported deployment config version {v}")
+            }
+            DeploymentError::Truncated => f.write_str("deployment config is truncated"),
+            DeploymentError::BadCrc => f.write_str("deployment config CRC mismatch"),
+            DeploymentError::Malformed => f.write_str("deployment config is malformed"),
+            DeploymentError::Invalid(what) => write!(f, "deployment config: {what}"),
+            DeploymentError::BufferTooSmall => {
+                f.write_str("the output buffer is too small for the deployment config")
+            }
+        }
+    }
+}
+
+impl core::error::Error for DeploymentError {}
+
+fn require(ok: bool, what: &'static str) -> Result<(), DeploymentError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(DeploymentError::Invalid(what))
+    }
+}
+
+fn positive(v: f64) -> bool {
+    v.is_finite() && v > 0.0
+}
+
+impl Deployment {
+    /// The plant.
+    pub fn env(&self) -> Result<EnvId, DeploymentError> {
+        self.plant
+            .parse()
+            .map_err(|_| DeploymentError::Invalid("unknown plant"))
+    }
+
+    /// Checks every value, and that the parts agree with each other and with the plant.
+    ///
+    /// ```
+    /// # let mut config = controller::testing::pendulum_deployment();
+    /// config.safe_action = 5.0; // beyond the ±2 N·m actuator
+    /// assert!(config.check().unwrap_err().to_string().contains("safe action"));
+    /// ```
+    pub fn check(&self) -> Result<(), DeploymentError> {
+        let spec = self.env()?.spec();
+        require(
+            positive(self.control_period_s) && positive(self.plant_dt_s),
+            "control period and plant step must be positive and finite",
+        )?;
+        require(
+            (1..=MAX_SUBSTEPS).contains(&self.substeps),
+            "substeps out of range",
+        )?;
+        require(spec.act_dim == 1, "the controller drives one-input plants")?;
+        let [lo, hi] = self.actuator;
+        require(
+            lo.is_finite() && hi.is_finite() && lo <= hi,
+            "actuator range not finite and ordered",
+        )?;
+        require(
+            self.safe_action.is_finite() && (lo..=hi).contains(&self.safe_action),
+            "safe action outside the actuator's range",
+        )?;
+        require(
+            self.rate_limit.is_none_or(positive),
+            "rate limit must be positive and finite",
+        )?;
+        require(
+            self.channels.len() == spec.state_dim,
+            "one channel per state component",
+        )?;
+        for c in &self.channels {
+            require(
+                c.low.is_finite() && c.high.is_finite() && c.low < c.high,
+                "channel range not finite and ordered",
+            )?;
+            require(
+                c.max_residual.is_none_or(positive),
+                "channel plausibility limit must be positive and finite",
+            )?;
+        }
+        if let Some(f) = &self.filter {
+            require(
+                positive(f.alpha) && positive(f.slack_weight),
+                "filter alpha and slack weight must be positive and finite",
+            )?;
+            require(!f.barriers.is_empty(), "a filter needs barriers")?;
+            for b in &f.barriers {
+                let ok = match *b {
+                    Barrier::Linear(l) => {
+                        l.state_dim == spec.state_dim
+                            && l.d.is_finite()
+                            && l.c.iter().all(|c| c.is_finite())
+                    }
+                    Barrier::SwingRate {
+                        angle,
+                        rate,
+                        max_rate,
+                        gravity_gain,
+                    } => {
+                        angle < spec.state_dim
+                            && rate < spec.state_dim
+                            && positive(max_rate)
+                            && positive(gravity_gain)
+                    }
+                };
+                require(ok, "a barrier does not fit the plant's state")?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Writes a deployment config into `out` and returns its length.
+pub fn encode(config: &Deployment, out: &mut [u8]) -> Result<usize, DeploymentError> {
+    let head = out.get_mut(..6).ok_or(DeploymentError::BufferTooSmall)?;
+    head[..4].copy_from_slice(&MAGIC);
+    head[4..6].copy_from_slice(&VERSION.to_le_bytes());
+    let body = out.get_mut(6..).ok_or(DeploymentError::BufferTooSmall)?;
+    let n = postcard::to_slice(config, body)
+        .map_err(|_| DeploymentError::BufferTooSmall)?
+        .len();
+    let end = 6 + n;
+    let crc = CRC32.checksum(out.get(..end).ok_or(DeploymentError::BufferTooSmall)?);
+    out.get_mut(end..end + CRC_LEN)
+        .ok_or(DeploymentError::BufferTooSmall)?
+        .copy_from_slice(&crc.to_le_bytes());
+    Ok(end + CRC_LEN)
+}
+
+/// Reads and checks a deployment config: magic, version, CRC, then every value
+/// ([`Deployment::check`]).
+pub fn decode(bytes: &[u8]) -> Result<Deployment, DeploymentError> {
+    let magic = bytes.get(..4).ok_or(if MAGIC.starts_with(bytes) {
+        DeploymentError::Truncated
+    } else {
+        DeploymentError::BadMagic
+    })?;
+    if magic != MAGIC {
+        return Err(DeploymentError::BadMagic);
+    }
+    let version = bytes.get(4..6).ok_or(DeploymentError::Truncated)?;
+    let version = u16::from_le_bytes([version[0], version[1]]);
+    if version != VERSION {
+        return Err(DeploymentError::UnsupportedVersion(version));
+    }
+    let split = bytes
+        .len()
+        .checked_sub(CRC_LEN)
+        .filter(|&s| s >= 6)
+        .ok_or(DeploymentError::Truncated)?;
+    let (body, crc) = bytes.split_at(split);
+    if CRC32.checksum(body).to_le_bytes() != crc {
+        return Err(DeploymentError::BadCrc);
+    }
+    let (config, rest): (Deployment, &[u8]) =
+        postcard::take_from_bytes(&body[6..]).map_err(|_| DeploymentError::Malformed)?;
+    if !rest.is_empty() {
+        return Err(DeploymentError::Malformed);
+    }
+    config.check()?;
+    Ok(config)
+}

@@ -1,0 +1,343 @@
+//! The control task that ships on the microcontroller, and that `firmware-sim` runs unchanged:
+//! it boots from two byte strings, a policy file (`policy-core`) and a deployment config
+//! ([`deployment`]), and then turns each tick's sensor sample into an actuator command.
+//!
+//! Each tick: check every channel (missing, non-finite, outside its ADC range, implausible
+//! against the model's prediction), estimate the state (predicting rejected channels for up to
+//! the configured number of ticks), run policy-core's int8 path, filter the action with the
+//! closed-form CBF filter of `safety-filter`, keep it in the actuator's range and slew, or fall
+//! back to the safe action when no estimate is usable; a [`Status`] word says what happened.
+//!
+//! `#![no_std]`, no heap, `forbid(unsafe_code)`, no panic and no unbounded loop on any input:
+//! capacities are const generics (the MCU's: [`mcu`]), every buffer is fixed size.
+//!
+//! Not here: the world around the firmware (plant, sensors, actuator dynamics, faults, bounds
+//! on the true state: `firmware-sim`), the clarabel reference filter (`firmware-sim`).
+//!
+//! ```
+//! use controller::{Controller, Status};
+//! # let policy = policy_core::testing::tiny_policy_bytes();
+//! # let config = controller::testing::pendulum_deployment_bytes();
+//! let mut c = Controller::<4, 64, 8>::boot(&policy, &config).unwrap();
+//! c.reset();
+//! // No sample yet: the safe action.
+//! let t = c.tick(None);
+//! assert!(t.status.has(Status::NO_ESTIMATE) && t.command == 0.0);
+//! // A hanging, still pendulum (theta = pi, thetadot = 0): the policy acts.
+//! let t = c.tick(Some(&[3.14159, 0.0]));
+//! assert!(!t.status.has(Status::NO_ESTIMATE) && (-2.0..=2.0).contains(&t.command));
+//! ```
+#![no_std]
+#![forbid(unsafe_code)]
+#![warn(missing_docs)]
+
+pub mod deployment;
+pub mod estimator;
+#[doc(hidden)]
+pub mod testing;
+
+use deployment::{Deployment, DeploymentError};
+use envs::{AnyEnv, Env, EnvId, MAX_OBS_DIM};
+use estimator::{Estimator, Source};
+use policy_core::{LoadError, Policy, Scratch};
+use safety_filter::{BarrierFilter, Constraint, FilterError, MAX_BARRIERS};
+
+/// The capacities the firmware is built with, and `firmware-sim` runs the same controller at.
+///
+/// ```
+/// // A 64-64 actor fits; the scratch is 2 x 64 bytes.
+/// assert_eq!((controller::mcu::LAYERS, controller::mcu::WIDTH), (4, 64));
+/// ```
+pub mod mcu {
+    /// Layers of the policy.
+    pub const LAYERS: usize = 4;
+    /// Widest layer (and observation) of the policy.
+    pub const WIDTH: usize = 64;
+    /// Command history: the most sensor latency, in ticks, plus one.
+    pub const QUEUE: usize = 16;
+}
+
+/// What happened in a tick: a set of flags.
+///
+/// ```
+/// use controller::Status;
+/// let s = Status(Status::PREDICTED | Status::INTERVENED);
+/// assert!(s.has(Status::INTERVENED) && !s.has(Status::NO_ESTIMATE));
+/// ```
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Status(pub u16);
+
+impl Status {
+    /// No sample arrived this tick.
+    pub const SAMPLE_MISSING: u16 = 1 << 0;
+    /// A channel was rejected: non-finite, outside its range, or implausible.
+    pub const CHANNEL_REJECTED: u16 = 1 << 1;
+    /// Some channels of the estimate acted on were predicted, not measured.
+    pub const PREDICTED: u16 = 1 << 2;
+    /// No usable estimate: the safe action was applied.
+    pub const NO_ESTIMATE: u16 = 1 << 3;
+    /// The policy refused the observation: the safe action was applied.
+    pub const POLICY_REFUSED: u16 = 1 << 4;
+    /// The filter could not compute a safe action: the safe action was applied.
+    pub const FILTER_FAILED: u16 = 1 << 5;
+    /// The filter changed the policy's (range- and slew-limited) action.
+    pub const INTERVENED: u16 = 1 << 6;
+    /// The hard filter problem was infeasible; the slack was used.
+    pub const INFEASIBLE: u16 = 1 << 7;
+
+    /// Whether `flag` is set.
+    pub fn has(self, flag: u16) -> bool {
+        self.0 & flag != 0
+    }
+
+    /// Sets `flag`.
+    pub fn set(&mut self, flag: u16) {
+        self.0 |= flag;
+    }
+
+    /// Whether the safe action was applied (for any reason).
+    pub fn fell_back(self) -> bool {
+        self.has(Self::NO_ESTIMATE | Self::POLICY_REFUSED | Self::FILTER_FAILED)
+    }
+}
+
+/// Why the controller refused to start: it then never drives the actuator.
+///
+/// ```
+/// use controller::{BootError, Controller};
+/// # let config = controller::testing::pendulum_deployment_bytes();
+/// let err = Controller::<4, 64, 8>::boot(b"not a policy", &config).unwrap_err();
+/// assert!(matches!(err, BootError::Policy(_)));
+/// assert_eq!(err.to_string(), "policy file rejected: not a policy file (bad magic)");
+/// ```
+#[derive(Clone, Debug, PartialEq)]
+pub enum BootError {
+    /// The policy file failed its checks (magic, version, CRC, capacity, ...).
+    Policy(LoadError),
+    /// The deployment config failed its checks.
+    Deployment(DeploymentError),
+    /// The policy was trained on another plant than the config's.
+    WrongPlant {
+        /// The policy's plant.
+        policy: heapless::String<{ policy_core::format::MAX_ENV_NAME }>,
+        /// The deployment's.
+        deployment: &'static str,
+    },
+    /// The policy's observation or action does not match the plant's.
+    Dimensions,
+    /// The config's sensor latency needs a longer command history than `QUEUE`.
+    LatencyTooLong,
+    /// The filter could not be built from the config's barriers.
+    Filter(FilterError),
+}
+
+impl core::fmt::Display for BootError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            BootError::Policy(e) => write!(f, "policy file rejected: {e}"),
+            BootError::Deployment(e) => write!(f, "{e}"),
+            BootError::WrongPlant { policy, deployment } => write!(
+                f,
+                "the policy was trained on `{policy}`, the deployment's plant is `{deployment}`"
+            ),
+            BootError::Dimensions => {
+                f.write_str("the policy's observation or action size is not the deployment plant's")
+            }
+            BootError::LatencyTooLong => {
+                f.write_str("the sensor latency is longer than this build's command history")
+            }
+            BootError::Filter(e) => write!(f, "safety filter: {e}"),
+        }
+    }
+}
+
+impl core::error::Error for BootError {}
+
+/// One tick's result.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Tick {
+    /// The command sent to the actuator, within its reachable range.
+    pub command: f64,
+    /// The policy's action (NaN if the policy did not run).
+    pub policy_action: f64,
+    /// What happened.
+    pub status: Status,
+    /// The actuator's reachable range this tick: its limits narrowed by its slew from the
+    /// previous command.
+    pub bounds: [f64; 2],
+    /// The CBF conditions `a u >= b` the filter used (empty when it did not run).
+    pub conditions: heapless::Vec<Constraint, MAX_BARRIERS>,
+}
+
+/// The control task: a policy borrowed from its bytes, a deployment config, the estimator.
+pub struct Controller<'a, const LAYERS: usize, const WIDTH: usize, const QUEUE: usize> {
+    policy: Policy<'a, LAYERS, WIDTH>,
+    scratch: Scratch<WIDTH>,
+    config: Deployment,
+    model: AnyEnv,
+    filter: Option<BarrierFilter>,
+    estimator: Estimator<QUEUE>,
+    last_command: f64,
+    obs: [f32; MAX_OBS_DIM],
+}
+
+impl<const LAYERS: usize, const WIDTH: usize, const QUEUE: usize> core::fmt::Debug
+    for Controller<'_, LAYERS, WIDTH, QUEUE>
+{
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Controller")
+            .field("plant", &self.config.plant)
+            .field("policy", self.policy.header())
+            .field("last_command", &self.last_command)
+            .finish_non_exhaustive()
+    }
+}
+
+impl<'a, const LAYERS: usize, const WIDTH: usize, const QUEUE: usize>
+    Controller<'a, LAYERS, WIDTH, QUEUE>
+{
+    /// Boots: checks the policy file and the deployment config completely, and that they
+    /// belong together.
+    pub fn boot(policy: &'a [u8], config: &[u8]) -> Result<Self, BootError> {
+        let policy = Policy::<LAYERS, WIDTH>::load(policy).map_err(BootError::Policy)?;
+        let config = deployment::decode(config).map_err(BootError::Deployment)?;
+        let env: EnvId = config.env().map_err(BootError::Deployment)?;
+        if policy.env() != env.name() {
+            return Err(BootError::WrongPlant {
+                policy: policy.header().env.clone(),
+                deployment: env.name(),
+            });
+        }
+        let spec = env.spec();
+        let h = policy.header();
+        if usize::from(h.obs_dim) != spec.obs_dim || usize::from(h.act_dim) != spec.act_dim {
+            return Err(BootError::Dimensions);
+        }
+        if config.latency_ticks as usize + 1 > QUEUE {
+            return Err(BootError::LatencyTooLong);
+        }
+        let filter = match &config.filter {
+            Some(f) => Some(
+                BarrierFilter::new(&f.barriers, spec.state_dim, f.alpha, config.actuator)
+                    .and_then(|b| b.with_slack_weight(f.slack_weight))
+                    .map_err(BootError::Filter)?,
+            ),
+            None => None,
+        };
+        let model = env.make();
+        let mut controller = Controller {
+            policy,
+            scratch: Scratch::new(),
+            estimator: Estimator::new(model.clone()),
+            model,
+            filter,
+            last_command: config.safe_action,
+            obs: [0.0; MAX_OBS_DIM],
+            config,
+        };
+        controller.reset();
+        Ok(controller)
+    }
+
+    /// The loaded policy.
+    pub fn policy(&self) -> &Policy<'a, LAYERS, WIDTH> {
+        &self.policy
+    }
+
+    /// The deployment config.
+    pub fn config(&self) -> &Deployment {
+        &self.config
+    }
+
+    /// Power-up state: no estimate, the actuator at the safe action.
+    pub fn reset(&mut self) {
+        self.estimator.reset(&self.config);
+        self.last_command = self.config.safe_action;
+    }
+
+    /// The actuator's reachable range from the previous command.
+    fn reachable(&self) -> [f64; 2] {
+        let [lo, hi] = self.config.actuator;
+        match self.config.rate_limit {
+            Some(r) => {
+                let step = r * self.config.control_period_s;
+                [
+                    (self.last_command - step).max(lo).min(hi),
+                    (self.last_command + step).min(hi).max(lo),
+                ]
+            }
+            None => [lo, hi],
+        }
+    }
+
+    /// One tick: `sample` is the newest sensor sample in state order (`None` if none arrived;
+    /// a NaN component is a missing channel).
+    pub fn tick(&mut self, sample: Option<&[f64]>) -> Tick {
+        let bounds = self.reachable();
+        let mut tick = self.decide(sample, bounds);
+        tick.command = tick.command.clamp(bounds[0], bounds[1]);
+        self.estimator.commanded(&self.config, tick.command);
+        self.last_command = tick.command;
+        tick
+    }
+
+    fn decide(&mut self, sample: Option<&[f64]>, bounds: [f64; 2]) -> Tick {
+        let mut status = Status::default();
+        let (source, estimate) = self.estimator.update(&self.config, sample, &mut status);
+        if source == Source::Predicted {
+            status.set(Status::PREDICTED);
+        }
+        let mut tick = Tick {
+            command: self.config.safe_action,
+            policy_action: f64::NAN,
+            status,
+            bounds,
+            conditions: heapless::Vec::new(),
+        };
+        let mut x = [0.0; envs::MAX_STATE_DIM];
+        let n = match estimate {
+            Some(e) => {
+                x[..e.len()].copy_from_slice(e);
+                e.len()
+            }
+            None => {
+                tick.status.set(Status::NO_ESTIMATE);
+                return tick;
+            }
+        };
+        let obs = &mut self.obs[..self.model.spec().obs_dim];
+        if self.model.reset_to_state(&x[..n], obs).is_err() {
+            tick.status.set(Status::NO_ESTIMATE);
+            return tick;
+        }
+        let mut action = [0.0f32];
+        if self
+            .policy
+            .act(obs, &mut self.scratch, &mut action)
+            .is_err()
+        {
+            tick.status.set(Status::POLICY_REFUSED);
+            return tick;
+        }
+        let u_policy = f64::from(action[0]);
+        tick.policy_action = u_policy;
+        let (Some(filter), Some(model)) = (&self.filter, self.model.control_affine()) else {
+            tick.command = u_policy.clamp(bounds[0], bounds[1]);
+            return tick;
+        };
+        let Ok(conditions) = filter.conditions(model, &x[..n]) else {
+            tick.status.set(Status::FILTER_FAILED);
+            return tick;
+        };
+        let filtered = safety_filter::solve(&conditions, u_policy, bounds, filter.slack_weight);
+        tick.conditions = conditions;
+        tick.command = filtered.u;
+        if filtered.intervened {
+            tick.status.set(Status::INTERVENED);
+        }
+        if !filtered.feasible {
+            tick.status.set(Status::INFEASIBLE);
+        }
+        tick
+    }
+}

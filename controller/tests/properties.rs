@@ -1,0 +1,159 @@
+//! The control task on hostile input: any config bytes and any sample stream give a typed
+//! error or a command inside the actuator's reachable range, never a panic; the same inputs
+//! give the same bits.
+
+use controller::deployment::{Deployment, DeploymentError, decode, encode};
+use controller::testing::{pendulum_deployment, pendulum_deployment_bytes};
+use controller::{BootError, Controller, Status};
+use policy_core::format::{CRC_LEN, CRC32};
+use policy_core::testing::tiny_policy_bytes;
+use proptest::prelude::*;
+
+type Mcu<'a> = Controller<'a, 4, 64, 8>;
+
+fn encoded(config: &Deployment) -> Vec<u8> {
+    let mut buf = vec![0u8; 1024];
+    let n = encode(config, &mut buf).unwrap();
+    buf.truncate(n);
+    buf
+}
+
+fn recrc(bytes: &mut [u8]) {
+    if bytes.len() >= CRC_LEN {
+        let end = bytes.len() - CRC_LEN;
+        let crc = CRC32.checksum(&bytes[..end]);
+        bytes[end..].copy_from_slice(&crc.to_le_bytes());
+    }
+}
+
+#[test]
+fn each_kind_of_bad_config_gets_its_own_error() {
+    let good = pendulum_deployment_bytes();
+    assert!(decode(&good).is_ok());
+    assert_eq!(decode(b"").unwrap_err(), DeploymentError::Truncated);
+    assert_eq!(decode(b"DCF").unwrap_err(), DeploymentError::Truncated);
+    assert_eq!(decode(b"XXXXXXXXXXXX").unwrap_err(), DeploymentError::BadMagic);
+    let mut v = good.to_vec();
+    v[4] = 7;
+    assert_eq!(decode(&v).unwrap_err(), DeploymentError::UnsupportedVersion(7));
+    let mut v = good.to_vec();
+    v[10] ^= 0x10;
+    assert_eq!(decode(&v).unwrap_err(), DeploymentError::BadCrc);
+    assert_eq!(
+        decode(&good[..good.len() - 3]).unwrap_err(),
+        DeploymentError::BadCrc
+    );
+    // A bound of NaN is refused behind a valid CRC.
+    let mut c = pendulum_deployment();
+    if let Some(f) = c.filter.as_mut() {
+        f.barriers[0] = safety_filter::Barrier::SwingRate {
+            angle: 0,
+            rate: 1,
+            max_rate: f64::NAN,
+            gravity_gain: 15.0,
+        };
+    }
+    assert!(matches!(
+        decode(&encoded(&c)).unwrap_err(),
+        DeploymentError::Invalid(_)
+    ));
+    let mut c = pendulum_deployment();
+    c.plant = heapless::String::try_from("reacher").unwrap();
+    assert!(matches!(decode(&encoded(&c)), Err(DeploymentError::Invalid(_))));
+}
+
+#[test]
+fn boot_refuses_what_does_not_belong_together() {
+    let policy = tiny_policy_bytes();
+    let config = pendulum_deployment_bytes();
+    assert!(Mcu::boot(&policy, &config).is_ok());
+    // A policy wider than the compiled capacity.
+    assert!(matches!(
+        Controller::<4, 8, 8>::boot(&policy, &config),
+        Err(BootError::Policy(policy_core::LoadError::TooWide { .. }))
+    ));
+    // A latency longer than the command history.
+    let mut c = pendulum_deployment();
+    c.latency_ticks = 8;
+    assert_eq!(
+        Mcu::boot(&policy, &encoded(&c)).unwrap_err(),
+        BootError::LatencyTooLong
+    );
+    // A bundle for another plant.
+    let mut c = pendulum_deployment();
+    c.plant = heapless::String::try_from("mountain-car").unwrap();
+    c.channels.truncate(2);
+    c.filter = None;
+    let err = Mcu::boot(&policy, &encoded(&c)).unwrap_err();
+    assert!(matches!(err, BootError::WrongPlant { .. }), "{err}");
+    assert_eq!(
+        err.to_string(),
+        "the policy was trained on `pendulum`, the deployment's plant is `mountain-car`"
+    );
+}
+
+fn sample_strategy() -> impl Strategy<Value = Option<[f64; 2]>> {
+    let value = prop_oneof![
+        -4.0f64..4.0,
+        -20.0f64..20.0,
+        Just(f64::NAN),
+        Just(f64::INFINITY),
+        Just(-1e300),
+    ];
+    prop::option::weighted(0.9, [value.clone(), value])
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(300))]
+
+    /// Any sample stream: every command is finite and inside the reachable range, a
+    /// fallback commands the safe action there, and a replay gives the same bits.
+    #[test]
+    fn any_sample_stream_gives_a_command_within_reach(
+        stream in prop::collection::vec(sample_strategy(), 1..120),
+    ) {
+        let policy = tiny_policy_bytes();
+        let config = pendulum_deployment_bytes();
+        let mut c = Mcu::boot(&policy, &config).unwrap();
+        let mut bits = Vec::new();
+        for sample in &stream {
+            let t = c.tick(sample.as_ref().map(|s| &s[..]));
+            prop_assert!(t.command.is_finite());
+            prop_assert!(t.bounds[0] <= t.command && t.command <= t.bounds[1]);
+            prop_assert!((-2.0..=2.0).contains(&t.command));
+            if t.status.fell_back() {
+                prop_assert_eq!(t.command, 0.0f64.clamp(t.bounds[0], t.bounds[1]));
+            }
+            if sample.is_none() {
+                prop_assert!(t.status.has(Status::SAMPLE_MISSING));
+            }
+            bits.push(t.command.to_bits());
+        }
+        c.reset();
+        for (sample, b) in stream.iter().zip(&bits) {
+            prop_assert_eq!(c.tick(sample.as_ref().map(|s| &s[..])).command.to_bits(), *b);
+        }
+    }
+
+    /// Any config bytes behind a valid CRC: an error or a controller that ticks safely.
+    #[test]
+    fn mutated_configs_never_panic(
+        edits in prop::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 1..6),
+        samples in prop::collection::vec(sample_strategy(), 1..20),
+    ) {
+        let policy = tiny_policy_bytes();
+        let mut config = pendulum_deployment_bytes().to_vec();
+        for (i, v) in edits {
+            let i = 6 + i.index(config.len() - 6 - CRC_LEN);
+            config[i] = v;
+        }
+        recrc(&mut config);
+        if let Ok(mut c) = Mcu::boot(&policy, &config) {
+            let [lo, hi] = c.config().actuator;
+            for sample in &samples {
+                let t = c.tick(sample.as_ref().map(|s| &s[..]));
+                prop_assert!(t.command.is_finite() && lo <= t.command && t.command <= hi);
+            }
+        }
+    }
+}
