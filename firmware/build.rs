@@ -1,6 +1,6 @@
-//! Puts `memory.x` where the linker finds it, and copies the policy and golden-vector files to
-//! embed: `FIRMWARE_POLICY` and `FIRMWARE_GOLDEN` (paths), by default the repository's 64-64
-//! pendulum fixtures.
+//! Puts `memory.x` where the linker finds it, and copies the files to embed:
+//! `FIRMWARE_POLICY`, `FIRMWARE_CONFIG` (a deployment config from `firmware-sim bundle`) and
+//! `FIRMWARE_GOLDEN` (paths), by default the repository's 64-64 pendulum fixtures.
 
 use std::path::PathBuf;
 
@@ -17,6 +17,11 @@ fn main() {
             "FIRMWARE_POLICY",
             "../tests/fixtures/policies/pendulum-td3-tiny-int8.policy",
             "policy.bin",
+        ),
+        (
+            "FIRMWARE_CONFIG",
+            "../tests/fixtures/policies/pendulum.config",
+            "config.bin",
         ),
         (
             "FIRMWARE_GOLDEN",

@@ -249,6 +249,11 @@ impl<'a, const LAYERS: usize, const WIDTH: usize, const QUEUE: usize>
         &self.config
     }
 
+    /// The safety filter built from the config (None without one).
+    pub fn filter(&self) -> Option<&BarrierFilter> {
+        self.filter.as_ref()
+    }
+
     /// Power-up state: no estimate, the actuator at the safe action.
     pub fn reset(&mut self) {
         self.estimator.reset(&self.config);

@@ -32,10 +32,16 @@ fn each_kind_of_bad_config_gets_its_own_error() {
     assert!(decode(&good).is_ok());
     assert_eq!(decode(b"").unwrap_err(), DeploymentError::Truncated);
     assert_eq!(decode(b"DCF").unwrap_err(), DeploymentError::Truncated);
-    assert_eq!(decode(b"XXXXXXXXXXXX").unwrap_err(), DeploymentError::BadMagic);
+    assert_eq!(
+        decode(b"XXXXXXXXXXXX").unwrap_err(),
+        DeploymentError::BadMagic
+    );
     let mut v = good.to_vec();
     v[4] = 7;
-    assert_eq!(decode(&v).unwrap_err(), DeploymentError::UnsupportedVersion(7));
+    assert_eq!(
+        decode(&v).unwrap_err(),
+        DeploymentError::UnsupportedVersion(7)
+    );
     let mut v = good.to_vec();
     v[10] ^= 0x10;
     assert_eq!(decode(&v).unwrap_err(), DeploymentError::BadCrc);
@@ -59,7 +65,10 @@ fn each_kind_of_bad_config_gets_its_own_error() {
     ));
     let mut c = pendulum_deployment();
     c.plant = heapless::String::try_from("reacher").unwrap();
-    assert!(matches!(decode(&encoded(&c)), Err(DeploymentError::Invalid(_))));
+    assert!(matches!(
+        decode(&encoded(&c)),
+        Err(DeploymentError::Invalid(_))
+    ));
 }
 
 #[test]

@@ -123,8 +123,7 @@ fn execute(cli: Cli) -> Result<u8, String> {
                 .and_then(Scenario::resolve)
                 .map_err(|e| e.to_string())?;
             let bytes = scenario.deployment_bytes(!no_filter);
-            artifacts::write_atomic(&out, &bytes)
-                .map_err(|e| format!("{}: {e}", out.display()))?;
+            artifacts::write_atomic(&out, &bytes).map_err(|e| format!("{}: {e}", out.display()))?;
             println!("{}: {} bytes", out.display(), bytes.len());
             return Ok(exit::OK);
         }

@@ -1,7 +1,9 @@
-//! The policy on a real Cortex-M4F: boots the embedded policy file (checking its CRC), replays
-//! every golden observation through policy-core's int8 path and compares the action's bits
-//! with the host's, times each inference with SysTick, runs the embedded safety filter on the
-//! same states, then flies the pendulum in closed loop on the MCU and prints its return.
+//! The control task on a real Cortex-M4F: boots the `controller` crate from the embedded
+//! policy file and deployment config (each checked, CRC included; on any error it refuses to
+//! run), replays every golden observation through policy-core's int8 path and compares the
+//! action's bits with the host's, times each inference and each filter call with SysTick,
+//! then flies the pendulum in closed loop on the MCU through the controller's ticks and prints
+//! its return. Every scenario constant comes from the deployment config.
 //!
 //! The report is one `key=value ...` line per record on semihosting stdout; the exit status is
 //! 0 only if the policy booted and every golden action matched. Under QEMU with
@@ -12,30 +14,22 @@
 #![no_std]
 #![no_main]
 
+use controller::{Controller, mcu};
 use cortex_m::peripheral::{SYST, syst::SystClkSource};
 use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, hprintln};
 use envs::{Env, Episode, pendulum::Pendulum};
 use panic_semihosting as _;
+use policy_core::Scratch;
 use policy_core::golden::GoldenVectors;
-use policy_core::{Policy, Scratch};
-use safety_filter::{Barrier, BarrierFilter};
 
 static POLICY: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/policy.bin"));
+static CONFIG: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/config.bin"));
 static GOLDEN: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/golden.bin"));
 
-/// Capacities compiled in: layers and the widest layer (a 64-64 actor fits).
-const LAYERS: usize = 4;
-const WIDTH: usize = 64;
 /// Closed-loop episode: seed and length (Gymnasium's pendulum episode is 200 steps).
 const EPISODE_SEED: u64 = 0;
 const EPISODE_STEPS: u32 = 200;
-/// The pendulum scenario's filter (firmware-sim/scenarios/pendulum.toml): the swing-rate
-/// barrier on 5.9 rad/s with G = 15 1/s^2, alpha 5 1/s, torque within ±2 N·m.
-const FILTER_MAX_RATE: f64 = 5.9;
-const FILTER_GRAVITY_GAIN: f64 = 15.0;
-const FILTER_ALPHA: f64 = 5.0;
-const TORQUE: [f64; 2] = [-2.0, 2.0];
 /// Iterations of the two-instruction calibration loop.
 const CALIBRATION_ITERATIONS: u32 = 100_000;
 /// Stack paint pattern, for the high-water mark.
@@ -128,20 +122,24 @@ fn main() -> ! {
         calib_ticks
     );
 
-    let (loaded, load_ticks) = timer.time(|| Policy::<LAYERS, WIDTH>::load(POLICY));
-    let policy = match loaded {
-        Ok(p) => p,
+    let (booted, load_ticks) = timer.time(|| {
+        Controller::<{ mcu::LAYERS }, { mcu::WIDTH }, { mcu::QUEUE }>::boot(POLICY, CONFIG)
+    });
+    let mut controller = match booted {
+        Ok(c) => c,
         Err(e) => {
             hprintln!("boot ok=0 error=\"{}\"", e);
             exit(false);
         }
     };
+    let policy = controller.policy();
     hprintln!(
-        "boot ok=1 env={} layers={} macs={} policy_bytes={} load_ticks={}",
+        "boot ok=1 env={} layers={} macs={} policy_bytes={} config_bytes={} load_ticks={}",
         policy.env(),
         policy.header().layers.len(),
         policy.macs(),
         POLICY.len(),
+        CONFIG.len(),
         load_ticks
     );
     let golden = match GoldenVectors::parse(GOLDEN) {
@@ -151,18 +149,18 @@ fn main() -> ! {
             exit(false);
         }
     };
-    let barrier = Barrier::SwingRate {
-        angle: 0,
-        rate: 1,
-        max_rate: FILTER_MAX_RATE,
-        gravity_gain: FILTER_GRAVITY_GAIN,
+    // The golden states are the pendulum's (cos, sin, thetadot) observations.
+    let Some(filter) = controller.filter() else {
+        hprintln!("golden ok=0 error=\"the deployment has no filter to check\"");
+        exit(false);
     };
-    let Ok(filter) = BarrierFilter::new(&[barrier], 2, FILTER_ALPHA, TORQUE) else {
-        exit(false)
-    };
+    if controller.config().plant.as_str() != "pendulum" {
+        hprintln!("golden ok=0 error=\"the golden check is for pendulum deployments\"");
+        exit(false);
+    }
     let plant = Pendulum::default();
 
-    let mut scratch = Scratch::<WIDTH>::new();
+    let mut scratch = Scratch::<{ mcu::WIDTH }>::new();
     let (mut mismatches, mut tmin, mut tmax, mut tsum) = (0u32, u32::MAX, 0u32, 0u64);
     let (mut fmin, mut fmax) = (u32::MAX, 0u32);
     for i in 0..golden.len() {
@@ -203,25 +201,21 @@ fn main() -> ! {
         fmax
     );
 
-    // Closed loop on the MCU: the pendulum model, the int8 policy and the filter.
+    // Closed loop on the MCU: the pendulum model sampled exactly, through the controller's
+    // ticks (sample checks, estimate, int8 policy, filter, actuator range and slew).
     let mut env = Episode::new(Pendulum::default());
     let mut obs = [0.0f32; 3];
     if env.reset(Some(EPISODE_SEED), &mut obs).is_err() {
         exit(false);
     }
+    controller.reset();
     let (mut ret, mut step_max) = (0.0f64, 0u32);
     for _ in 0..EPISODE_STEPS {
-        let mut action = [0.0f32];
-        let (u, ticks) = timer.time(|| {
-            policy.act(&obs, &mut scratch, &mut action).ok()?;
-            let f = filter
-                .filter(&plant, env.state(), f64::from(action[0]))
-                .ok()?;
-            Some(f.u as f32)
-        });
+        let mut state = [0.0f64; 2];
+        state.copy_from_slice(env.state());
+        let (tick, ticks) = timer.time(|| controller.tick(Some(&state)));
         step_max = step_max.max(ticks);
-        let Some(u) = u else { exit(false) };
-        match env.step(&[u], &mut obs) {
+        match env.step(&[tick.command as f32], &mut obs) {
             Ok(s) => ret += s.reward,
             Err(_) => exit(false),
         }

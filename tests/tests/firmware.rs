@@ -11,16 +11,13 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+use controller::{Controller, mcu};
 use envs::{Env, Episode, pendulum::Pendulum};
 use object::{Object, ObjectSection, ObjectSymbol};
+use policy_core::Scratch;
 use policy_core::golden::GoldenVectors;
-use policy_core::{Policy, Scratch};
-use safety_filter::{Barrier, BarrierFilter};
 
-/// The firmware's filter: the pendulum scenario's (checked against the scenario file below).
-const MAX_RATE: f64 = 5.9;
-const GRAVITY_GAIN: f64 = 15.0;
-const ALPHA: f64 = 5.0;
+/// The firmware's closed-loop episode: Gymnasium's 200 steps.
 const EPISODE_STEPS: u32 = 200;
 /// A run that takes longer than this is hung.
 const QEMU_TIMEOUT: Duration = Duration::from_secs(120);
@@ -175,26 +172,31 @@ fn firmware_is_bit_exact_and_within_budget_under_qemu() {
     let (code, stdout) = run_qemu(&elf);
     assert_eq!(code, Some(0), "firmware exited {code:?}:\n{stdout}");
 
-    // The firmware's filter constants are the pendulum scenario's.
-    let scenario = firmware_sim::scenario::Scenario::load("pendulum").unwrap();
-    let bound = &scenario.safety.bounds[0];
-    assert_eq!(bound.high - scenario.safety.margin, MAX_RATE);
-    assert_eq!(bound.gravity_gain, Some(GRAVITY_GAIN));
-    assert_eq!(scenario.safety.alpha, ALPHA);
+    // The embedded deployment config is the pendulum scenario's, as `firmware-sim bundle`
+    // writes it.
+    let config_bytes = fixture("pendulum.config");
+    let scenario = firmware_sim::scenario::Scenario::load("pendulum")
+        .unwrap()
+        .resolve()
+        .unwrap();
+    assert_eq!(
+        config_bytes,
+        scenario.deployment_bytes(true),
+        "tests/fixtures/policies/pendulum.config is stale: run `firmware-sim bundle --scenario pendulum --out tests/fixtures/policies/pendulum.config`"
+    );
 
     let policy_bytes = fixture("pendulum-td3-tiny-int8.policy");
     let golden_bytes = fixture("pendulum-td3-tiny.policy.golden");
-    let policy = Policy::<4, 64>::load(&policy_bytes).unwrap();
+    let mut controller = Controller::<{ mcu::LAYERS }, { mcu::WIDTH }, { mcu::QUEUE }>::boot(
+        &policy_bytes,
+        &config_bytes,
+    )
+    .unwrap();
+    let policy = controller.policy().clone();
+    let filter = controller.filter().unwrap().clone();
     let golden = GoldenVectors::parse(&golden_bytes).unwrap();
-    let barrier = Barrier::SwingRate {
-        angle: 0,
-        rate: 1,
-        max_rate: MAX_RATE,
-        gravity_gain: GRAVITY_GAIN,
-    };
-    let filter = BarrierFilter::new(&[barrier], 2, ALPHA, [-2.0, 2.0]).unwrap();
     let plant = Pendulum::default();
-    let mut scratch = Scratch::<64>::new();
+    let mut scratch = Scratch::<{ mcu::WIDTH }>::new();
 
     // Bit-exactness of every golden vector, int8 path and filter.
     let rows = records(&stdout, "golden");
@@ -234,13 +236,10 @@ fn firmware_is_bit_exact_and_within_budget_under_qemu() {
     let mut obs = [0.0f32; 3];
     env.reset(Some(0), &mut obs).unwrap();
     let mut ret = 0.0f64;
+    controller.reset();
     for _ in 0..EPISODE_STEPS {
-        let mut action = [0.0f32];
-        policy.act(&obs, &mut scratch, &mut action).unwrap();
-        let u = filter
-            .filter(&plant, env.state(), f64::from(action[0]))
-            .unwrap()
-            .u as f32;
+        let state = env.state().to_vec();
+        let u = controller.tick(Some(&state)).command as f32;
         ret += env.step(&[u], &mut obs).unwrap().reward;
     }
     let closed = &records(&stdout, "closed_loop")[0];
