@@ -33,6 +33,7 @@
 
 pub mod deployment;
 pub mod estimator;
+pub mod link;
 #[doc(hidden)]
 pub mod testing;
 

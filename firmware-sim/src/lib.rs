@@ -10,7 +10,7 @@
 //! use firmware_sim::{firmware::FilterKind, scenario::Scenario, sim::{run, RunOptions}};
 //! let scenario = Scenario::load("pendulum").unwrap().resolve().unwrap();
 //! let bytes = std::fs::read("runs/pendulum.policy").unwrap();
-//! let options = RunOptions { episodes: 100, filter: FilterKind::CbfQp, seed: 0, progress: false };
+//! let options = RunOptions { episodes: 100, filter: FilterKind::CbfQp, seed: 0, progress: false, target: None };
 //! let report = run(&scenario, &bytes, &options).unwrap();
 //! assert!(report.passed, "{:?}", report.failures);
 //! report.write(std::path::Path::new("out")).unwrap();
@@ -20,6 +20,7 @@
 
 pub mod estimator;
 pub mod firmware;
+pub mod pil;
 pub mod qp;
 pub mod report;
 pub mod scenario;

@@ -68,6 +68,18 @@ enum Command {
         /// Print the report's JSON instead of a summary.
         #[arg(long)]
         json: bool,
+        /// Also run the control task in the loop on this target, `qemu:netduinoplus2` (the
+        /// Cortex-M4F): every tick the sample goes to the target, and its command, status and
+        /// instructions come back; any bit of difference from the simulated firmware fails the
+        /// run.
+        #[arg(long)]
+        target: Option<String>,
+        /// The PIL firmware the target runs (`cd firmware && cargo build --release --bin pil`).
+        #[arg(
+            long,
+            default_value = "firmware/target/thumbv7em-none-eabihf/release/pil"
+        )]
+        firmware: PathBuf,
     },
     /// Write a scenario's deployment config: the controller's part of it (sensor channels,
     /// latency, prediction horizon, actuator range and slew, safe action, barriers and filter
@@ -104,7 +116,9 @@ fn main() -> ExitCode {
 }
 
 fn execute(cli: Cli) -> Result<u8, String> {
-    let (policy, scenario, episodes, filter, seed, report, json) = match cli.command {
+    let (policy, scenario, episodes, filter, seed, report, json, target, firmware) = match cli
+        .command
+    {
         Command::Run {
             policy,
             scenario,
@@ -113,7 +127,11 @@ fn execute(cli: Cli) -> Result<u8, String> {
             seed,
             report,
             json,
-        } => (policy, scenario, episodes, filter, seed, report, json),
+            target,
+            firmware,
+        } => (
+            policy, scenario, episodes, filter, seed, report, json, target, firmware,
+        ),
         Command::Bundle {
             scenario,
             no_filter,
@@ -141,6 +159,10 @@ fn execute(cli: Cli) -> Result<u8, String> {
         filter,
         seed,
         progress: !json,
+        target: target
+            .map(|t| firmware_sim::pil::Target::parse(&t, &firmware))
+            .transpose()
+            .map_err(|e| e.to_string())?,
     };
     let result = run(&scenario, &bytes, &options).map_err(|e| e.to_string())?;
     let text = if json {
@@ -204,6 +226,25 @@ fn summary(r: &firmware_sim::report::Report, dir: &std::path::Path) -> String {
                 out,
                 "clarabel: {} solves, median {:.1} us, p99 {:.1} us, {} iterations median; closed form within {:.2e}",
                 q.solves, q.median_us, q.p99_us, q.iterations_median, r.embedded_max_diff
+            );
+        }
+        if let Some(p) = &r.pil {
+            let i = p
+                .instructions
+                .map(|i| {
+                    format!(
+                        "instructions per tick min {} median {} p99 {} max {} (timing model: {:.0} cycles)",
+                        i.min, i.median, i.p99, i.max, p.model_tick_cycles
+                    )
+                })
+                .unwrap_or_default();
+            let _ = writeln!(
+                out,
+                "in the loop on {}: {} of {} ticks bit-identical to the simulated firmware in {:.1} s; {i}",
+                p.target,
+                p.ticks - p.mismatched_ticks,
+                p.ticks,
+                p.wall_s
             );
         }
         for f in &r.faults {

@@ -97,6 +97,53 @@ impl QpRecorder {
     }
 }
 
+/// The processor-in-the-loop run: the target's agreement with the simulated firmware, and the
+/// instructions it measured per tick beside the timing model's estimate.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PilReport {
+    /// `qemu:<machine>`.
+    pub target: String,
+    /// Ticks the target computed.
+    pub ticks: u64,
+    /// Ticks whose command, policy action or status word differed in any bit from the
+    /// simulated firmware's.
+    pub mismatched_ticks: u64,
+    /// The first mismatch, if any.
+    pub first_mismatch: Option<String>,
+    /// Instructions per tick of the control task on the target (QEMU `-icount`, SysTick).
+    pub instructions: Option<InstructionStats>,
+    /// The timing model's estimate of a tick, in cycles (one instruction per cycle would make
+    /// them equal).
+    pub model_tick_cycles: f64,
+    /// Wall-clock seconds of the run in the loop.
+    pub wall_s: f64,
+}
+
+/// Instructions per tick: minimum, median, 99th percentile, maximum.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct InstructionStats {
+    /// Fewest.
+    pub min: u64,
+    /// Median.
+    pub median: u64,
+    /// 99th percentile.
+    pub p99: u64,
+    /// Most.
+    pub max: u64,
+}
+
+impl InstructionStats {
+    /// Statistics of a histogram of instruction counts (none if it is empty).
+    pub fn of(h: &hdrhistogram::Histogram<u64>) -> Option<InstructionStats> {
+        (!h.is_empty()).then(|| InstructionStats {
+            min: h.min(),
+            median: h.value_at_quantile(0.5),
+            p99: h.value_at_quantile(0.99),
+            max: h.max(),
+        })
+    }
+}
+
 /// One injected fault and what the firmware did while it acted.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct FaultReport {
@@ -231,6 +278,8 @@ pub struct Report {
     pub timing: Option<TickCost>,
     /// Each injected fault.
     pub faults: Vec<FaultReport>,
+    /// The run in the loop on a target, with `--target`.
+    pub pil: Option<PilReport>,
     /// The episode plotted in trajectory.png.
     pub worst_episode: Option<u32>,
     /// Whether every check held.
@@ -282,6 +331,7 @@ impl Report {
             embedded_max_diff: 0.0,
             timing: None,
             faults: Vec::new(),
+            pil: None,
             worst_episode: None,
             passed: false,
             failures: Vec::new(),
@@ -327,6 +377,15 @@ impl Report {
                 self.violation_episodes,
                 self.worst_violation,
                 self.worst_violation_bound.as_deref().unwrap_or("?")
+            ));
+        }
+        if let Some(p) = self.pil.as_ref().filter(|p| p.mismatched_ticks > 0) {
+            self.failures.push(format!(
+                "{} of {} ticks on {} differed from the simulated firmware (first: {})",
+                p.mismatched_ticks,
+                p.ticks,
+                p.target,
+                p.first_mismatch.as_deref().unwrap_or("?")
             ));
         }
         if self.fail_on_deadline_miss && self.deadline_misses > 0 {

@@ -10,7 +10,8 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
 use crate::firmware::{BootError, Fallback, FilterKind, Firmware};
-use crate::report::{EpisodeTrace, FaultReport, QpRecorder, Report};
+use crate::pil::{Pil, PilError, Target};
+use crate::report::{EpisodeTrace, FaultReport, InstructionStats, PilReport, QpRecorder, Report};
 use crate::scenario::{Fault, Resolved};
 use crate::timing::{OpCount, TickCost};
 
@@ -25,6 +26,8 @@ pub struct RunOptions {
     pub seed: u64,
     /// Print a line on stderr every few seconds of a long run.
     pub progress: bool,
+    /// Run the control task in the loop on this target too, and check it agrees.
+    pub target: Option<Target>,
 }
 
 /// Seconds between progress lines of a long run.
@@ -39,6 +42,12 @@ pub enum RunError {
     /// The plant rejected a state (a non-finite integration).
     #[error("plant: {0}")]
     Plant(envs::EnvError),
+    /// The target could not be run, or answered out of step.
+    #[error("{0}")]
+    Pil(#[from] PilError),
+    /// The target booted a bundle the simulated firmware refused, or refused one it booted.
+    #[error("the target and the simulated firmware disagree at boot: {0}")]
+    BootDisagrees(String),
     /// The episode count is zero: a run that checks nothing is not a pass.
     #[error("--episodes must be at least 1")]
     NoEpisodes,
@@ -126,7 +135,18 @@ pub fn run(
     }
     let mut report = Report::new(scenario, options.filter, options.episodes, options.seed);
     let config = scenario.deployment_bytes(options.filter != FilterKind::None);
-    let mut firmware = match Firmware::boot(&bytes, &config, options.filter) {
+    let local = Firmware::boot(&bytes, &config, options.filter);
+    let mut pil = match &options.target {
+        Some(t) => match (Pil::start(t, &bytes, &config), &local) {
+            (Ok(p), Ok(_)) => Some((p, t)),
+            (Err(PilError::Refused(_)), Err(_)) => None,
+            (Err(PilError::Refused(e)), Ok(_)) => return Err(RunError::BootDisagrees(e)),
+            (Ok(_), Err(e)) => return Err(RunError::BootDisagrees(e.to_string())),
+            (Err(e), _) => return Err(e.into()),
+        },
+        None => None,
+    };
+    let mut firmware = match local {
         Ok(fw) => fw,
         // A corrupted file must never run; whichever check catches it is a refusal.
         Err(e) if corrupt.is_some() => {
@@ -135,6 +155,10 @@ pub fn run(
         }
         Err(e) => return Err(e.into()),
     };
+    let started_pil = std::time::Instant::now();
+    let mut instructions =
+        hdrhistogram::Histogram::<u64>::new(3).expect("3 significant digits is valid");
+    let (mut pil_ticks, mut mismatched, mut first_mismatch) = (0u64, 0u64, None);
     if corrupt.is_some() {
         report
             .failures
@@ -194,6 +218,9 @@ pub fn run(
             .collect();
         let mut plant = ContinuousPlant::new(scenario.env.make(), &x0)?;
         firmware.reset();
+        if let Some((p, _)) = pil.as_mut() {
+            p.reset()?;
+        }
         let mut pending: VecDeque<Vec<f64>> = VecDeque::new();
         let mut stuck: Vec<Option<f64>> = vec![None; n];
         let mut applied = sc.safe_action.clone();
@@ -255,6 +282,23 @@ pub fn run(
                 ];
             }
             let out = firmware.tick(sample.as_deref());
+            if let Some((p, _)) = pil.as_mut() {
+                let remote = p.tick(sample.as_deref())?;
+                pil_ticks += 1;
+                let _ = instructions.record(remote.instructions);
+                let agrees = remote.command.to_bits() == out.u_command.to_bits()
+                    && remote.policy_action.to_bits() == out.u_policy.to_bits()
+                    && remote.status == out.status.0;
+                if !agrees {
+                    mismatched += 1;
+                    first_mismatch.get_or_insert_with(|| {
+                        format!(
+                            "episode {episode} tick {tick}: target command {} status {:#06x}, simulated {} status {:#06x}",
+                            remote.command, remote.status, out.u_command, out.status.0
+                        )
+                    });
+                }
+            }
 
             // Actuator: the command within the reachable range, then any saturation fault.
             let mut u = out.u_command.clamp(bounds[0], bounds[1]);
@@ -358,6 +402,15 @@ pub fn run(
             worst = Some((ep_worst, ep_correction, trace));
         }
     }
+    report.pil = pil.map(|(_, t)| PilReport {
+        target: format!("qemu:{}", t.machine),
+        ticks: pil_ticks,
+        mismatched_ticks: mismatched,
+        first_mismatch,
+        instructions: InstructionStats::of(&instructions),
+        model_tick_cycles: cost.tick_cycles,
+        wall_s: started_pil.elapsed().as_secs_f64(),
+    });
     report.qp = qp.stats();
     report.qp_p99_us = report.qp.as_ref().map(|q| q.p99_us);
     report.faults = faults;

@@ -22,6 +22,7 @@ fn go(scenario: Scenario, filter: FilterKind, episodes: u32) -> Report {
             filter,
             seed: 7,
             progress: false,
+            target: None,
         },
     )
     .unwrap()

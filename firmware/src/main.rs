@@ -15,10 +15,10 @@
 #![no_main]
 
 use controller::{Controller, mcu};
-use cortex_m::peripheral::{SYST, syst::SystClkSource};
 use cortex_m_rt::entry;
-use cortex_m_semihosting::{debug, hprintln};
+use cortex_m_semihosting::hprintln;
 use envs::{Env, Episode, pendulum::Pendulum};
+use firmware::{Timer, exit};
 use panic_semihosting as _;
 use policy_core::Scratch;
 use policy_core::golden::GoldenVectors;
@@ -30,8 +30,6 @@ static GOLDEN: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/golden.bin"));
 /// Closed-loop episode: seed and length (Gymnasium's pendulum episode is 200 steps).
 const EPISODE_SEED: u64 = 0;
 const EPISODE_STEPS: u32 = 200;
-/// Iterations of the two-instruction calibration loop.
-const CALIBRATION_ITERATIONS: u32 = 100_000;
 /// Stack paint pattern, for the high-water mark.
 const PAINT: u32 = 0xA5A5_A5A5;
 
@@ -66,38 +64,6 @@ fn stack_high_water() -> usize {
     top - p as usize
 }
 
-/// SysTick as a free-running down-counter over its full 24 bits.
-struct Timer(SYST);
-
-impl Timer {
-    fn new(mut syst: SYST) -> Self {
-        syst.set_clock_source(SystClkSource::Core);
-        syst.set_reload(0x00FF_FFFF);
-        syst.clear_current();
-        syst.enable_counter();
-        Timer(syst)
-    }
-
-    /// Ticks spent in `f` (the counter counts down and wraps at 2^24).
-    fn time<R>(&mut self, f: impl FnOnce() -> R) -> (R, u32) {
-        let start = SYST::get_current();
-        let r = f();
-        let end = SYST::get_current();
-        (r, start.wrapping_sub(end) & 0x00FF_FFFF)
-    }
-}
-
-fn exit(ok: bool) -> ! {
-    debug::exit(if ok {
-        debug::EXIT_SUCCESS
-    } else {
-        debug::EXIT_FAILURE
-    });
-    loop {
-        cortex_m::asm::bkpt();
-    }
-}
-
 #[entry]
 fn main() -> ! {
     paint_stack();
@@ -107,18 +73,10 @@ fn main() -> ! {
     };
     let mut timer = Timer::new(peripherals.SYST);
 
-    // Calibration: a loop of exactly 2 instructions per iteration (subs, bne).
-    let (_, calib_ticks) = timer.time(|| {
-        let mut n = CALIBRATION_ITERATIONS;
-        // SAFETY: a register-only countdown loop.
-        unsafe {
-            core::arch::asm!("1:", "subs {0}, {0}, #1", "bne 1b", inout(reg) n, options(nomem, nostack));
-        }
-        n
-    });
+    let (instructions, calib_ticks) = firmware::calibrate(&mut timer);
     hprintln!(
         "calibration instructions={} ticks={}",
-        2 * CALIBRATION_ITERATIONS,
+        instructions,
         calib_ticks
     );
 

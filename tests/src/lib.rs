@@ -3,5 +3,64 @@
 //! check what comes out.
 //!
 //! Not here: unit and property tests, which live beside the code they test. The tests are in
-//! `tests/tests/`; `tests/fixtures/` holds the Gymnasium reference trajectories and a trained
-//! 64-64 pendulum policy (with its golden vectors) for the simulator's and firmware's tests.
+//! `tests/tests/`; `tests/fixtures/` holds the Gymnasium reference trajectories and, in
+//! `policies/`, what the simulator's and firmware's tests run:
+//! - `pendulum-td3-tiny*.policy` and `.golden`: `trainer train --preset tiny --algo td3
+//!   --steps 10000 --seed 0`, exported with and without `--int8-only`;
+//! - `cartpole-td3-tiny-int8.policy`: `trainer train --env cartpole-swingup --preset tiny
+//!   --algo td3 --steps 30000 --seed 0`, exported `--int8-only` (return 252.8; the PIL test
+//!   needs a cartpole policy, not a good one);
+//! - `pendulum.config`: `firmware-sim bundle --scenario pendulum`.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// The repository's root.
+pub fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .canonicalize()
+        .expect("the repository exists")
+}
+
+/// `firmware/`.
+pub fn firmware_dir() -> PathBuf {
+    repo_root().join("firmware")
+}
+
+/// A file of `tests/fixtures/policies/`.
+pub fn fixture(name: &str) -> Vec<u8> {
+    let path = repo_root().join("tests/fixtures/policies").join(name);
+    std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// Fails with how to install QEMU if `qemu-system-arm` is missing (the tests that need it are
+/// `ignore`d on a developer's machine without it, and run, and fail, under `CI=true`).
+pub fn require_qemu() {
+    let qemu = Command::new("qemu-system-arm").arg("--version").output();
+    assert!(
+        qemu.is_ok_and(|o| o.status.success()),
+        "qemu-system-arm not found: install it (apt-get install -y qemu-system-arm, as .ci/run does)"
+    );
+}
+
+/// Builds `firmware/` (every binary) for the Cortex-M4F and returns the folder of the ELFs.
+pub fn build_firmware() -> PathBuf {
+    let status = Command::new(env!("CARGO"))
+        .current_dir(firmware_dir())
+        .args(["build", "--release", "--quiet"])
+        // The outer build's settings are for the host.
+        .env_remove("CARGO_TARGET_DIR")
+        .env_remove("CARGO_BUILD_TARGET")
+        .env_remove("RUSTFLAGS")
+        // Panic locations embed source paths; mapping the checkout's path to a fixed one keeps
+        // the flash size the same in every clone.
+        .env(
+            "CARGO_ENCODED_RUSTFLAGS",
+            format!("--remap-path-prefix={}=/ddpg-mcu", repo_root().display()),
+        )
+        .status()
+        .expect("cargo runs");
+    assert!(status.success(), "building firmware/ failed");
+    firmware_dir().join("target/thumbv7em-none-eabihf/release")
+}

@@ -7,11 +7,12 @@
 //! machine; under `CI=true` a missing QEMU fails it. `.ci/run` installs QEMU.
 
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use controller::{Controller, mcu};
+use e2e_tests::{build_firmware, firmware_dir, fixture};
 use envs::{Env, Episode, pendulum::Pendulum};
 use object::{Object, ObjectSection, ObjectSymbol};
 use policy_core::Scratch;
@@ -22,26 +23,6 @@ const EPISODE_STEPS: u32 = 200;
 /// A run that takes longer than this is hung.
 const QEMU_TIMEOUT: Duration = Duration::from_secs(120);
 
-fn repo_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("..")
-        .canonicalize()
-        .unwrap()
-}
-
-fn firmware_dir() -> PathBuf {
-    repo_root().join("firmware")
-}
-
-fn fixture(name: &str) -> Vec<u8> {
-    std::fs::read(
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("fixtures/policies")
-            .join(name),
-    )
-    .unwrap()
-}
-
 /// The runner command line from `firmware/.cargo/config.toml`, so the test runs QEMU exactly
 /// as `cargo run` in `firmware/` does.
 fn runner() -> Vec<String> {
@@ -51,26 +32,6 @@ fn runner() -> Vec<String> {
         .as_str()
         .unwrap();
     runner.split_whitespace().map(String::from).collect()
-}
-
-fn build_firmware() -> PathBuf {
-    let status = Command::new(env!("CARGO"))
-        .current_dir(firmware_dir())
-        .args(["build", "--release", "--quiet"])
-        // The outer build's settings are for the host.
-        .env_remove("CARGO_TARGET_DIR")
-        .env_remove("CARGO_BUILD_TARGET")
-        .env_remove("RUSTFLAGS")
-        // Panic locations embed source paths; mapping the checkout's path to a fixed one keeps
-        // the flash size the same in every clone.
-        .env(
-            "CARGO_ENCODED_RUSTFLAGS",
-            format!("--remap-path-prefix={}=/ddpg-mcu", repo_root().display()),
-        )
-        .status()
-        .unwrap();
-    assert!(status.success(), "building firmware/ failed");
-    firmware_dir().join("target/thumbv7em-none-eabihf/release/firmware")
 }
 
 fn run_qemu(elf: &Path) -> (Option<i32>, String) {
@@ -163,12 +124,8 @@ fn within_budget(budgets: &toml::Value, key: &str, figure: u64, failures: &mut V
     ignore = "qemu-system-arm not found: install it (apt-get install -y qemu-system-arm, as .ci/run does)"
 )]
 fn firmware_is_bit_exact_and_within_budget_under_qemu() {
-    let qemu = Command::new("qemu-system-arm").arg("--version").output();
-    assert!(
-        qemu.is_ok_and(|o| o.status.success()),
-        "qemu-system-arm not found: install it (apt-get install -y qemu-system-arm, as .ci/run does)"
-    );
-    let elf = build_firmware();
+    e2e_tests::require_qemu();
+    let elf = build_firmware().join("firmware");
     let (code, stdout) = run_qemu(&elf);
     assert_eq!(code, Some(0), "firmware exited {code:?}:\n{stdout}");
 

@@ -61,6 +61,7 @@ fn trained_policy_runs_filtered_in_the_firmware_simulator() {
         filter,
         seed: 3,
         progress: false,
+        target: None,
     };
 
     let unfiltered = run(&scenario, &bytes, &options(FilterKind::None)).unwrap();

@@ -1,0 +1,252 @@
+//! Processor in the loop: the firmware's control task running on an emulated Cortex-M under
+//! QEMU, driven tick by tick over a serial port (`controller::link`'s COBS-framed postcard
+//! messages on a Unix socket). The host sends the policy file and the deployment config at
+//! boot and each tick's sensor sample; the target answers with its command, status word and
+//! the tick's SysTick count, which under `-icount shift=0` converts to instructions through
+//! the calibration the target reports at boot.
+
+use std::io::{BufRead, BufReader, Write};
+use std::os::unix::net::UnixStream;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use controller::link::{self, HostFrame, MAX_BOOT_FRAME, MAX_TICK_FRAME, TargetFrame};
+
+/// The QEMU machines the PIL firmware is built for, with their CPU.
+pub const MACHINES: [(&str, &str); 1] = [("netduinoplus2", "cortex-m4")];
+/// How long the host waits for QEMU to open its serial socket, or for one answer.
+const TIMEOUT: Duration = Duration::from_secs(30);
+
+/// Where the target runs: a QEMU machine and the PIL firmware's ELF.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Target {
+    /// QEMU machine, e.g. `netduinoplus2`.
+    pub machine: String,
+    /// The PIL firmware (`firmware/`'s `pil` binary).
+    pub elf: PathBuf,
+}
+
+impl Target {
+    /// Parses `qemu:<machine>` with the ELF to run.
+    ///
+    /// ```
+    /// use firmware_sim::pil::Target;
+    /// let t = Target::parse("qemu:netduinoplus2", "pil".as_ref()).unwrap();
+    /// assert_eq!(t.machine, "netduinoplus2");
+    /// assert!(Target::parse("jlink:stm32", "pil".as_ref()).is_err());
+    /// ```
+    pub fn parse(spec: &str, elf: &Path) -> Result<Target, PilError> {
+        let machine = spec
+            .strip_prefix("qemu:")
+            .filter(|m| MACHINES.iter().any(|(name, _)| name == m))
+            .ok_or_else(|| PilError::UnknownTarget(spec.to_string()))?;
+        Ok(Target {
+            machine: machine.to_string(),
+            elf: elf.to_path_buf(),
+        })
+    }
+}
+
+/// The processor-in-the-loop link failed.
+#[derive(Debug, thiserror::Error)]
+pub enum PilError {
+    /// Not `qemu:<machine>` with a known machine.
+    #[error(
+        "unknown target `{0}`: expected qemu:netduinoplus2 (the Cortex-M4F the PIL firmware is built for)"
+    )]
+    UnknownTarget(String),
+    /// The firmware ELF is missing.
+    #[error(
+        "{0}: no PIL firmware there; build it with `cd firmware && cargo build --release --bin pil`"
+    )]
+    NoFirmware(PathBuf),
+    /// QEMU could not be started or reached.
+    #[error("QEMU: {0}")]
+    Qemu(String),
+    /// The target answered with a frame the host could not decode, or out of step.
+    #[error("target: {0}")]
+    Protocol(String),
+    /// The target's controller refused the bundle.
+    #[error("target refused to boot: {0}")]
+    Refused(String),
+}
+
+/// One tick as the target computed it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RemoteTick {
+    /// The command.
+    pub command: f64,
+    /// The policy's action (NaN if it did not run).
+    pub policy_action: f64,
+    /// The status word.
+    pub status: u16,
+    /// Instructions of the controller's tick.
+    pub instructions: u64,
+}
+
+/// A running target.
+pub struct Pil {
+    qemu: Child,
+    link: BufReader<UnixStream>,
+    /// Instructions per SysTick tick, from the boot calibration.
+    instructions_per_tick: f64,
+    _dir: tempfile::TempDir,
+}
+
+impl Drop for Pil {
+    fn drop(&mut self) {
+        let _ = self.qemu.kill();
+        let _ = self.qemu.wait();
+    }
+}
+
+impl Pil {
+    /// Starts QEMU with the PIL firmware and boots its controller from `policy` and `config`.
+    pub fn start(target: &Target, policy: &[u8], config: &[u8]) -> Result<Pil, PilError> {
+        if !target.elf.is_file() {
+            return Err(PilError::NoFirmware(target.elf.clone()));
+        }
+        let cpu = MACHINES
+            .iter()
+            .find(|(m, _)| *m == target.machine)
+            .map(|(_, cpu)| *cpu)
+            .ok_or_else(|| PilError::UnknownTarget(target.machine.clone()))?;
+        let dir = tempfile::tempdir().map_err(|e| PilError::Qemu(e.to_string()))?;
+        let socket = dir.path().join("serial.sock");
+        let qemu = Command::new("qemu-system-arm")
+            .args([
+                "-cpu",
+                cpu,
+                "-machine",
+                &target.machine,
+                "-nographic",
+                "-monitor",
+                "none",
+            ])
+            .args(["-semihosting-config", "enable=on,target=native"])
+            .args(["-icount", "shift=0,align=off,sleep=off"])
+            .arg("-chardev")
+            .arg(format!(
+                "socket,id=pil,path={},server=on,wait=on",
+                socket.display()
+            ))
+            .args(["-serial", "chardev:pil", "-kernel"])
+            .arg(&target.elf)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .map_err(|e| PilError::Qemu(format!("qemu-system-arm: {e}")))?;
+        let mut pil_qemu = qemu;
+        let started = Instant::now();
+        let stream = loop {
+            match UnixStream::connect(&socket) {
+                Ok(s) => break s,
+                Err(_) if started.elapsed() < TIMEOUT => {
+                    if let Ok(Some(status)) = pil_qemu.try_wait() {
+                        let mut err = String::new();
+                        if let Some(e) = pil_qemu.stderr.take() {
+                            let _ = std::io::Read::read_to_string(&mut { e }, &mut err);
+                        }
+                        return Err(PilError::Qemu(format!("exited {status}: {}", err.trim())));
+                    }
+                    std::thread::sleep(Duration::from_millis(10));
+                }
+                Err(e) => {
+                    let _ = pil_qemu.kill();
+                    return Err(PilError::Qemu(format!("{}: {e}", socket.display())));
+                }
+            }
+        };
+        stream
+            .set_read_timeout(Some(TIMEOUT))
+            .map_err(|e| PilError::Qemu(e.to_string()))?;
+        let mut pil = Pil {
+            qemu: pil_qemu,
+            link: BufReader::new(stream),
+            instructions_per_tick: 0.0,
+            _dir: dir,
+        };
+        match pil.receive()? {
+            TargetFrame::Ready {
+                calibration_instructions,
+                calibration_ticks,
+            } => {
+                pil.instructions_per_tick =
+                    f64::from(calibration_instructions) / f64::from(calibration_ticks.max(1));
+            }
+            other => return Err(PilError::Protocol(format!("expected Ready, got {other:?}"))),
+        }
+        let mut frame = vec![0u8; MAX_BOOT_FRAME + 64];
+        match pil.exchange(&HostFrame::Boot { policy, config }, &mut frame)? {
+            TargetFrame::Booted { error: None } => Ok(pil),
+            TargetFrame::Booted { error: Some(e), .. } => Err(PilError::Refused(e.to_string())),
+            other => Err(PilError::Protocol(format!(
+                "expected Booted, got {other:?}"
+            ))),
+        }
+    }
+
+    /// Sends one frame and reads the answer.
+    fn exchange(&mut self, frame: &HostFrame<'_>, buf: &mut [u8]) -> Result<TargetFrame, PilError> {
+        let n = link::encode(frame, buf).map_err(|e| PilError::Protocol(e.to_string()))?;
+        self.send_raw(&buf[..n])?;
+        self.receive()
+    }
+
+    /// Sends bytes as they are (for tests of the target's handling of bad frames).
+    pub fn send_raw(&mut self, bytes: &[u8]) -> Result<(), PilError> {
+        self.link
+            .get_mut()
+            .write_all(bytes)
+            .map_err(|e| PilError::Qemu(e.to_string()))
+    }
+
+    /// Reads the target's next frame.
+    pub fn receive(&mut self) -> Result<TargetFrame, PilError> {
+        let mut reply = Vec::with_capacity(MAX_TICK_FRAME);
+        self.link
+            .read_until(0, &mut reply)
+            .map_err(|e| PilError::Qemu(format!("no answer: {e}")))?;
+        if reply.last() != Some(&0) {
+            return Err(PilError::Protocol("the link closed mid-frame".into()));
+        }
+        link::decode(&mut reply).map_err(|e| PilError::Protocol(e.to_string()))
+    }
+
+    /// Power-up state on the target (a new episode).
+    pub fn reset(&mut self) -> Result<(), PilError> {
+        let mut buf = [0u8; MAX_TICK_FRAME];
+        match self.exchange(&HostFrame::Reset, &mut buf)? {
+            TargetFrame::Reset => Ok(()),
+            other => Err(PilError::Protocol(format!("expected Reset, got {other:?}"))),
+        }
+    }
+
+    /// One tick on the target.
+    pub fn tick(&mut self, sample: Option<&[f64]>) -> Result<RemoteTick, PilError> {
+        let sample = match sample {
+            Some(s) => Some(
+                heapless::Vec::from_slice(s)
+                    .map_err(|_| PilError::Protocol("sample wider than a state".into()))?,
+            ),
+            None => None,
+        };
+        let mut buf = [0u8; MAX_TICK_FRAME];
+        match self.exchange(&HostFrame::Tick { sample }, &mut buf)? {
+            TargetFrame::Tick {
+                command,
+                policy_action,
+                status,
+                ticks,
+            } => Ok(RemoteTick {
+                command,
+                policy_action,
+                status,
+                instructions: (f64::from(ticks) * self.instructions_per_tick).round() as u64,
+            }),
+            other => Err(PilError::Protocol(format!("expected Tick, got {other:?}"))),
+        }
+    }
+}

@@ -1,0 +1,161 @@
+//! Processor in the loop on the Cortex-M4F (QEMU `netduinoplus2`): the firmware's control task
+//! on the target, driven tick by tick by firmware-sim, gives bit-identical commands, policy
+//! actions and status words to the simulated firmware on every tick of 100 episodes of the
+//! pendulum, cartpole swing-up and pendulum-faults scenarios; bad bundles and bad frames are
+//! refused on the target with a typed answer, never a panic.
+//!
+//! Ignored (the counts say so) without `qemu-system-arm` on a developer's machine; under
+//! `CI=true` a missing QEMU fails.
+
+use controller::link::{LinkError, TargetFrame};
+use e2e_tests::{build_firmware, fixture, require_qemu};
+use firmware_sim::firmware::FilterKind;
+use firmware_sim::pil::{Pil, PilError, Target};
+use firmware_sim::scenario::Scenario;
+use firmware_sim::sim::{RunOptions, run};
+
+fn target() -> Target {
+    require_qemu();
+    Target::parse("qemu:netduinoplus2", &build_firmware().join("pil")).unwrap()
+}
+
+fn in_the_loop(scenario: &str, policy: &str) {
+    let scenario = Scenario::load(scenario).unwrap().resolve().unwrap();
+    let options = RunOptions {
+        episodes: 100,
+        filter: FilterKind::CbfQp,
+        seed: 0,
+        progress: false,
+        target: Some(target()),
+    };
+    let report = run(&scenario, &fixture(policy), &options).unwrap();
+    let pil = report.pil.as_ref().expect("ran in the loop");
+    let i = pil.instructions.expect("instructions measured");
+    println!(
+        "{}: {} of {} ticks bit-identical in {:.1} s; instructions per tick min {} median {} p99 {} max {}",
+        scenario.scenario.name,
+        pil.ticks - pil.mismatched_ticks,
+        pil.ticks,
+        pil.wall_s,
+        i.min,
+        i.median,
+        i.p99,
+        i.max
+    );
+    assert_eq!(pil.ticks, 100 * u64::from(scenario.scenario.ticks));
+    assert_eq!(pil.mismatched_ticks, 0, "{:?}", pil.first_mismatch);
+    assert!(report.passed, "{:?}", report.failures);
+    assert!(i.min > 0 && i.min <= i.median && i.median <= i.p99 && i.p99 <= i.max);
+}
+
+#[test]
+#[cfg_attr(no_qemu, ignore = "qemu-system-arm not found")]
+fn pendulum_in_the_loop_is_bit_identical() {
+    in_the_loop("pendulum", "pendulum-td3-tiny-int8.policy");
+}
+
+#[test]
+#[cfg_attr(no_qemu, ignore = "qemu-system-arm not found")]
+fn pendulum_faults_in_the_loop_is_bit_identical() {
+    in_the_loop("pendulum-faults", "pendulum-td3-tiny-int8.policy");
+}
+
+#[test]
+#[cfg_attr(no_qemu, ignore = "qemu-system-arm not found")]
+fn cartpole_in_the_loop_is_bit_identical() {
+    in_the_loop("cartpole-swingup", "cartpole-td3-tiny-int8.policy");
+}
+
+#[test]
+#[cfg_attr(no_qemu, ignore = "qemu-system-arm not found")]
+fn bad_bundles_and_frames_are_refused_on_the_target() {
+    let target = target();
+    let pendulum = Scenario::load("pendulum").unwrap().resolve().unwrap();
+    let cartpole = Scenario::load("cartpole-swingup")
+        .unwrap()
+        .resolve()
+        .unwrap();
+    let policy = fixture("pendulum-td3-tiny-int8.policy");
+    let refused = |policy: &[u8], config: &[u8]| match Pil::start(&target, policy, config) {
+        Err(PilError::Refused(why)) => why,
+        Err(e) => panic!("not a refusal: {e}"),
+        Ok(_) => panic!("the target booted a bad bundle"),
+    };
+    // A bundle for another plant.
+    let why = refused(&policy, &cartpole.deployment_bytes(true));
+    assert!(why.contains("trained on `pendulum`"), "{why}");
+    // A config with a bound of NaN (behind a valid CRC).
+    let mut config = pendulum.deployment(true);
+    if let Some(f) = config.filter.as_mut() {
+        f.barriers[0] = safety_filter::Barrier::SwingRate {
+            angle: 0,
+            rate: 1,
+            max_rate: f64::NAN,
+            gravity_gain: 15.0,
+        };
+    }
+    let mut bytes = vec![0u8; 1024];
+    let n = controller::deployment::encode(&config, &mut bytes).unwrap();
+    let why = refused(&policy, &bytes[..n]);
+    assert!(why.contains("barrier"), "{why}");
+    // A policy wider than the compiled capacity (64): a 3-16-16-1 policy fits, a 96-wide
+    // one does not.
+    let wide = wide_policy();
+    let why = refused(&wide, &pendulum.deployment_bytes(true));
+    assert!(why.contains("width of 96"), "{why}");
+
+    // Bad frames after a good boot: each is answered with a typed refusal, and the next good
+    // tick still works.
+    let mut pil = Pil::start(&target, &policy, &pendulum.deployment_bytes(true)).unwrap();
+    pil.send_raw(&[0x05, 0x01, 0x00]).unwrap(); // COBS says 4 bytes follow, a zero comes
+    assert_eq!(
+        pil.receive().unwrap(),
+        TargetFrame::BadFrame(LinkError::Malformed)
+    );
+    pil.send_raw(&[0x02, 0x02, 0x00]).unwrap(); // a truncated tick frame
+    assert_eq!(
+        pil.receive().unwrap(),
+        TargetFrame::BadFrame(LinkError::Malformed)
+    );
+    pil.send_raw(&[0x01; 300]).unwrap(); // longer than the receive buffer
+    pil.send_raw(&[0x00]).unwrap();
+    assert_eq!(
+        pil.receive().unwrap(),
+        TargetFrame::BadFrame(LinkError::TooLong)
+    );
+    let t = pil.tick(Some(&[3.1, 0.0])).unwrap();
+    assert!(t.command.is_finite() && t.policy_action.is_finite());
+}
+
+/// A 3-96-1 pendulum policy: trained a few steps and exported, wider than the MCU build holds.
+fn wide_policy() -> Vec<u8> {
+    use trainer::config::{Config, Overrides, Preset};
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("run");
+    let cfg = Config::resolve(
+        None,
+        &Overrides {
+            preset: Some(Preset::Tiny),
+            steps: Some(200),
+            actor_hidden: Some(vec![96]),
+            eval_episodes: Some(1),
+            ..Overrides::default()
+        },
+    )
+    .unwrap();
+    trainer::train::Run::create(&run_dir, cfg)
+        .unwrap()
+        .train(&trainer::train::RunOptions {
+            quiet: true,
+            threads: 1,
+        })
+        .unwrap();
+    let out = dir.path().join("wide.policy");
+    let options = trainer::export::ExportOptions {
+        int8_only: true,
+        episodes: 1,
+        ..Default::default()
+    };
+    trainer::export::export_run(&run_dir, &out, &options).unwrap();
+    std::fs::read(out).unwrap()
+}
