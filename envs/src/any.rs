@@ -161,6 +161,17 @@ impl AnyEnv {
         }
     }
 
+    /// The plant's reward for a step from `before` to `after` under `action`, for the plants
+    /// whose reward is a function of those ([`crate::StepReward`]).
+    pub fn step_reward(&self, before: &[f64], action: &[f32], after: &[f64]) -> Option<f64> {
+        use crate::StepReward;
+        match self {
+            AnyEnv::Pendulum(e) => Some(e.plant().step_reward(before, action, after)),
+            AnyEnv::CartpoleSwingup(e) => Some(e.plant().step_reward(before, action, after)),
+            AnyEnv::MountainCar(_) | AnyEnv::Reacher(_) => None,
+        }
+    }
+
     /// Which environment this is.
     ///
     /// ```

@@ -30,7 +30,9 @@
 //! ```
 
 use crate::rng::NumpyRng;
-use crate::{ControlAffine, Manipulator, Plant, Sigmoid, Spec, hard_stop, rk4, tolerance};
+use crate::{
+    ControlAffine, Manipulator, Plant, Sigmoid, Spec, StepReward, hard_stop, rk4, tolerance,
+};
 
 /// Half-length of the rail, m (DMC slider range).
 pub const RAIL: f64 = 1.8;
@@ -203,15 +205,20 @@ impl Plant for CartpoleSwingup {
         let mut next = rk4(&self.state, DT, |x| self.derivative(x, FORCE_GAIN * u));
         self.apply_rail(&mut next);
         self.state = next;
+        (self.step_reward(&[], action, &self.state), false)
+    }
+}
 
-        // DMC's reward on the new state; the control term sees the action as given.
-        let [x, th, _, thdot] = self.state;
+impl StepReward for CartpoleSwingup {
+    /// DMC's reward on the state the step ends in; the control term sees the action as given.
+    fn step_reward(&self, _before: &[f64], action: &[f32], after: &[f64]) -> f64 {
+        let (x, th, thdot) = (after[0], after[1], after[3]);
         let upright = (libm::cos(th) + 1.0) / 2.0;
         let centered = (1.0 + tolerance(x, 2.0, 0.1, Sigmoid::Gaussian)) / 2.0;
         let small_control =
             (4.0 + tolerance(f64::from(action[0]), 1.0, 0.0, Sigmoid::Quadratic)) / 5.0;
         let small_velocity = (1.0 + tolerance(thdot, 5.0, 0.1, Sigmoid::Gaussian)) / 2.0;
-        (upright * small_control * small_velocity * centered, false)
+        upright * small_control * small_velocity * centered
     }
 }
 

@@ -372,6 +372,23 @@ impl<P: Plant> Env for Episode<P> {
     }
 }
 
+/// A plant's reward for one step as a function of the state it started from, the action (as
+/// given, before clipping) and the state it ended in: the value its step returns, also for
+/// states another integrator produced (firmware-sim's finer RK4 between ticks).
+///
+/// ```
+/// use envs::{Plant, StepReward, pendulum::Pendulum};
+/// let mut p = Pendulum::default();
+/// p.set_state(&[0.5, 1.0]);
+/// let before = [0.5, 1.0];
+/// let (reward, _) = p.advance(&[0.3]);
+/// assert_eq!(reward, p.step_reward(&before, &[0.3], p.state()));
+/// ```
+pub trait StepReward {
+    /// The reward of the step from `before` to `after` under `action`.
+    fn step_reward(&self, before: &[f64], action: &[f32], after: &[f64]) -> f64;
+}
+
 /// Continuous-time control-affine dynamics `x_dot = f(x) + g(x) u` over the physical state,
 /// valid inside the state limits (walls and speed clips are outside the model).
 ///

@@ -26,7 +26,7 @@
 //! ```
 
 use crate::rng::NumpyRng;
-use crate::{ControlAffine, Plant, Spec};
+use crate::{ControlAffine, Plant, Spec, StepReward};
 use core::f64::consts::PI;
 
 /// Largest angular speed, rad/s (Pendulum-v1 `max_speed`).
@@ -161,16 +161,26 @@ impl Plant for Pendulum {
     fn advance(&mut self, action: &[f32]) -> (f64, bool) {
         let [th, thdot] = self.state;
         let u = action[0].clamp(-MAX_TORQUE, MAX_TORQUE);
-        let an = angle_normalize(th);
-        // float32: `0.001 * (u**2)` and `3.0 / (m * l**2) * u`.
-        let control_cost = 0.001_f32 * (u * u);
+        let reward = self.step_reward(&self.state, action, &self.state);
+        // float32: `3.0 / (m * l**2) * u`.
         let torque_term = self.torque_gain() as f32 * u;
-        let costs = an * an + 0.1 * (thdot * thdot) + f64::from(control_cost);
         let newthdot = thdot + (self.gravity_gain() * libm::sin(th) + f64::from(torque_term)) * DT;
         let newthdot = newthdot.clamp(-MAX_SPEED, MAX_SPEED);
         let newth = th + newthdot * DT;
         self.state = [newth, newthdot];
-        (-costs, false)
+        (reward, false)
+    }
+}
+
+impl StepReward for Pendulum {
+    /// Gymnasium's cost of the state the step starts from and the clipped torque.
+    fn step_reward(&self, before: &[f64], action: &[f32], _after: &[f64]) -> f64 {
+        let (th, thdot) = (before[0], before[1]);
+        let u = action[0].clamp(-MAX_TORQUE, MAX_TORQUE);
+        let an = angle_normalize(th);
+        // float32: `0.001 * (u**2)`.
+        let control_cost = 0.001_f32 * (u * u);
+        -(an * an + 0.1 * (thdot * thdot) + f64::from(control_cost))
     }
 }
 

@@ -209,6 +209,13 @@ fn summary(r: &firmware_sim::report::Report, dir: &std::path::Path) -> String {
             r.policy_ticks,
             r.fallback_ticks,
         );
+        if let Some(t) = &r.task_return {
+            let _ = writeln!(
+                out,
+                "task return {:.2} ± {:.2} per episode (worst {:.2})",
+                t.mean, t.std, t.min
+            );
+        }
         if let Some(t) = &r.timing {
             let _ = writeln!(
                 out,

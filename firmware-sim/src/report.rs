@@ -144,6 +144,41 @@ impl InstructionStats {
     }
 }
 
+/// The task's return over the episodes: the plant's own reward summed over each episode's
+/// ticks (the same reward the trainer's evaluation sums), so a filter's cost to the task
+/// shows beside its violations.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct ReturnStats {
+    /// Mean episode return.
+    pub mean: f64,
+    /// Population standard deviation.
+    pub std: f64,
+    /// Worst episode.
+    pub min: f64,
+}
+
+impl ReturnStats {
+    /// Statistics of the episode returns (none if there are none).
+    ///
+    /// ```
+    /// let r = firmware_sim::report::ReturnStats::of(&[1.0, 3.0]).unwrap();
+    /// assert_eq!((r.mean, r.std, r.min), (2.0, 1.0, 1.0));
+    /// ```
+    pub fn of(returns: &[f64]) -> Option<ReturnStats> {
+        if returns.is_empty() {
+            return None;
+        }
+        let n = returns.len() as f64;
+        let mean = returns.iter().sum::<f64>() / n;
+        let var = returns.iter().map(|r| (r - mean) * (r - mean)).sum::<f64>() / n;
+        Some(ReturnStats {
+            mean,
+            std: var.sqrt(),
+            min: returns.iter().copied().fold(f64::INFINITY, f64::min),
+        })
+    }
+}
+
 /// One injected fault and what the firmware did while it acted.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct FaultReport {
@@ -276,6 +311,9 @@ pub struct Report {
     pub embedded_max_diff: f64,
     /// The modelled cost of one tick on the MCU.
     pub timing: Option<TickCost>,
+    /// The task's return per episode (for plants whose reward is a function of the state and
+    /// action: pendulum, cartpole swing-up).
+    pub task_return: Option<ReturnStats>,
     /// Each injected fault.
     pub faults: Vec<FaultReport>,
     /// The run in the loop on a target, with `--target`.
@@ -331,6 +369,7 @@ impl Report {
             embedded_max_diff: 0.0,
             timing: None,
             faults: Vec::new(),
+            task_return: None,
             pil: None,
             worst_episode: None,
             passed: false,

@@ -86,6 +86,12 @@ impl ContinuousPlant {
             .map_err(RunError::Plant)
     }
 
+    /// The plant's reward for a tick from `before` to its current state under `u`, if its
+    /// reward is a function of those.
+    pub fn reward(&self, before: &[f64], u: f64) -> Option<f64> {
+        self.env.step_reward(before, &[u as f32], self.state())
+    }
+
     /// The true state.
     pub fn state(&self) -> &[f64] {
         self.env.state()
@@ -183,6 +189,7 @@ pub fn run(
     let (n, m) = (spec.state_dim, spec.act_dim);
     let dt = sc.plant_dt_s;
     let mut qp = QpRecorder::default();
+    let mut returns = Vec::with_capacity(options.episodes.min(1 << 20) as usize);
     let mut worst: Option<(f64, f64, EpisodeTrace)> = None;
     let mut faults: Vec<FaultReport> = scenario
         .faults
@@ -226,6 +233,8 @@ pub fn run(
         let mut applied = sc.safe_action.clone();
         let mut trace = EpisodeTrace::new(episode, spec.state_dim);
         let (mut ep_worst, mut ep_correction) = (0.0f64, 0.0f64);
+        // The task's return (the plant's own reward at each tick), where it has one.
+        let mut episode_return = Some(0.0f64);
 
         for tick in 0..sc.ticks {
             // Sensors: measure the true state now; the firmware sees it `latency_ticks` later.
@@ -345,6 +354,7 @@ pub fn run(
 
             // The plant between this tick and the next, checked at every integration step.
             let mut tick_violation = 0.0f64;
+            let before = plant.state().to_vec();
             for _ in 0..scenario.substeps {
                 plant.step(&applied, dt)?;
                 let x = plant.state();
@@ -363,6 +373,9 @@ pub fn run(
                 report.violations += 1;
                 ep_worst = ep_worst.max(tick_violation);
             }
+            episode_return = episode_return
+                .zip(plant.reward(&before, applied[0]))
+                .map(|(sum, r)| sum + r);
             for (fi, f) in scenario.faults.iter().enumerate() {
                 // A bad reading reaches the firmware `latency_ticks` after it was taken.
                 let seen = match f.fault {
@@ -391,6 +404,9 @@ pub fn run(
                 u,
             );
         }
+        if let Some(r) = episode_return {
+            returns.push(r);
+        }
         if ep_worst > 0.0 {
             report.violation_episodes += 1;
         }
@@ -411,6 +427,7 @@ pub fn run(
         model_tick_cycles: cost.tick_cycles,
         wall_s: started_pil.elapsed().as_secs_f64(),
     });
+    report.task_return = crate::report::ReturnStats::of(&returns);
     report.qp = qp.stats();
     report.qp_p99_us = report.qp.as_ref().map(|q| q.p99_us);
     report.faults = faults;
