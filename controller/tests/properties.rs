@@ -166,3 +166,41 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn truncated_and_badly_framed_link_frames_are_typed_errors() {
+    use controller::link::{HostFrame, LinkError, MAX_TICK_FRAME, TargetFrame, decode, encode};
+    let mut sample = heapless::Vec::new();
+    sample.extend_from_slice(&[3.1, 0.2]).unwrap();
+    let mut buf = [0u8; MAX_TICK_FRAME];
+    let n = encode(
+        &HostFrame::Tick {
+            sample: Some(sample),
+        },
+        &mut buf,
+    )
+    .unwrap();
+    // Cut short: the COBS frame ends early.
+    let mut cut = buf[..n / 2].to_vec();
+    cut.push(0);
+    assert_eq!(decode::<HostFrame>(&mut cut), Err(LinkError::Malformed));
+    // A COBS code byte that points past the frame's end.
+    let mut bad = buf[..n].to_vec();
+    bad[0] = 0xFE;
+    assert_eq!(decode::<HostFrame>(&mut bad), Err(LinkError::Malformed));
+    // The same on the host's side, for the target's answers.
+    let mut bad = vec![0x09, 0x01, 0x00];
+    assert_eq!(decode::<TargetFrame>(&mut bad), Err(LinkError::Malformed));
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(2000))]
+
+    /// Any bytes on the link decode to a frame or a typed error, never a panic.
+    #[test]
+    fn any_link_bytes_decode_or_are_refused(mut bytes in prop::collection::vec(any::<u8>(), 0..200)) {
+        let mut copy = bytes.clone();
+        let _ = controller::link::decode::<controller::link::HostFrame>(&mut bytes);
+        let _ = controller::link::decode::<controller::link::TargetFrame>(&mut copy);
+    }
+}

@@ -51,7 +51,7 @@ fn unfiltered_violation_exits_1() {
         "--scenario",
         "pendulum",
         "--episodes",
-        "20",
+        "100",
         "--filter",
         "none",
         "--report",
