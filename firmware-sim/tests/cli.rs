@@ -70,7 +70,7 @@ fn bad_input_exits_2_with_one_line() {
     let d = dir.path().to_str().unwrap();
     let garbage = dir.path().join("garbage.policy");
     std::fs::write(&garbage, b"not a policy").unwrap();
-    let cases: [(&[&str], &str); 8] = [
+    let cases: [(&[&str], &str); 10] = [
         (
             &[
                 "run",
@@ -170,6 +170,36 @@ fn bad_input_exits_2_with_one_line() {
                 d,
             ],
             "invalid value 'qp'",
+        ),
+        (
+            &[
+                "run",
+                "--policy",
+                POLICY,
+                "--scenario",
+                "pendulum",
+                "--target",
+                "jlink:stm32",
+                "--report",
+                d,
+            ],
+            "unknown target `jlink:stm32`",
+        ),
+        (
+            &[
+                "run",
+                "--policy",
+                POLICY,
+                "--scenario",
+                "pendulum",
+                "--target",
+                "qemu:netduinoplus2",
+                "--firmware",
+                "/nonexistent/pil",
+                "--report",
+                d,
+            ],
+            "no PIL firmware there",
         ),
     ];
     for (args, needle) in cases {

@@ -56,10 +56,11 @@ fn trained_policy_runs_filtered_in_the_firmware_simulator() {
     // Loaded from the file's bytes, as the firmware does.
     let bytes = std::fs::read(&policy).unwrap();
     let scenario = Scenario::load("pendulum").unwrap().resolve().unwrap();
+    // The README's main job: 100 episodes, seed 0.
     let options = |filter| RunOptions {
-        episodes: 30,
+        episodes: 100,
         filter,
-        seed: 3,
+        seed: 0,
         progress: false,
         target: None,
     };
@@ -77,8 +78,18 @@ fn trained_policy_runs_filtered_in_the_firmware_simulator() {
     assert_eq!(filtered.policy_env, "pendulum");
     assert!(filtered.interventions > 0);
     let qp = filtered.qp.as_ref().unwrap();
-    assert_eq!(qp.solves as u64, 30 * 199);
+    assert_eq!(qp.solves as u64, 100 * 199);
     assert!(filtered.embedded_max_diff < 1e-6);
+    // The bound leaves room for the task: the filtered policy's return is no more than 10%
+    // worse than the unfiltered one's (returns are negative costs).
+    let (with, without) = (
+        filtered.task_return.unwrap().mean,
+        unfiltered.task_return.unwrap().mean,
+    );
+    assert!(
+        (with - without) / without.abs() > -0.10,
+        "filtered {with} against unfiltered {without}"
+    );
     let timing = filtered.timing.unwrap();
     assert_eq!(timing.ops.macs, 3 * 64 + 64 * 64 + 64);
 }
