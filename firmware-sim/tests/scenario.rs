@@ -78,11 +78,11 @@ fn bad_values_name_their_field() {
             "safety.bounds[0].gravity_gain",
             edit("gravity_gain = 15.0", "gravity_gain = -15.0"),
         ),
-        ("safety.margin", edit("margin = 0.1", "margin = 7.0")),
+        ("safety.margin", edit("margin = 0.1", "margin = 8.0")),
         ("safety.alpha", edit("alpha = 5.0", "alpha = -5.0")),
         (
             "initial.low",
-            edit("low = [2.141592653589793, -1.0]", "low = [0.0]"),
+            edit("low = [2.141592653589793, -6.8]", "low = [0.0]"),
         ),
         (
             "faults[0].start",
