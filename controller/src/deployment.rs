@@ -18,7 +18,7 @@
 //! ```
 
 use envs::{EnvId, MAX_STATE_DIM};
-use policy_core::format::{CRC_LEN, CRC32};
+use policy_core::format::{seal, unseal};
 use safety_filter::{Barrier, MAX_BARRIERS};
 use serde::{Deserialize, Serialize};
 
@@ -238,12 +238,7 @@ pub fn encode(config: &Deployment, out: &mut [u8]) -> Result<usize, DeploymentEr
     let n = postcard::to_slice(config, body)
         .map_err(|_| DeploymentError::BufferTooSmall)?
         .len();
-    let end = 6 + n;
-    let crc = CRC32.checksum(out.get(..end).ok_or(DeploymentError::BufferTooSmall)?);
-    out.get_mut(end..end + CRC_LEN)
-        .ok_or(DeploymentError::BufferTooSmall)?
-        .copy_from_slice(&crc.to_le_bytes());
-    Ok(end + CRC_LEN)
+    seal(out, 6 + n).ok_or(DeploymentError::BufferTooSmall)
 }
 
 /// Reads and checks a deployment config: magic, version, CRC, then every value
@@ -262,17 +257,14 @@ pub fn decode(bytes: &[u8]) -> Result<Deployment, DeploymentError> {
     if version != VERSION {
         return Err(DeploymentError::UnsupportedVersion(version));
     }
-    let split = bytes
-        .len()
-        .checked_sub(CRC_LEN)
-        .filter(|&s| s >= 6)
+    let sealed = unseal(bytes)
+        .filter(|s| s.body.len() >= 6)
         .ok_or(DeploymentError::Truncated)?;
-    let (body, crc) = bytes.split_at(split);
-    if CRC32.checksum(body).to_le_bytes() != crc {
+    if !sealed.intact() {
         return Err(DeploymentError::BadCrc);
     }
     let (config, rest): (Deployment, &[u8]) =
-        postcard::take_from_bytes(&body[6..]).map_err(|_| DeploymentError::Malformed)?;
+        postcard::take_from_bytes(&sealed.body[6..]).map_err(|_| DeploymentError::Malformed)?;
     if !rest.is_empty() {
         return Err(DeploymentError::Malformed);
     }

@@ -5,7 +5,7 @@
 use controller::deployment::{Deployment, DeploymentError, decode, encode};
 use controller::testing::{pendulum_deployment, pendulum_deployment_bytes};
 use controller::{BootError, Controller, Status};
-use policy_core::format::{CRC_LEN, CRC32};
+use policy_core::format::{CRC_LEN, seal};
 use policy_core::testing::tiny_policy_bytes;
 use proptest::prelude::*;
 
@@ -19,10 +19,8 @@ fn encoded(config: &Deployment) -> Vec<u8> {
 }
 
 fn recrc(bytes: &mut [u8]) {
-    if bytes.len() >= CRC_LEN {
-        let end = bytes.len() - CRC_LEN;
-        let crc = CRC32.checksum(&bytes[..end]);
-        bytes[end..].copy_from_slice(&crc.to_le_bytes());
+    if let Some(end) = bytes.len().checked_sub(CRC_LEN) {
+        seal(bytes, end);
     }
 }
 

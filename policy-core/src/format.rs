@@ -233,6 +233,57 @@ impl core::fmt::Display for EncodeError {
 
 impl core::error::Error for EncodeError {}
 
+/// A byte string that ends in the CRC-32 of everything before it (policy files, golden
+/// vectors, deployment configs, checkpoints), split apart.
+///
+/// ```
+/// use policy_core::format::{seal, unseal};
+/// let mut buf = *b"body....";
+/// let n = seal(&mut buf, 4).unwrap();
+/// let sealed = unseal(&buf[..n]).unwrap();
+/// assert_eq!(sealed.body, b"body");
+/// assert!(sealed.intact());
+/// buf[0] ^= 1;
+/// assert!(!unseal(&buf[..n]).unwrap().intact());
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Sealed<'a> {
+    /// The bytes the CRC covers.
+    pub body: &'a [u8],
+    /// The CRC the bytes carry.
+    pub stored: u32,
+    /// The CRC of `body`.
+    pub computed: u32,
+}
+
+impl Sealed<'_> {
+    /// Whether the stored CRC is the body's.
+    pub fn intact(&self) -> bool {
+        self.stored == self.computed
+    }
+}
+
+/// Splits `bytes` into its body and trailing CRC-32 (None if shorter than the CRC).
+#[inline]
+pub fn unseal(bytes: &[u8]) -> Option<Sealed<'_>> {
+    let (body, crc) = bytes.split_last_chunk::<CRC_LEN>()?;
+    Some(Sealed {
+        body,
+        stored: u32::from_le_bytes(*crc),
+        computed: CRC32.checksum(body),
+    })
+}
+
+/// Writes the CRC-32 of `out[..end]` right after it; returns the length with the CRC (None if
+/// `out` has no room for it).
+#[inline]
+pub fn seal(out: &mut [u8], end: usize) -> Option<usize> {
+    let crc = CRC32.checksum(out.get(..end)?);
+    out.get_mut(end..end.checked_add(CRC_LEN)?)?
+        .copy_from_slice(&crc.to_le_bytes());
+    Some(end + CRC_LEN)
+}
+
 /// The most bytes a postcard-encoded [`Header`] takes: magic and version aside, every field
 /// at its widest (varints of u16 take 3 bytes, of u32 5).
 const MAX_HEADER_LEN: usize = 3 + 3 + 1 + MAX_FILE_LAYERS * 7 + 1 + MAX_ENV_NAME + 1 + 5;
@@ -275,7 +326,5 @@ pub fn encode(
     out[4..6].copy_from_slice(&VERSION.to_le_bytes());
     out[6..start].copy_from_slice(head);
     out.copy_within(reserve..reserve + payload_len, start);
-    let crc = CRC32.checksum(&out[..end]);
-    out[end..end + CRC_LEN].copy_from_slice(&crc.to_le_bytes());
-    Ok(end + CRC_LEN)
+    seal(out, end).ok_or(EncodeError::BufferTooSmall)
 }

@@ -26,7 +26,7 @@
 //! }
 //! ```
 
-use crate::format::{CRC_LEN, CRC32};
+use crate::format::{CRC_LEN, seal, unseal};
 use crate::{ActError, Policy, Scratch};
 
 /// The first four bytes of a golden-vector file.
@@ -138,12 +138,7 @@ pub fn encode<'o, const LAYERS: usize, const WIDTH: usize>(
     head[4..8].copy_from_slice(&count.to_le_bytes());
     head[8..10].copy_from_slice(&h.obs_dim.to_le_bytes());
     head[10..12].copy_from_slice(&h.act_dim.to_le_bytes());
-    let crc = CRC32.checksum(out.get(..at).ok_or(GoldenError::BufferTooSmall)?);
-    let tail = out
-        .get_mut(at..at + CRC_LEN)
-        .ok_or(GoldenError::BufferTooSmall)?;
-    tail.copy_from_slice(&crc.to_le_bytes());
-    Ok(at + CRC_LEN)
+    seal(out, at).ok_or(GoldenError::BufferTooSmall)
 }
 
 impl<'a> GoldenVectors<'a> {
@@ -176,15 +171,15 @@ impl<'a> GoldenVectors<'a> {
         if bytes.len() > need {
             return Err(GoldenError::TrailingBytes);
         }
-        let (body, crc) = bytes.split_at(need - CRC_LEN);
-        if CRC32.checksum(body).to_le_bytes() != crc {
+        let sealed = unseal(bytes).ok_or(GoldenError::Truncated)?;
+        if !sealed.intact() {
             return Err(GoldenError::BadCrc);
         }
         Ok(GoldenVectors {
             obs_dim,
             act_dim,
             count,
-            records: body.get(HEADER..).ok_or(GoldenError::Truncated)?,
+            records: sealed.body.get(HEADER..).ok_or(GoldenError::Truncated)?,
         })
     }
 

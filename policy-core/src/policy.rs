@@ -11,7 +11,7 @@
 //! ```
 
 use crate::format::{
-    Activation, CRC_LEN, CRC32, Header, LayerData, LayerShape, MAGIC, Payload, VERSION,
+    Activation, CRC_LEN, Header, LayerData, LayerShape, MAGIC, Payload, VERSION, unseal,
 };
 use crate::quant::{multiply_by_quantized_multiplier, saturate_round_i8};
 
@@ -267,11 +267,12 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
             return Err(LoadError::Truncated);
         }
         require(rest.len() == need, "bytes after the CRC")?;
-        let (body, crc) = bytes.split_at(bytes.len() - CRC_LEN);
-        let expected = u32::from_le_bytes([crc[0], crc[1], crc[2], crc[3]]);
-        let found = CRC32.checksum(body);
-        if found != expected {
-            return Err(LoadError::BadCrc { expected, found });
+        let sealed = unseal(bytes).ok_or(LoadError::Truncated)?;
+        if !sealed.intact() {
+            return Err(LoadError::BadCrc {
+                expected: sealed.stored,
+                found: sealed.computed,
+            });
         }
         Self::check_architecture(&header)?;
         let payload = rest.get(..declared).ok_or(LoadError::Truncated)?;

@@ -2,7 +2,7 @@
 //! and bit-flips policy files and requires an error or a valid policy, never a panic, and
 //! that every policy that loads acts without panicking on any finite observation.
 
-use policy_core::format::{CRC_LEN, CRC32, Header, MAGIC, VERSION};
+use policy_core::format::{CRC_LEN, Header, MAGIC, VERSION, seal};
 use policy_core::testing::tiny_policy_bytes;
 use policy_core::{ActError, LoadError, Policy, Scratch, ScratchF32};
 use proptest::prelude::*;
@@ -129,10 +129,8 @@ fn every_single_bit_flip_is_refused() {
 
 /// Makes the trailing CRC right again, so mutations reach the checks behind it.
 fn recrc(bytes: &mut [u8]) {
-    if bytes.len() >= CRC_LEN {
-        let end = bytes.len() - CRC_LEN;
-        let crc = CRC32.checksum(&bytes[..end]);
-        bytes[end..].copy_from_slice(&crc.to_le_bytes());
+    if let Some(end) = bytes.len().checked_sub(CRC_LEN) {
+        seal(bytes, end);
     }
 }
 

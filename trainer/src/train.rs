@@ -30,7 +30,7 @@ use crate::obs_norm::RunningMeanStd;
 use crate::plot::{EpisodePoint, EvalPoint, learning_curve};
 use crate::replay::{Batch, ReplayBuffer};
 use envs::{AnyEnv, Env, EnvError};
-use policy_core::format::{CRC_LEN, CRC32};
+use policy_core::format::{CRC_LEN, seal, unseal};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -731,8 +731,9 @@ impl Run {
         state.wall_s = self.session_start.0 + wall_start.elapsed().as_secs_f64();
         state.cpu_s = self.session_start.1 + cpu_seconds() - cpu_start;
         let mut bytes = postcard::to_stdvec(&*state).expect("a TrainState always serialises");
-        let crc = CRC32.checksum(&bytes);
-        bytes.extend(crc.to_le_bytes());
+        let end = bytes.len();
+        bytes.resize(end + CRC_LEN, 0);
+        seal(&mut bytes, end).expect("room for the CRC was made");
         let ckpt = self.dir.join("checkpoint.bin");
         artifacts::write_atomic(&ckpt, &bytes).map_err(io_err(&ckpt))?;
         Ok(())
@@ -769,17 +770,15 @@ pub fn load_checkpoint(dir: &Path) -> Result<TrainState, TrainError> {
         }
         Err(e) => return Err(bad(e.to_string())),
     };
-    let Some(split) = bytes.len().checked_sub(CRC_LEN) else {
+    let Some(sealed) = unseal(&bytes) else {
         return Err(bad("shorter than its CRC".into()));
     };
-    let (body, crc) = bytes.split_at(split);
-    let expected = u32::from_le_bytes([crc[0], crc[1], crc[2], crc[3]]);
-    if CRC32.checksum(body) != expected {
+    if !sealed.intact() {
         return Err(bad(
             "CRC mismatch: the file was changed or cut after it was written".into(),
         ));
     }
-    let state: TrainState = postcard::from_bytes(body).map_err(|e| bad(e.to_string()))?;
+    let state: TrainState = postcard::from_bytes(sealed.body).map_err(|e| bad(e.to_string()))?;
     if state.version != CHECKPOINT_VERSION {
         return Err(bad(format!(
             "version {} (this trainer reads {CHECKPOINT_VERSION})",

@@ -6,7 +6,7 @@
 
 use controller::Controller;
 use libfuzzer_sys::fuzz_target;
-use policy_core::format::{CRC_LEN, CRC32};
+use policy_core::format::{CRC_LEN, seal};
 
 fuzz_target!(|data: &[u8]| {
     let Some((len, rest)) = data.split_first_chunk::<2>() else {
@@ -15,10 +15,8 @@ fuzz_target!(|data: &[u8]| {
     let len = usize::from(u16::from_le_bytes(*len)).min(rest.len());
     let (config, mut stream) = rest.split_at(len);
     let mut config = config.to_vec();
-    if config.len() >= CRC_LEN {
-        let end = config.len() - CRC_LEN;
-        let crc = CRC32.checksum(&config[..end]);
-        config[end..].copy_from_slice(&crc.to_le_bytes());
+    if let Some(end) = config.len().checked_sub(CRC_LEN) {
+        seal(&mut config, end);
     }
     let policy = policy_core::testing::tiny_policy_bytes();
     let Ok(mut c) = Controller::<4, 64, 16>::boot(&policy, &config) else {

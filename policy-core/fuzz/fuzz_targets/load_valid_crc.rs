@@ -4,17 +4,15 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use policy_core::format::{CRC_LEN, CRC32};
+use policy_core::format::{CRC_LEN, seal};
 use policy_core::{Policy, Scratch, ScratchF32};
 
 fuzz_target!(|data: &[u8]| {
     let mut bytes = data.to_vec();
-    if bytes.len() < CRC_LEN {
+    let Some(end) = bytes.len().checked_sub(CRC_LEN) else {
         return;
-    }
-    let end = bytes.len() - CRC_LEN;
-    let crc = CRC32.checksum(&bytes[..end]);
-    bytes[end..].copy_from_slice(&crc.to_le_bytes());
+    };
+    seal(&mut bytes, end);
     if let Ok(p) = Policy::<8, 256>::load(&bytes) {
         let obs_dim = usize::from(p.header().obs_dim);
         let act_dim = usize::from(p.header().act_dim);
