@@ -114,7 +114,7 @@ impl Pil {
             .ok_or_else(|| PilError::UnknownTarget(target.machine.clone()))?;
         let dir = tempfile::tempdir().map_err(|e| PilError::Qemu(e.to_string()))?;
         let socket = dir.path().join("serial.sock");
-        let qemu = Command::new("qemu-system-arm")
+        let mut qemu = Command::new("qemu-system-arm")
             .args([
                 "-cpu",
                 cpu,
@@ -138,23 +138,22 @@ impl Pil {
             .stderr(Stdio::piped())
             .spawn()
             .map_err(|e| PilError::Qemu(format!("qemu-system-arm: {e}")))?;
-        let mut pil_qemu = qemu;
         let started = Instant::now();
         let stream = loop {
             match UnixStream::connect(&socket) {
                 Ok(s) => break s,
                 Err(_) if started.elapsed() < TIMEOUT => {
-                    if let Ok(Some(status)) = pil_qemu.try_wait() {
+                    if let Ok(Some(status)) = qemu.try_wait() {
                         let mut err = String::new();
-                        if let Some(e) = pil_qemu.stderr.take() {
-                            let _ = std::io::Read::read_to_string(&mut { e }, &mut err);
+                        if let Some(mut e) = qemu.stderr.take() {
+                            let _ = std::io::Read::read_to_string(&mut e, &mut err);
                         }
                         return Err(PilError::Qemu(format!("exited {status}: {}", err.trim())));
                     }
                     std::thread::sleep(Duration::from_millis(10));
                 }
                 Err(e) => {
-                    let _ = pil_qemu.kill();
+                    let _ = qemu.kill();
                     return Err(PilError::Qemu(format!("{}: {e}", socket.display())));
                 }
             }
@@ -163,7 +162,7 @@ impl Pil {
             .set_read_timeout(Some(TIMEOUT))
             .map_err(|e| PilError::Qemu(e.to_string()))?;
         let mut pil = Pil {
-            qemu: pil_qemu,
+            qemu,
             link: BufReader::new(stream),
             instructions_per_tick: 0.0,
             _dir: dir,

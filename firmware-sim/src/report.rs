@@ -144,6 +144,45 @@ impl InstructionStats {
     }
 }
 
+/// Gathers episode returns in fixed memory (Welford's running mean and variance), so a run of
+/// any length keeps nothing per episode.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct ReturnRecorder {
+    count: u64,
+    mean: f64,
+    m2: f64,
+    min: f64,
+}
+
+impl ReturnRecorder {
+    /// Records one episode's return.
+    pub fn record(&mut self, r: f64) {
+        self.min = if self.count == 0 { r } else { self.min.min(r) };
+        self.count += 1;
+        let delta = r - self.mean;
+        self.mean += delta / self.count as f64;
+        self.m2 += delta * (r - self.mean);
+    }
+
+    /// Statistics of the returns (none if there were none).
+    ///
+    /// ```
+    /// let mut r = firmware_sim::report::ReturnRecorder::default();
+    /// assert!(r.stats().is_none());
+    /// r.record(1.0);
+    /// r.record(3.0);
+    /// let s = r.stats().unwrap();
+    /// assert_eq!((s.mean, s.std, s.min), (2.0, 1.0, 1.0));
+    /// ```
+    pub fn stats(&self) -> Option<ReturnStats> {
+        (self.count > 0).then(|| ReturnStats {
+            mean: self.mean,
+            std: (self.m2 / self.count as f64).sqrt(),
+            min: self.min,
+        })
+    }
+}
+
 /// The task's return over the episodes: the plant's own reward summed over each episode's
 /// ticks (the same reward the trainer's evaluation sums), so a filter's cost to the task
 /// shows beside its violations.
@@ -155,28 +194,6 @@ pub struct ReturnStats {
     pub std: f64,
     /// Worst episode.
     pub min: f64,
-}
-
-impl ReturnStats {
-    /// Statistics of the episode returns (none if there are none).
-    ///
-    /// ```
-    /// let r = firmware_sim::report::ReturnStats::of(&[1.0, 3.0]).unwrap();
-    /// assert_eq!((r.mean, r.std, r.min), (2.0, 1.0, 1.0));
-    /// ```
-    pub fn of(returns: &[f64]) -> Option<ReturnStats> {
-        if returns.is_empty() {
-            return None;
-        }
-        let n = returns.len() as f64;
-        let mean = returns.iter().sum::<f64>() / n;
-        let var = returns.iter().map(|r| (r - mean) * (r - mean)).sum::<f64>() / n;
-        Some(ReturnStats {
-            mean,
-            std: var.sqrt(),
-            min: returns.iter().copied().fold(f64::INFINITY, f64::min),
-        })
-    }
 }
 
 /// One injected fault and what the firmware did while it acted.

@@ -11,7 +11,9 @@ use rand_distr::StandardNormal;
 
 use crate::firmware::{BootError, Fallback, FilterKind, Firmware};
 use crate::pil::{Pil, PilError, Target};
-use crate::report::{EpisodeTrace, FaultReport, InstructionStats, PilReport, QpRecorder, Report};
+use crate::report::{
+    EpisodeTrace, FaultReport, InstructionStats, PilReport, QpRecorder, Report, ReturnRecorder,
+};
 use crate::scenario::{Fault, Resolved};
 use crate::timing::{OpCount, TickCost};
 
@@ -161,7 +163,6 @@ pub fn run(
         }
         Err(e) => return Err(e.into()),
     };
-    let started_pil = std::time::Instant::now();
     let mut instructions =
         hdrhistogram::Histogram::<u64>::new(3).expect("3 significant digits is valid");
     let (mut pil_ticks, mut mismatched, mut first_mismatch) = (0u64, 0u64, None);
@@ -189,7 +190,7 @@ pub fn run(
     let (n, m) = (spec.state_dim, spec.act_dim);
     let dt = sc.plant_dt_s;
     let mut qp = QpRecorder::default();
-    let mut returns = Vec::with_capacity(options.episodes.min(1 << 20) as usize);
+    let mut returns = ReturnRecorder::default();
     let mut worst: Option<(f64, f64, EpisodeTrace)> = None;
     let mut faults: Vec<FaultReport> = scenario
         .faults
@@ -405,7 +406,7 @@ pub fn run(
             );
         }
         if let Some(r) = episode_return {
-            returns.push(r);
+            returns.record(r);
         }
         if ep_worst > 0.0 {
             report.violation_episodes += 1;
@@ -425,9 +426,9 @@ pub fn run(
         first_mismatch,
         instructions: InstructionStats::of(&instructions),
         model_tick_cycles: cost.tick_cycles,
-        wall_s: started_pil.elapsed().as_secs_f64(),
+        wall_s: started.elapsed().as_secs_f64(),
     });
-    report.task_return = crate::report::ReturnStats::of(&returns);
+    report.task_return = returns.stats();
     report.qp = qp.stats();
     report.qp_p99_us = report.qp.as_ref().map(|q| q.p99_us);
     report.faults = faults;
