@@ -1,17 +1,39 @@
-//! Puts `memory.x` where the linker finds it, and copies the files to embed:
+//! Puts the board's `memory/<board>.x` where the linker finds it as `memory.x`, and copies the files to embed:
 //! `FIRMWARE_POLICY`, `FIRMWARE_CONFIG` (a deployment config from `firmware-sim bundle`) and
 //! `FIRMWARE_GOLDEN` (paths), by default the repository's 64-64 pendulum fixtures.
 
 use std::path::PathBuf;
 
+/// The boards, by their features (and QEMU machine names).
+const BOARDS: [&str; 6] = [
+    "netduinoplus2",
+    "microbit",
+    "mps2-an385",
+    "mps2-an500",
+    "mps2-an505",
+    "mps3-an547",
+];
+
 fn main() {
     let out = PathBuf::from(std::env::var_os("OUT_DIR").expect("cargo sets OUT_DIR"));
-    std::fs::copy("memory.x", out.join("memory.x")).expect("memory.x");
+    // The board's memory map: `memory/<board>.x` for the one board feature enabled.
+    let board = BOARDS
+        .iter()
+        .find(|b| {
+            std::env::var_os(format!(
+                "CARGO_FEATURE_{}",
+                b.to_uppercase().replace('-', "_")
+            ))
+            .is_some()
+        })
+        .expect("one board feature is enabled");
+    let memory = format!("memory/{board}.x");
+    std::fs::copy(&memory, out.join("memory.x")).unwrap_or_else(|e| panic!("{memory}: {e}"));
     println!("cargo:rustc-link-search={}", out.display());
     // cortex-m-rt's linker script (here rather than in rustflags, so that a build can pass
     // its own RUSTFLAGS, as the firmware test does).
     println!("cargo:rustc-link-arg-bins=-Tlink.x");
-    println!("cargo:rerun-if-changed=memory.x");
+    println!("cargo:rerun-if-changed=memory");
     for (var, default, name) in [
         (
             "FIRMWARE_POLICY",

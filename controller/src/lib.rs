@@ -200,6 +200,30 @@ impl<'a, const LAYERS: usize, const WIDTH: usize, const QUEUE: usize>
     /// Boots: checks the policy file and the deployment config completely, and that they
     /// belong together.
     pub fn boot(policy: &'a [u8], config: &[u8]) -> Result<Self, BootError> {
+        let mut slot = None;
+        Self::boot_into(&mut slot, policy, config)?;
+        // `boot_into` fills the slot whenever it succeeds.
+        slot.ok_or(BootError::Dimensions)
+    }
+
+    /// Boots as [`Controller::boot`] does, into `slot` in place: on an MCU whose stack
+    /// cannot hold the controller's moves (the micro:bit has 16 KiB of RAM for everything),
+    /// the controller is written once, into memory the caller owns. On an error `slot` is
+    /// left as it was.
+    ///
+    /// ```
+    /// use controller::{Controller, mcu, testing};
+    /// # let policy = policy_core::testing::tiny_policy_bytes();
+    /// let config = testing::pendulum_deployment_bytes();
+    /// let mut slot = None;
+    /// Controller::<{ mcu::LAYERS }, { mcu::WIDTH }, { mcu::QUEUE }>::boot_into(&mut slot, &policy, &config).unwrap();
+    /// assert!(slot.is_some());
+    /// ```
+    pub fn boot_into(
+        slot: &mut Option<Self>,
+        policy: &'a [u8],
+        config: &[u8],
+    ) -> Result<(), BootError> {
         let policy = Policy::<LAYERS, WIDTH>::load(policy).map_err(BootError::Policy)?;
         let config = deployment::decode(config).map_err(BootError::Deployment)?;
         let env: EnvId = config.env().map_err(BootError::Deployment)?;
@@ -226,7 +250,7 @@ impl<'a, const LAYERS: usize, const WIDTH: usize, const QUEUE: usize>
             None => None,
         };
         let model = env.make();
-        let mut controller = Controller {
+        let controller = slot.insert(Controller {
             policy,
             scratch: Scratch::new(),
             estimator: Estimator::new(model.clone()),
@@ -235,9 +259,9 @@ impl<'a, const LAYERS: usize, const WIDTH: usize, const QUEUE: usize>
             last_command: config.safe_action,
             obs: [0.0; MAX_OBS_DIM],
             config,
-        };
+        });
         controller.reset();
-        Ok(controller)
+        Ok(())
     }
 
     /// The loaded policy.

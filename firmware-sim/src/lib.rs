@@ -25,4 +25,5 @@ pub mod qp;
 pub mod report;
 pub mod scenario;
 pub mod sim;
+pub mod targets;
 pub mod timing;

@@ -68,18 +68,34 @@ enum Command {
         /// Print the report's JSON instead of a summary.
         #[arg(long)]
         json: bool,
-        /// Also run the control task in the loop on this target, `qemu:netduinoplus2` (the
-        /// Cortex-M4F): every tick the sample goes to the target, and its command, status and
-        /// instructions come back; any bit of difference from the simulated firmware fails the
-        /// run.
+        /// Also run the control task in the loop on this target, `qemu:<machine>`: microbit
+        /// (Cortex-M0), mps2-an385 (M3), netduinoplus2 (M4F), mps2-an500 (M7), mps2-an505
+        /// (M33) or mps3-an547 (M55). Every tick the sample goes to the target, and its
+        /// command, status and instructions come back; any bit of difference from the
+        /// simulated firmware fails the run.
         #[arg(long)]
         target: Option<String>,
-        /// The PIL firmware the target runs (`cd firmware && cargo build --release --bin pil`).
-        #[arg(
-            long,
-            default_value = "firmware/target/thumbv7em-none-eabihf/release/pil"
-        )]
-        firmware: PathBuf,
+        /// The PIL firmware the target runs (default: where `firmware-sim build-firmware`
+        /// puts it for the target, firmware/target/<machine>/<triple>/release/pil).
+        #[arg(long)]
+        firmware: Option<PathBuf>,
+    },
+    /// Build the firmware (the golden-vector and closed-loop binary `firmware`, and the
+    /// processor-in-the-loop binary `pil`) for one target, with its board feature, Rust target
+    /// and CPU; prints the folder of the ELFs.
+    ///
+    /// Examples:
+    ///
+    ///   firmware-sim build-firmware --target qemu:mps2-an500
+    ///
+    ///   firmware-sim run --policy p.policy --scenario pendulum --target qemu:mps2-an500 --report out/
+    BuildFirmware {
+        /// `qemu:<machine>`, as for `run --target`.
+        #[arg(long)]
+        target: String,
+        /// The firmware's folder.
+        #[arg(long, default_value = "firmware")]
+        firmware_dir: PathBuf,
     },
     /// Write a scenario's deployment config: the controller's part of it (sensor channels,
     /// latency, prediction horizon, actuator range and slew, safe action, barriers and filter
@@ -132,6 +148,23 @@ fn execute(cli: Cli) -> Result<u8, String> {
         } => (
             policy, scenario, episodes, filter, seed, report, json, target, firmware,
         ),
+        Command::BuildFirmware {
+            target,
+            firmware_dir,
+        } => {
+            let spec = target
+                .strip_prefix("qemu:")
+                .and_then(firmware_sim::targets::find)
+                .ok_or_else(|| {
+                    format!(
+                        "unknown target `{target}`: expected qemu:<machine>, one of {}",
+                        firmware_sim::targets::machine_list()
+                    )
+                })?;
+            let dir = spec.build_firmware(&firmware_dir)?;
+            println!("{}", dir.display());
+            return Ok(exit::OK);
+        }
         Command::Bundle {
             scenario,
             no_filter,
@@ -160,7 +193,15 @@ fn execute(cli: Cli) -> Result<u8, String> {
         seed,
         progress: !json,
         target: target
-            .map(|t| firmware_sim::pil::Target::parse(&t, &firmware))
+            .map(|t| {
+                let elf = firmware.clone().unwrap_or_else(|| {
+                    let machine = t.strip_prefix("qemu:").and_then(firmware_sim::targets::find);
+                    machine.map_or_else(PathBuf::new, |m| {
+                        PathBuf::from("firmware").join(m.elf_dir()).join("pil")
+                    })
+                });
+                firmware_sim::pil::Target::parse(&t, &elf)
+            })
             .transpose()
             .map_err(|e| e.to_string())?,
     };

@@ -2,27 +2,27 @@
 //! QEMU, driven tick by tick over a serial port (`controller::link`'s COBS-framed postcard
 //! messages on a Unix socket). The host sends the policy file and the deployment config at
 //! boot and each tick's sensor sample; the target answers with its command, status word and
-//! the tick's SysTick count, which under `-icount shift=0` converts to instructions through
+//! the tick's SysTick count, which under `-icount` converts to instructions through
 //! the calibration the target reports at boot.
 
 use std::io::{BufRead, BufReader, Write};
 use std::os::unix::net::UnixStream;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
 
 use controller::link::{self, HostFrame, MAX_BOOT_FRAME, MAX_TICK_FRAME, TargetFrame};
 
-/// The QEMU machines the PIL firmware is built for, with their CPU.
-pub const MACHINES: [(&str, &str); 1] = [("netduinoplus2", "cortex-m4")];
+use crate::targets::{self, TargetSpec};
+
 /// How long the host waits for QEMU to open its serial socket, or for one answer.
 const TIMEOUT: Duration = Duration::from_secs(30);
 
 /// Where the target runs: a QEMU machine and the PIL firmware's ELF.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Target {
-    /// QEMU machine, e.g. `netduinoplus2`.
-    pub machine: String,
+    /// The core and its QEMU machine.
+    pub spec: &'static TargetSpec,
     /// The PIL firmware (`firmware/`'s `pil` binary).
     pub elf: PathBuf,
 }
@@ -33,16 +33,16 @@ impl Target {
     /// ```
     /// use firmware_sim::pil::Target;
     /// let t = Target::parse("qemu:netduinoplus2", "pil".as_ref()).unwrap();
-    /// assert_eq!(t.machine, "netduinoplus2");
+    /// assert_eq!(t.spec.core, "Cortex-M4F");
     /// assert!(Target::parse("jlink:stm32", "pil".as_ref()).is_err());
     /// ```
     pub fn parse(spec: &str, elf: &Path) -> Result<Target, PilError> {
-        let machine = spec
+        let found = spec
             .strip_prefix("qemu:")
-            .filter(|m| MACHINES.iter().any(|(name, _)| name == m))
+            .and_then(targets::find)
             .ok_or_else(|| PilError::UnknownTarget(spec.to_string()))?;
         Ok(Target {
-            machine: machine.to_string(),
+            spec: found,
             elf: elf.to_path_buf(),
         })
     }
@@ -52,15 +52,18 @@ impl Target {
 #[derive(Debug, thiserror::Error)]
 pub enum PilError {
     /// Not `qemu:<machine>` with a known machine.
-    #[error(
-        "unknown target `{0}`: expected qemu:netduinoplus2 (the Cortex-M4F the PIL firmware is built for)"
-    )]
+    #[error("unknown target `{0}`: expected qemu:<machine>, one of {machines}", machines = targets::machine_list())]
     UnknownTarget(String),
     /// The firmware ELF is missing.
     #[error(
-        "{0}: no PIL firmware there; build it with `cd firmware && cargo build --release --bin pil`"
+        "{}: no PIL firmware there; build it with `firmware-sim build-firmware --target qemu:{machine}`", elf.display()
     )]
-    NoFirmware(PathBuf),
+    NoFirmware {
+        /// Where it was looked for.
+        elf: PathBuf,
+        /// The target's machine.
+        machine: &'static str,
+    },
     /// QEMU could not be started or reached.
     #[error("QEMU: {0}")]
     Qemu(String),
@@ -105,34 +108,22 @@ impl Pil {
     /// Starts QEMU with the PIL firmware and boots its controller from `policy` and `config`.
     pub fn start(target: &Target, policy: &[u8], config: &[u8]) -> Result<Pil, PilError> {
         if !target.elf.is_file() {
-            return Err(PilError::NoFirmware(target.elf.clone()));
+            return Err(PilError::NoFirmware {
+                elf: target.elf.clone(),
+                machine: target.spec.machine,
+            });
         }
-        let cpu = MACHINES
-            .iter()
-            .find(|(m, _)| *m == target.machine)
-            .map(|(_, cpu)| *cpu)
-            .ok_or_else(|| PilError::UnknownTarget(target.machine.clone()))?;
         let dir = tempfile::tempdir().map_err(|e| PilError::Qemu(e.to_string()))?;
         let socket = dir.path().join("serial.sock");
-        let mut qemu = Command::new("qemu-system-arm")
-            .args([
-                "-cpu",
-                cpu,
-                "-machine",
-                &target.machine,
-                "-nographic",
-                "-monitor",
-                "none",
-            ])
-            .args(["-semihosting-config", "enable=on,target=native"])
-            .args(["-icount", "shift=0,align=off,sleep=off"])
+        let mut qemu = target
+            .spec
+            .qemu(&target.elf)
             .arg("-chardev")
             .arg(format!(
                 "socket,id=pil,path={},server=on,wait=on",
                 socket.display()
             ))
-            .args(["-serial", "chardev:pil", "-kernel"])
-            .arg(&target.elf)
+            .args(["-serial", "chardev:pil"])
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::piped())

@@ -420,7 +420,7 @@ pub fn run(
         }
     }
     report.pil = pil.map(|(_, t)| PilReport {
-        target: format!("qemu:{}", t.machine),
+        target: format!("qemu:{}", t.spec.machine),
         ticks: pil_ticks,
         mismatched_ticks: mismatched,
         first_mismatch,

@@ -1,12 +1,55 @@
 //! What the firmware's binaries share: SysTick timing calibrated in instructions, the exit
-//! through semihosting, and a polled USART for the processor-in-the-loop link.
+//! through semihosting, and the board's polled UART for the processor-in-the-loop link.
+//!
+//! One build is for one board, chosen by a cargo feature named after its QEMU machine
+//! (`netduinoplus2`, the default, `microbit`, `mps2-an385`, `mps2-an500`, `mps2-an505`,
+//! `mps3-an547`); `build.rs` picks the board's memory map from `memory/`, and the target
+//! triple and `-C target-cpu` come with it (`firmware_sim::targets` lists them).
 //!
 //! Not here: the control task (`controller`), the binaries' reports (`src/main.rs`,
 //! `src/bin/pil.rs`).
 #![no_std]
 
+mod board;
+
+pub use board::{BOARD, BOOT_BUFFER, Uart};
+
 use cortex_m::peripheral::{SYST, syst::SystClkSource};
 use cortex_m_semihosting::debug;
+
+/// Stack paint pattern, for the high-water mark.
+const PAINT: u32 = 0xA5A5_A5A5;
+
+unsafe extern "C" {
+    static mut __sheap: u32;
+    static _stack_start: u32;
+}
+
+/// Fills the unused stack (from the end of static data up to just below the current stack
+/// pointer) with `PAINT`.
+pub fn paint_stack() {
+    let start = &raw mut __sheap;
+    let sp = cortex_m::register::msp::read() as *mut u32;
+    let mut p = start;
+    // Leave 64 bytes below the live frame untouched.
+    while (p as usize) < (sp as usize).saturating_sub(64) {
+        // SAFETY: between the end of .bss/.data and the live stack nothing is in use.
+        unsafe { p.write_volatile(PAINT) };
+        p = p.wrapping_add(1);
+    }
+}
+
+/// Bytes of stack ever used: from the stack's top down to the lowest overwritten paint.
+pub fn stack_high_water() -> usize {
+    let start = &raw const __sheap;
+    let top = &raw const _stack_start as usize;
+    let mut p = start;
+    // SAFETY: reads within RAM between static data and the stack top.
+    while (p as usize) < top && unsafe { p.read_volatile() } == PAINT {
+        p = p.wrapping_add(1);
+    }
+    top - p as usize
+}
 
 /// Iterations of the two-instruction calibration loop.
 const CALIBRATION_ITERATIONS: u32 = 100_000;
@@ -60,47 +103,10 @@ pub fn calibrate(timer: &mut Timer) -> (u32, u32) {
     (2 * CALIBRATION_ITERATIONS, ticks)
 }
 
-/// USART1 of the STM32F405 (QEMU's `netduinoplus2` connects it to its first serial port),
-/// polled: no interrupts, no DMA.
-pub struct Usart1;
-
-/// USART1's registers (RM0090, section 30.6).
-const USART1: usize = 0x4001_1000;
-const SR: usize = USART1;
-const DR: usize = USART1 + 0x04;
-const CR1: usize = USART1 + 0x0C;
-/// SR: a byte was received; the transmit register is empty.
-const SR_RXNE: u32 = 1 << 5;
-const SR_TXE: u32 = 1 << 7;
-/// CR1: USART, transmitter and receiver enabled.
-const CR1_UE_TE_RE: u32 = (1 << 13) | (1 << 3) | (1 << 2);
-
-impl Usart1 {
-    /// Enables the USART.
-    pub fn new() -> Self {
-        // SAFETY: CR1 is USART1's control register; nothing else drives USART1.
-        unsafe { core::ptr::write_volatile(CR1 as *mut u32, CR1_UE_TE_RE) };
-        Usart1
-    }
-
+impl Uart {
     /// Sends every byte, waiting for room for each.
     pub fn write(&mut self, bytes: &[u8]) {
-        for b in bytes {
-            // SAFETY: reads of SR and writes of DR are the USART's polled transmit protocol.
-            unsafe {
-                while core::ptr::read_volatile(SR as *const u32) & SR_TXE == 0 {}
-                core::ptr::write_volatile(DR as *mut u32, u32::from(*b));
-            }
-        }
-    }
-
-    /// Waits for one byte.
-    pub fn read(&mut self) -> u8 {
-        // SAFETY: reading DR after RXNE is the USART's polled receive protocol (it clears RXNE).
-        unsafe {
-            while core::ptr::read_volatile(SR as *const u32) & SR_RXNE == 0 {}
-            core::ptr::read_volatile(DR as *const u32) as u8
-        }
+        bytes.iter().for_each(|b| self.write_byte(*b));
     }
 
     /// Reads one COBS frame (through its zero delimiter) into `buf`; returns its length, or
@@ -109,7 +115,7 @@ impl Usart1 {
         let mut n = 0;
         let mut overflow = false;
         loop {
-            let b = self.read();
+            let b = self.read_byte();
             match buf.get_mut(n) {
                 Some(slot) if !overflow => {
                     *slot = b;
@@ -121,11 +127,5 @@ impl Usart1 {
                 return (!overflow).then_some(n);
             }
         }
-    }
-}
-
-impl Default for Usart1 {
-    fn default() -> Self {
-        Self::new()
     }
 }

@@ -14,6 +14,9 @@
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::sync::Mutex;
+
+use firmware_sim::targets::TargetSpec;
 
 /// The repository's root.
 pub fn repo_root() -> PathBuf {
@@ -44,23 +47,23 @@ pub fn require_qemu() {
     );
 }
 
-/// Builds `firmware/` (every binary) for the Cortex-M4F and returns the folder of the ELFs.
-pub fn build_firmware() -> PathBuf {
-    let status = Command::new(env!("CARGO"))
-        .current_dir(firmware_dir())
-        .args(["build", "--release", "--quiet"])
-        // The outer build's settings are for the host.
-        .env_remove("CARGO_TARGET_DIR")
-        .env_remove("CARGO_BUILD_TARGET")
-        .env_remove("RUSTFLAGS")
-        // Panic locations embed source paths; mapping the checkout's path to a fixed one keeps
-        // the flash size the same in every clone.
-        .env(
-            "CARGO_ENCODED_RUSTFLAGS",
-            format!("--remap-path-prefix={}=/ddpg-mcu", repo_root().display()),
-        )
-        .status()
-        .expect("cargo runs");
-    assert!(status.success(), "building firmware/ failed");
-    firmware_dir().join("target/thumbv7em-none-eabihf/release")
+/// Builds `firmware/` (every binary) for the target with this QEMU machine name (once per
+/// test process) and returns the folder of the ELFs.
+pub fn build_firmware(machine: &str) -> PathBuf {
+    static BUILT: Mutex<Vec<(String, PathBuf)>> = Mutex::new(Vec::new());
+    let mut built = BUILT.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some((_, dir)) = built.iter().find(|(m, _)| m == machine) {
+        return dir.clone();
+    }
+    let spec = target(machine);
+    let dir = spec
+        .build_firmware(&firmware_dir())
+        .unwrap_or_else(|e| panic!("{e}"));
+    built.push((machine.to_string(), dir.clone()));
+    dir
+}
+
+/// The target with this QEMU machine name.
+pub fn target(machine: &str) -> &'static TargetSpec {
+    firmware_sim::targets::find(machine).unwrap_or_else(|| panic!("no target {machine}"))
 }

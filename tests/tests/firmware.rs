@@ -1,18 +1,20 @@
-//! The firmware under QEMU: builds `firmware/` for thumbv7em-none-eabihf, runs it on the
-//! emulated STM32F405 with `-icount shift=0`, and checks what it printed against the host:
-//! int8 actions and filtered actions bit for bit, the closed-loop return exactly, and the
-//! instruction counts, flash and RAM against `firmware/budgets.toml`.
+//! The firmware under QEMU on every target (`firmware_sim::targets`): builds `firmware/` for
+//! each core, runs it on its QEMU machine with `-icount`, and checks what it printed against
+//! the host: int8 actions and filtered actions bit for bit, the closed-loop return exactly,
+//! and the instruction counts, flash and RAM against the target's table in
+//! `firmware/budgets.toml`.
 //!
 //! Ignored (the test counts say so) when `qemu-system-arm` is missing on a developer's
 //! machine; under `CI=true` a missing QEMU fails it. `.ci/run` installs QEMU.
 
 use std::collections::HashMap;
 use std::path::Path;
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 use controller::{Controller, mcu};
-use e2e_tests::{build_firmware, firmware_dir, fixture};
+use e2e_tests::{build_firmware, firmware_dir, fixture, target};
+use firmware_sim::targets::TargetSpec;
 use envs::{Env, Episode, pendulum::Pendulum};
 use object::{Object, ObjectSection, ObjectSymbol};
 use policy_core::Scratch;
@@ -23,22 +25,9 @@ const EPISODE_STEPS: u32 = 200;
 /// A run that takes longer than this is hung.
 const QEMU_TIMEOUT: Duration = Duration::from_secs(120);
 
-/// The runner command line from `firmware/.cargo/config.toml`, so the test runs QEMU exactly
-/// as `cargo run` in `firmware/` does.
-fn runner() -> Vec<String> {
-    let text = std::fs::read_to_string(firmware_dir().join(".cargo/config.toml")).unwrap();
-    let config: toml::Value = toml::from_str(&text).unwrap();
-    let runner = config["target"]["thumbv7em-none-eabihf"]["runner"]
-        .as_str()
-        .unwrap();
-    runner.split_whitespace().map(String::from).collect()
-}
-
-fn run_qemu(elf: &Path) -> (Option<i32>, String) {
-    let argv = runner();
-    let mut child = Command::new(&argv[0])
-        .args(&argv[1..])
-        .arg(elf)
+fn run_qemu(spec: &TargetSpec, elf: &Path) -> (Option<i32>, String) {
+    let mut child = spec
+        .qemu(elf)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -107,26 +96,63 @@ fn sizes(elf: &Path) -> (u64, u64, u64) {
     (flash, ram, policy_core)
 }
 
-/// Checks `figure` against its budget: above fails, below prints the new figure.
-fn within_budget(budgets: &toml::Value, key: &str, figure: u64, failures: &mut Vec<String>) {
-    let budget = budgets[key].as_integer().unwrap() as u64;
-    println!("{key}: {figure} (budget {budget})");
+/// Checks `figure` against the target's budget: above (or no budget) fails, below prints the
+/// new figure.
+fn within_budget(
+    budgets: &toml::Value,
+    machine: &str,
+    key: &str,
+    figure: u64,
+    failures: &mut Vec<String>,
+) {
+    let Some(budget) = budgets
+        .get(machine)
+        .and_then(|t| t.get(key))
+        .and_then(toml::Value::as_integer)
+    else {
+        failures.push(format!(
+            "no budget [{machine}] {key} in firmware/budgets.toml (measured {figure})"
+        ));
+        return;
+    };
+    let budget = budget as u64;
+    println!("[{machine}] {key}: {figure} (budget {budget})");
     if figure > budget {
-        failures.push(format!("{key} regressed: {figure} > budget {budget}"));
+        failures.push(format!(
+            "[{machine}] {key} regressed: {figure} > budget {budget}"
+        ));
     } else if figure < budget {
-        println!("  improvement: set {key} = {figure} in firmware/budgets.toml");
+        println!("  improvement: set [{machine}] {key} = {figure} in firmware/budgets.toml");
     }
 }
 
-#[test]
-#[cfg_attr(
-    no_qemu,
-    ignore = "qemu-system-arm not found: install it (apt-get install -y qemu-system-arm, as .ci/run does)"
-)]
-fn firmware_is_bit_exact_and_within_budget_under_qemu() {
+macro_rules! on_target {
+    ($($name:ident: $machine:literal,)*) => {$(
+        #[test]
+        #[cfg_attr(
+            no_qemu,
+            ignore = "qemu-system-arm not found: install it (apt-get install -y qemu-system-arm, as .ci/run does)"
+        )]
+        fn $name() {
+            bit_exact_and_within_budget($machine);
+        }
+    )*};
+}
+
+on_target! {
+    cortex_m0_microbit: "microbit",
+    cortex_m3_mps2_an385: "mps2-an385",
+    cortex_m4f_netduinoplus2: "netduinoplus2",
+    cortex_m7_mps2_an500: "mps2-an500",
+    cortex_m33_mps2_an505: "mps2-an505",
+    cortex_m55_mps3_an547: "mps3-an547",
+}
+
+fn bit_exact_and_within_budget(machine: &str) {
     e2e_tests::require_qemu();
-    let elf = build_firmware().join("firmware");
-    let (code, stdout) = run_qemu(&elf);
+    let spec = target(machine);
+    let elf = build_firmware(machine).join("firmware");
+    let (code, stdout) = run_qemu(spec, &elf);
     assert_eq!(code, Some(0), "firmware exited {code:?}:\n{stdout}");
 
     // The embedded deployment config is the pendulum scenario's, as `firmware-sim bundle`
@@ -213,11 +239,12 @@ fn firmware_is_bit_exact_and_within_budget_under_qemu() {
     let inference = (num(summary, "ticks_max") as f64 * per_tick).round() as u64;
     let filter_instr = (num(summary, "filter_ticks_max") as f64 * per_tick).round() as u64;
     let macs = num(&records(&stdout, "boot")[0], "macs");
+    let tick_instr = (num(closed, "tick_ticks_max") as f64 * per_tick).round() as u64;
     println!(
-        "{per_tick:.3} instructions per SysTick tick; inference {inference} instructions for {macs} MACs = {:.2} per MAC; \
-         at 168 MHz (1 instruction per cycle assumed) {:.1} us",
+        "{} ({machine}): {per_tick:.3} instructions per SysTick tick; inference {inference} instructions for {macs} MACs = {:.2} per MAC; \
+         filter {filter_instr}; closed-loop tick at most {tick_instr}",
+        spec.core,
         inference as f64 / macs as f64,
-        inference as f64 / 168.0
     );
     let stack = num(&records(&stdout, "memory")[0], "stack_bytes");
     let (flash, static_ram, policy_core_code) = sizes(&elf);
@@ -231,15 +258,15 @@ fn firmware_is_bit_exact_and_within_budget_under_qemu() {
         toml::from_str(&std::fs::read_to_string(firmware_dir().join("budgets.toml")).unwrap())
             .unwrap();
     let mut failures = Vec::new();
-    within_budget(&budgets, "inference_instructions", inference, &mut failures);
-    within_budget(&budgets, "filter_instructions", filter_instr, &mut failures);
-    within_budget(&budgets, "flash_bytes", flash, &mut failures);
-    within_budget(&budgets, "ram_bytes", static_ram + stack, &mut failures);
-    within_budget(
-        &budgets,
-        "policy_core_code_bytes",
-        policy_core_code,
-        &mut failures,
-    );
+    for (key, figure) in [
+        ("inference_instructions", inference),
+        ("filter_instructions", filter_instr),
+        ("tick_instructions", tick_instr),
+        ("flash_bytes", flash),
+        ("ram_bytes", static_ram + stack),
+        ("policy_core_code_bytes", policy_core_code),
+    ] {
+        within_budget(&budgets, machine, key, figure, &mut failures);
+    }
     assert!(failures.is_empty(), "{failures:#?}");
 }

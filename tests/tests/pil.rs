@@ -1,8 +1,9 @@
-//! Processor in the loop on the Cortex-M4F (QEMU `netduinoplus2`): the firmware's control task
-//! on the target, driven tick by tick by firmware-sim, gives bit-identical commands, policy
-//! actions and status words to the simulated firmware on every tick of 100 episodes of the
-//! pendulum, cartpole swing-up and pendulum-faults scenarios; bad bundles and bad frames are
-//! refused on the target with a typed answer, never a panic.
+//! Processor in the loop: the firmware's control task on the target, driven tick by tick by
+//! firmware-sim, gives bit-identical commands, policy actions and status words to the
+//! simulated firmware on every tick of 100 episodes: the pendulum on every core, the
+//! pendulum-faults and cartpole swing-up scenarios on the Cortex-M4F (`netduinoplus2`) and the
+//! Cortex-M7 (`mps2-an500`, whose double-precision FPU makes its ticks ten times shorter);
+//! bad bundles and bad frames are refused on the target with a typed answer, never a panic.
 //!
 //! Ignored (the counts say so) without `qemu-system-arm` on a developer's machine; under
 //! `CI=true` a missing QEMU fails.
@@ -14,25 +15,29 @@ use firmware_sim::pil::{Pil, PilError, Target};
 use firmware_sim::scenario::Scenario;
 use firmware_sim::sim::{RunOptions, run};
 
-fn target() -> Target {
+fn target(machine: &str) -> Target {
     require_qemu();
-    Target::parse("qemu:netduinoplus2", &build_firmware().join("pil")).unwrap()
+    Target::parse(
+        &format!("qemu:{machine}"),
+        &build_firmware(machine).join("pil"),
+    )
+    .unwrap()
 }
 
-fn in_the_loop(scenario: &str, policy: &str) {
+fn in_the_loop(machine: &str, scenario: &str, policy: &str) {
     let scenario = Scenario::load(scenario).unwrap().resolve().unwrap();
     let options = RunOptions {
         episodes: 100,
         filter: FilterKind::CbfQp,
         seed: 0,
         progress: false,
-        target: Some(target()),
+        target: Some(target(machine)),
     };
     let report = run(&scenario, &fixture(policy), &options).unwrap();
     let pil = report.pil.as_ref().expect("ran in the loop");
     let i = pil.instructions.expect("instructions measured");
     println!(
-        "{}: {} of {} ticks bit-identical in {:.1} s; instructions per tick min {} median {} p99 {} max {}",
+        "{machine} {}: {} of {} ticks bit-identical in {:.1} s; instructions per tick min {} median {} p99 {} max {}",
         scenario.scenario.name,
         pil.ticks - pil.mismatched_ticks,
         pil.ticks,
@@ -48,28 +53,40 @@ fn in_the_loop(scenario: &str, policy: &str) {
     assert!(i.min > 0 && i.min <= i.median && i.median <= i.p99 && i.p99 <= i.max);
 }
 
-#[test]
-#[cfg_attr(no_qemu, ignore = "qemu-system-arm not found")]
-fn pendulum_in_the_loop_is_bit_identical() {
-    in_the_loop("pendulum", "pendulum-td3-tiny-int8.policy");
+macro_rules! in_the_loop {
+    ($($name:ident: $machine:literal, $scenario:literal, $policy:literal;)*) => {$(
+        #[test]
+        #[cfg_attr(no_qemu, ignore = "qemu-system-arm not found")]
+        fn $name() {
+            in_the_loop($machine, $scenario, $policy);
+        }
+    )*};
 }
 
-#[test]
-#[cfg_attr(no_qemu, ignore = "qemu-system-arm not found")]
-fn pendulum_faults_in_the_loop_is_bit_identical() {
-    in_the_loop("pendulum-faults", "pendulum-td3-tiny-int8.policy");
-}
-
-#[test]
-#[cfg_attr(no_qemu, ignore = "qemu-system-arm not found")]
-fn cartpole_in_the_loop_is_bit_identical() {
-    in_the_loop("cartpole-swingup", "cartpole-td3-tiny-int8.policy");
+in_the_loop! {
+    pendulum_on_cortex_m0: "microbit", "pendulum", "pendulum-td3-tiny-int8.policy";
+    pendulum_on_cortex_m3: "mps2-an385", "pendulum", "pendulum-td3-tiny-int8.policy";
+    pendulum_on_cortex_m4f: "netduinoplus2", "pendulum", "pendulum-td3-tiny-int8.policy";
+    pendulum_on_cortex_m7: "mps2-an500", "pendulum", "pendulum-td3-tiny-int8.policy";
+    pendulum_on_cortex_m33: "mps2-an505", "pendulum", "pendulum-td3-tiny-int8.policy";
+    pendulum_on_cortex_m55: "mps3-an547", "pendulum", "pendulum-td3-tiny-int8.policy";
+    pendulum_faults_on_cortex_m4f: "netduinoplus2", "pendulum-faults", "pendulum-td3-tiny-int8.policy";
+    pendulum_faults_on_cortex_m7: "mps2-an500", "pendulum-faults", "pendulum-td3-tiny-int8.policy";
+    cartpole_on_cortex_m4f: "netduinoplus2", "cartpole-swingup", "cartpole-td3-tiny-int8.policy";
+    cartpole_on_cortex_m7: "mps2-an500", "cartpole-swingup", "cartpole-td3-tiny-int8.policy";
 }
 
 #[test]
 #[cfg_attr(no_qemu, ignore = "qemu-system-arm not found")]
 fn bad_bundles_and_frames_are_refused_on_the_target() {
-    let target = target();
+    for machine in ["netduinoplus2", "microbit"] {
+        bad_bundles_and_frames_are_refused_on(machine);
+    }
+}
+
+/// The Cortex-M4F, and the micro:bit, whose 16 KiB of RAM leave the least room for a refusal.
+fn bad_bundles_and_frames_are_refused_on(machine: &str) {
+    let target = target(machine);
     let pendulum = Scenario::load("pendulum").unwrap().resolve().unwrap();
     let cartpole = Scenario::load("cartpole-swingup")
         .unwrap()

@@ -1,0 +1,205 @@
+//! The Cortex-M cores the firmware is built for: each a QEMU machine, with the Rust target
+//! and CPU its build uses and the `-icount` setting that makes its SysTick count instructions.
+//!
+//! Under `-icount shift=N` every instruction takes `2^N` ns of virtual time, and SysTick runs
+//! at the board's core clock, so a SysTick tick is `clock / 1e9 * 2^N` ticks per instruction.
+//! Each shift is the smallest that makes a tick shorter than one instruction (the counts
+//! resolve to one instruction), while the 24-bit counter still spans the slowest tick (the
+//! Cortex-M0's, about 3 million instructions, against 16 million).
+//!
+//! ```
+//! use firmware_sim::targets::{TARGETS, find};
+//! let m4f = find("netduinoplus2").unwrap();
+//! assert_eq!((m4f.core, m4f.triple), ("Cortex-M4F", "thumbv7em-none-eabihf"));
+//! assert_eq!(TARGETS.len(), 6);
+//! assert!(find("esp32").is_none());
+//! ```
+
+use std::path::Path;
+use std::process::Command;
+
+/// One core, as a QEMU machine and a firmware build.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TargetSpec {
+    /// QEMU machine, and the firmware's board feature of the same name.
+    pub machine: &'static str,
+    /// The core, as users name it.
+    pub core: &'static str,
+    /// QEMU's `-cpu`.
+    pub qemu_cpu: &'static str,
+    /// Rust target triple.
+    pub triple: &'static str,
+    /// rustc's `-C target-cpu`.
+    pub rustc_cpu: &'static str,
+    /// `-icount shift`.
+    pub icount_shift: u8,
+    /// The board's core clock in QEMU (and SysTick's), Hz.
+    pub clock_hz: u32,
+    /// Whether the core has the DSP extension (SXTB16, SMLAD), which the int8 kernel uses.
+    pub dsp: bool,
+    /// Its floating-point unit: `none`, `f32` or `f32+f64`.
+    pub fpu: &'static str,
+}
+
+/// Every target, smallest core first.
+pub const TARGETS: [TargetSpec; 6] = [
+    TargetSpec {
+        machine: "microbit",
+        core: "Cortex-M0",
+        qemu_cpu: "cortex-m0",
+        triple: "thumbv6m-none-eabi",
+        rustc_cpu: "cortex-m0",
+        icount_shift: 6,
+        clock_hz: 16_000_000,
+        dsp: false,
+        fpu: "none",
+    },
+    TargetSpec {
+        machine: "mps2-an385",
+        core: "Cortex-M3",
+        qemu_cpu: "cortex-m3",
+        triple: "thumbv7m-none-eabi",
+        rustc_cpu: "cortex-m3",
+        icount_shift: 6,
+        clock_hz: 25_000_000,
+        dsp: false,
+        fpu: "none",
+    },
+    TargetSpec {
+        machine: "netduinoplus2",
+        core: "Cortex-M4F",
+        qemu_cpu: "cortex-m4",
+        triple: "thumbv7em-none-eabihf",
+        rustc_cpu: "cortex-m4",
+        icount_shift: 3,
+        clock_hz: 168_000_000,
+        dsp: true,
+        fpu: "f32",
+    },
+    TargetSpec {
+        machine: "mps2-an500",
+        core: "Cortex-M7",
+        qemu_cpu: "cortex-m7",
+        triple: "thumbv7em-none-eabihf",
+        rustc_cpu: "cortex-m7",
+        icount_shift: 6,
+        clock_hz: 25_000_000,
+        dsp: true,
+        fpu: "f32+f64",
+    },
+    TargetSpec {
+        machine: "mps2-an505",
+        core: "Cortex-M33",
+        qemu_cpu: "cortex-m33",
+        triple: "thumbv8m.main-none-eabihf",
+        rustc_cpu: "cortex-m33",
+        icount_shift: 6,
+        clock_hz: 20_000_000,
+        dsp: true,
+        fpu: "f32",
+    },
+    TargetSpec {
+        machine: "mps3-an547",
+        core: "Cortex-M55",
+        qemu_cpu: "cortex-m55",
+        triple: "thumbv8m.main-none-eabihf",
+        rustc_cpu: "cortex-m55",
+        icount_shift: 6,
+        clock_hz: 32_000_000,
+        dsp: true,
+        fpu: "f32+f64",
+    },
+];
+
+/// The target with this QEMU machine name.
+pub fn find(machine: &str) -> Option<&'static TargetSpec> {
+    TARGETS.iter().find(|t| t.machine == machine)
+}
+
+/// The machine names, comma-separated (for messages).
+///
+/// ```
+/// assert!(firmware_sim::targets::machine_list().starts_with("microbit, mps2-an385"));
+/// ```
+pub fn machine_list() -> String {
+    TARGETS
+        .iter()
+        .map(|t| t.machine)
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+impl TargetSpec {
+    /// `qemu-system-arm` set up to run `elf` on this machine with instruction counting and
+    /// semihosting; the caller adds the serial port and the standard streams.
+    ///
+    /// ```
+    /// let t = firmware_sim::targets::find("microbit").unwrap();
+    /// let cmd = t.qemu(std::path::Path::new("fw.elf"));
+    /// let args: Vec<_> = cmd.get_args().map(|a| a.to_str().unwrap()).collect();
+    /// assert!(args.windows(2).any(|w| w == ["-icount", "shift=6,align=off,sleep=off"]));
+    /// ```
+    pub fn qemu(&self, elf: &Path) -> Command {
+        let mut cmd = Command::new("qemu-system-arm");
+        cmd.args(["-cpu", self.qemu_cpu, "-machine", self.machine])
+            .args(["-nographic", "-monitor", "none"])
+            .args(["-semihosting-config", "enable=on,target=native"])
+            .arg("-icount")
+            .arg(format!("shift={},align=off,sleep=off", self.icount_shift))
+            .arg("-kernel")
+            .arg(elf);
+        cmd
+    }
+
+    /// Builds this target's firmware (every binary) with `cargo` in `firmware_dir`: its board
+    /// feature, triple and CPU, into `target/<machine>/` (one folder per board, since two
+    /// boards share a triple). Returns the folder of the ELFs.
+    ///
+    /// Panic locations embed source paths, so the checkout's path is mapped to a fixed one:
+    /// the flash size is the same in every clone.
+    pub fn build_firmware(&self, firmware_dir: &Path) -> Result<std::path::PathBuf, String> {
+        let dir = firmware_dir
+            .canonicalize()
+            .map_err(|e| format!("{}: {e}", firmware_dir.display()))?;
+        let repo = dir.parent().unwrap_or(&dir);
+        let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+        let status = Command::new(cargo)
+            .current_dir(&dir)
+            .args(["build", "--release", "--quiet", "--no-default-features"])
+            .args(["--features", self.machine, "--target", self.triple])
+            .arg("--target-dir")
+            .arg(Path::new("target").join(self.machine))
+            // An outer build's settings are for the host.
+            .env_remove("CARGO_TARGET_DIR")
+            .env_remove("CARGO_BUILD_TARGET")
+            .env_remove("RUSTFLAGS")
+            .env(
+                "CARGO_ENCODED_RUSTFLAGS",
+                format!(
+                    "-Ctarget-cpu={}\x1f--remap-path-prefix={}=/ddpg-mcu",
+                    self.rustc_cpu,
+                    repo.display()
+                ),
+            )
+            .status()
+            .map_err(|e| format!("cargo: {e}"))?;
+        if status.success() {
+            Ok(dir.join(self.elf_dir()))
+        } else {
+            Err(format!("building the {} firmware failed", self.machine))
+        }
+    }
+
+    /// The folder of this target's firmware ELFs, relative to `firmware/`.
+    ///
+    /// ```
+    /// let t = firmware_sim::targets::find("microbit").unwrap();
+    /// assert_eq!(t.elf_dir(), std::path::Path::new("target/microbit/thumbv6m-none-eabi/release"));
+    /// ```
+    pub fn elf_dir(&self) -> std::path::PathBuf {
+        Path::new("target")
+            .join(self.machine)
+            .join(self.triple)
+            .join("release")
+    }
+}
