@@ -195,7 +195,9 @@ fn execute(cli: Cli) -> Result<u8, String> {
         target: target
             .map(|t| {
                 let elf = firmware.clone().unwrap_or_else(|| {
-                    let machine = t.strip_prefix("qemu:").and_then(firmware_sim::targets::find);
+                    let machine = t
+                        .strip_prefix("qemu:")
+                        .and_then(firmware_sim::targets::find);
                     machine.map_or_else(PathBuf::new, |m| {
                         PathBuf::from("firmware").join(m.elf_dir()).join("pil")
                     })

@@ -20,8 +20,8 @@ use cortex_m_semihosting::hprintln;
 use envs::{Env, Episode, pendulum::Pendulum};
 use firmware::{Timer, exit};
 use panic_semihosting as _;
-use policy_core::Scratch;
 use policy_core::golden::GoldenVectors;
+use policy_core::{Scratch, kernel, quant};
 
 static POLICY: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/policy.bin"));
 static CONFIG: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/config.bin"));
@@ -30,6 +30,112 @@ static GOLDEN: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/golden.bin"));
 /// Closed-loop episode: seed and length (Gymnasium's pendulum episode is 200 steps).
 const EPISODE_SEED: u64 = 0;
 const EPISODE_STEPS: u32 = 200;
+/// Random cases of the kernel check, and the largest layer they draw.
+const KERNEL_CASES: u32 = 3000;
+const KERNEL_MAX_INPUTS: usize = 64;
+const KERNEL_MAX_ROWS: usize = 9;
+
+/// xorshift32 (Marsaglia 2003): the check's random layers, the same on every run.
+fn xorshift(state: &mut u32) -> u32 {
+    *state ^= *state << 13;
+    *state ^= *state >> 17;
+    *state ^= *state << 5;
+    *state
+}
+
+/// The build's kernel against the portable one on random layers (1 to 64 inputs, 1 to 9
+/// rows, so every tail and remainder is met; weights and inputs over all of int8): every
+/// accumulator must be the same integer. Returns the mismatched cases.
+fn check_kernel() -> u32 {
+    let mut rng = 0x2545_F491u32;
+    let mut weights = [0u8; KERNEL_MAX_INPUTS * KERNEL_MAX_ROWS];
+    let mut bias = [0u8; 4 * KERNEL_MAX_ROWS];
+    let mut input = [0i8; KERNEL_MAX_INPUTS];
+    let mut mismatches = 0;
+    for _ in 0..KERNEL_CASES {
+        let n_in = 1 + xorshift(&mut rng) as usize % KERNEL_MAX_INPUTS;
+        let rows = 1 + xorshift(&mut rng) as usize % KERNEL_MAX_ROWS;
+        weights
+            .iter_mut()
+            .for_each(|w| *w = xorshift(&mut rng) as u8);
+        bias.iter_mut().for_each(|b| *b = xorshift(&mut rng) as u8);
+        input.iter_mut().for_each(|x| *x = xorshift(&mut rng) as i8);
+        let (w, b, x) = (&weights[..n_in * rows], &bias[..4 * rows], &input[..n_in]);
+        let (mut fast, mut reference) = ([0i32; KERNEL_MAX_ROWS], [0i32; KERNEL_MAX_ROWS]);
+        let (mut i, mut j) = (0, 0);
+        kernel::accumulate(w, b, x, |acc| {
+            fast[i % KERNEL_MAX_ROWS] = acc;
+            i += 1;
+        });
+        kernel::portable(w, b, x, |acc| {
+            reference[j % KERNEL_MAX_ROWS] = acc;
+            j += 1;
+        });
+        mismatches += u32::from(i != rows || j != rows || fast != reference);
+    }
+    hprintln!(
+        "kernel name={} cases={} mismatches={}",
+        kernel::KERNEL,
+        KERNEL_CASES,
+        mismatches
+    );
+    mismatches
+}
+
+/// The timed layer's weights, in flash (the micro:bit's 16 KiB of RAM has no room for them).
+static TIMING_WEIGHTS: [u8; 64 * 64] = {
+    let mut w = [0u8; 64 * 64];
+    let mut state = 0x1234_5678u32;
+    let mut i = 0;
+    while i < w.len() {
+        state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+        w[i] = (state >> 24) as u8;
+        i += 1;
+    }
+    w
+};
+
+/// Times the kernel on two layer shapes (64 and 32 inputs, 64 rows each) and the hidden
+/// layers' requantisation of 64 accumulators: the figures firmware-sim's timing model is
+/// fitted to.
+fn time_kernel(timer: &mut Timer) {
+    const ROWS: usize = 64;
+    let mut rng = 0x1234_5678u32;
+    let weights = &TIMING_WEIGHTS;
+    let mut bias = [0u8; 4 * ROWS];
+    let mut input = [0i8; 64];
+    bias.iter_mut()
+        .for_each(|b| *b = xorshift(&mut rng) as u8 & 0x0F);
+    input.iter_mut().for_each(|x| *x = xorshift(&mut rng) as i8);
+    for n_in in [64usize, 32] {
+        let mut sum = 0i32;
+        let (_, ticks) = timer.time(|| {
+            kernel::accumulate(&weights[..n_in * ROWS], &bias, &input[..n_in], |acc| {
+                sum = sum.wrapping_add(acc)
+            })
+        });
+        hprintln!(
+            "kernel_timing inputs={} rows={} ticks={} sum={}",
+            n_in,
+            ROWS,
+            ticks,
+            sum
+        );
+    }
+    let (multiplier, shift) = core::hint::black_box((1_518_500_250, -7));
+    let mut out = [0i8; ROWS];
+    let (_, ticks) = timer.time(|| {
+        for (i, o) in out.iter_mut().enumerate() {
+            let acc = (i as i32 - 32) * 1_000_003;
+            let q =
+                quant::multiply_by_quantized_multiplier(acc, multiplier, shift).saturating_add(-3);
+            *o = q.clamp(-3, 127) as i8;
+        }
+        core::hint::black_box(&out);
+    });
+    hprintln!("requant_timing count={} ticks={}", ROWS, ticks);
+}
+
 #[entry]
 fn main() -> ! {
     firmware::paint_stack();
@@ -125,6 +231,9 @@ fn main() -> ! {
         fmax
     );
 
+    let kernel_mismatches = check_kernel();
+    time_kernel(&mut timer);
+
     // Closed loop on the MCU: the pendulum model sampled exactly, through the controller's
     // ticks (sample checks, estimate, int8 policy, filter, actuator range and slew).
     let mut env = Episode::new(Pendulum::default());
@@ -153,6 +262,7 @@ fn main() -> ! {
         step_max
     );
     hprintln!("memory stack_bytes={}", firmware::stack_high_water());
-    hprintln!("done ok={}", u8::from(mismatches == 0));
-    exit(mismatches == 0)
+    let ok = mismatches == 0 && kernel_mismatches == 0;
+    hprintln!("done ok={}", u8::from(ok));
+    exit(ok)
 }

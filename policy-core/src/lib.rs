@@ -23,11 +23,14 @@
 //! assert!(policy.act(&[f32::NAN, 0.0, 0.5], &mut scratch, &mut action).is_err());
 //! ```
 #![no_std]
-#![forbid(unsafe_code)]
+// One module may use `unsafe`: the DSP kernel's inline assembly (`kernel/dsp.rs`, owner's
+// decision); everything else is denied it.
+#![deny(unsafe_code)]
 #![warn(missing_docs)]
 
 pub mod format;
 pub mod golden;
+pub mod kernel;
 mod policy;
 pub mod quant;
 #[doc(hidden)]

@@ -483,14 +483,7 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
             .zip(outputs)
             .zip(f32s(p.action_low).zip(f32s(p.action_high)))
         {
-            let y = match activation {
-                Activation::Tanh => crate::tanh(y),
-                _ => y.clamp(-1.0, 1.0),
-            };
-            // Only the f32 path can meet a NaN (infinities from extreme observations); the
-            // action stays inside its bounds regardless, at their centre.
-            let y = if y.is_nan() { 0.0 } else { y };
-            *a = lo + (y + 1.0) * 0.5 * (hi - lo);
+            *a = onto_bounds(y, activation, lo, hi);
         }
     }
 
@@ -521,14 +514,19 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
         {
             let (n_in, n_out) = (usize::from(shape.inputs), usize::from(shape.outputs));
             let input = x.get(..n_in).unwrap_or(&[]);
-            let rows = d.weights.chunks_exact(n_in).zip(i32s(d.bias));
             if i + 1 == n_layers {
                 // Dequantise the accumulators straight into the action; the output buffer is
                 // not needed.
-                let outputs = rows
+                let p = &self.payload;
+                let mut slots = action
+                    .iter_mut()
                     .zip(f32s(d.dequant))
-                    .map(|((row, bias), scale)| dot_i8(row, input, bias) as f32 * scale);
-                self.write_action(outputs, shape.activation, action);
+                    .zip(f32s(p.action_low).zip(f32s(p.action_high)));
+                crate::kernel::accumulate(d.weights, d.bias, input, |acc| {
+                    if let Some(((a, scale), (lo, hi))) = slots.next() {
+                        *a = onto_bounds(acc as f32 * scale, shape.activation, lo, hi);
+                    }
+                });
                 return Ok(());
             }
             let floor = if shape.activation == Activation::Relu {
@@ -537,17 +535,27 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
                 i8::MIN
             };
             let zp = i32::from(d.output_zero_point);
-            let mut requantized = y
-                .iter_mut()
-                .take(n_out)
-                .zip(i32s(d.multiplier).zip(d.shift.iter()));
-            accumulate(d.weights, d.bias, input, |acc| {
-                if let Some((o, (m, s))) = requantized.next() {
-                    let q = multiply_by_quantized_multiplier(acc, m, i32::from(*s as i8))
-                        .saturating_add(zp);
-                    *o = q.clamp(i32::from(floor), 127) as i8;
+            // The accumulators first, then one tight requantisation loop: interleaved with the
+            // kernel's four rows, the requantisation spilled registers and cost about 60
+            // instructions per neuron on the Cortex-M4, against about 20 here.
+            let mut accumulators = [0i32; WIDTH];
+            let mut slots = accumulators.iter_mut();
+            crate::kernel::accumulate(d.weights, d.bias, input, |acc| {
+                if let Some(slot) = slots.next() {
+                    *slot = acc;
                 }
             });
+            let params = d.multiplier.chunks_exact(4).zip(d.shift);
+            for ((o, acc), (m, s)) in y
+                .iter_mut()
+                .zip(&accumulators[..n_out.min(WIDTH)])
+                .zip(params)
+            {
+                let m = i32::from_le_bytes([m[0], m[1], m[2], m[3]]);
+                let q = multiply_by_quantized_multiplier(*acc, m, i32::from(*s as i8))
+                    .saturating_add(zp);
+                *o = q.clamp(i32::from(floor), 127) as i8;
+            }
             core::mem::swap(&mut x, &mut y);
         }
         Ok(())
@@ -601,46 +609,14 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
     }
 }
 
-/// `bias + sum(w_i * x_i)` over int8 weights (stored as bytes) and int8 inputs.
-fn dot_i8(row: &[u8], input: &[i8], bias: i32) -> i32 {
-    row.iter().zip(input).fold(bias, |acc, (w, x)| {
-        acc.wrapping_add(i32::from(*w as i8) * i32::from(*x))
-    })
-}
-
-/// Calls `emit` with every row's `bias + sum(w_i * x_i)`, in row order. Four rows at a time
-/// share each input load: on Cortex-M4 (QEMU) a 64-64 inference went from 32,946 to 26,744
-/// instructions, the inner loop to about 3 per MAC. Wrapping integer sums are exact, so the
-/// bits do not depend on the order.
-fn accumulate(weights: &[u8], bias: &[u8], input: &[i8], mut emit: impl FnMut(i32)) {
-    let n_in = input.len();
-    if n_in == 0 {
-        i32s(bias).for_each(emit);
-        return;
-    }
-    let mut biases = i32s(bias);
-    let mut blocks = weights.chunks_exact(4 * n_in);
-    for block in &mut blocks {
-        let mut rows = block.chunks_exact(n_in);
-        let (Some(r0), Some(r1), Some(r2), Some(r3)) =
-            (rows.next(), rows.next(), rows.next(), rows.next())
-        else {
-            return;
-        };
-        let mut acc = [0i32; 4];
-        for (a, b) in acc.iter_mut().zip(&mut biases) {
-            *a = b;
-        }
-        for ((((x, w0), w1), w2), w3) in input.iter().zip(r0).zip(r1).zip(r2).zip(r3) {
-            let x = i32::from(*x);
-            acc[0] = acc[0].wrapping_add(i32::from(*w0 as i8) * x);
-            acc[1] = acc[1].wrapping_add(i32::from(*w1 as i8) * x);
-            acc[2] = acc[2].wrapping_add(i32::from(*w2 as i8) * x);
-            acc[3] = acc[3].wrapping_add(i32::from(*w3 as i8) * x);
-        }
-        acc.into_iter().for_each(&mut emit);
-    }
-    for (row, b) in blocks.remainder().chunks_exact(n_in).zip(biases) {
-        emit(dot_i8(row, input, b));
-    }
+/// The output activation's value `y` mapped onto the action bounds `[lo, hi]`.
+fn onto_bounds(y: f32, activation: Activation, lo: f32, hi: f32) -> f32 {
+    let y = match activation {
+        Activation::Tanh => crate::tanh(y),
+        _ => y.clamp(-1.0, 1.0),
+    };
+    // Only the f32 path can meet a NaN (infinities from extreme observations); the action
+    // stays inside its bounds regardless, at their centre.
+    let y = if y.is_nan() { 0.0 } else { y };
+    lo + (y + 1.0) * 0.5 * (hi - lo)
 }

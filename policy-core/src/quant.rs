@@ -24,11 +24,13 @@ pub fn saturating_rounding_doubling_high_mul(a: i32, b: i32) -> i32 {
     if a == i32::MIN && b == i32::MIN {
         return i32::MAX;
     }
-    let ab = i64::from(a) * i64::from(b);
-    let nudge: i64 = if ab >= 0 { 1 << 30 } else { 1 - (1 << 30) };
-    // Division truncates towards zero, as gemmlowp's does; the result fits in i32 since
+    // gemmlowp adds a nudge of 2^30 (ab >= 0) or 1 - 2^30 (ab < 0) and divides by 2^31
+    // truncating towards zero. For ab < 0 that quotient is ceil((ab + 1 - 2^30) / 2^31) =
+    // floor((ab + 2^30) / 2^31), the same floor as for ab >= 0: one multiply-accumulate and a
+    // shift (SMLAL on the Cortex-M4; the division's sign fix-up took 15 more instructions per
+    // neuron). `tests/requant.rs` checks it against gemmlowp's form. The result fits in i32 since
     // |ab| <= 2^62 and only (MIN, MIN) could reach 2^31.
-    ((ab + nudge) / (1i64 << 31)) as i32
+    ((i64::from(a) * i64::from(b) + (1 << 30)) >> 31) as i32
 }
 
 /// `round(x / 2^exponent)` with ties away from zero, for `exponent` in `0..=31`:
@@ -42,7 +44,9 @@ pub fn saturating_rounding_doubling_high_mul(a: i32, b: i32) -> i32 {
 /// ```
 pub fn rounding_divide_by_pot(x: i32, exponent: u32) -> i32 {
     let exponent = exponent.min(31);
-    let mask = ((1i64 << exponent) - 1) as i32;
+    // In 32 bits (an i64 shift by a variable costs a Cortex-M several instructions):
+    // 2^31 - 1 for an exponent of 31, 0 for 0.
+    let mask = (1u32 << exponent).wrapping_sub(1) as i32;
     let remainder = x & mask;
     let threshold = (mask >> 1) + i32::from(x < 0);
     (x >> exponent) + i32::from(remainder > threshold)
@@ -62,7 +66,12 @@ pub fn multiply_by_quantized_multiplier(x: i32, multiplier: i32, shift: i32) -> 
     // other input defined.
     let left = shift.clamp(0, 30) as u32;
     let right = (-shift).clamp(0, 31) as u32;
-    let scaled = x.saturating_mul(1 << left);
+    // Hidden layers' multipliers are below one (a right shift): skip the saturating multiply.
+    let scaled = if left == 0 {
+        x
+    } else {
+        x.saturating_mul(1 << left)
+    };
     rounding_divide_by_pot(
         saturating_rounding_doubling_high_mul(scaled, multiplier),
         right,

@@ -96,3 +96,37 @@ fn every_tie_rounds_away_from_zero() {
     assert_eq!(quantize_multiplier(0.0), (0, 0));
     assert_eq!(quantize_multiplier(f64::NAN), (0, 0));
 }
+
+/// gemmlowp's `SaturatingRoundingDoublingHighMul` as written there: nudge, then a division
+/// that truncates towards zero.
+fn gemmlowp_srdhm(a: i32, b: i32) -> i32 {
+    if a == i32::MIN && b == i32::MIN {
+        return i32::MAX;
+    }
+    let ab = i64::from(a) * i64::from(b);
+    let nudge: i64 = if ab >= 0 { 1 << 30 } else { 1 - (1 << 30) };
+    ((ab + nudge) / (1i64 << 31)) as i32
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(50_000))]
+
+    #[test]
+    fn doubling_high_mul_is_gemmlowps(a in any::<i32>(), b in any::<i32>()) {
+        use policy_core::quant::saturating_rounding_doubling_high_mul as srdhm;
+        prop_assert_eq!(srdhm(a, b), gemmlowp_srdhm(a, b));
+    }
+}
+
+#[test]
+fn doubling_high_mul_is_gemmlowps_at_the_ties() {
+    use policy_core::quant::saturating_rounding_doubling_high_mul as srdhm;
+    // Products at and around every half: a * 2^k with b = 2^(30 - k), signs both ways.
+    for k in 0..31 {
+        for a in [-3i32, -2, -1, 0, 1, 2, 3, i32::MIN, i32::MAX] {
+            for b in [1i32 << (30 - k), -(1i32 << (30 - k)), (1 << (30 - k)) + 1] {
+                assert_eq!(srdhm(a, b), gemmlowp_srdhm(a, b), "a={a} b={b}");
+            }
+        }
+    }
+}

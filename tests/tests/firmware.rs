@@ -14,8 +14,8 @@ use std::time::{Duration, Instant};
 
 use controller::{Controller, mcu};
 use e2e_tests::{build_firmware, firmware_dir, fixture, target};
-use firmware_sim::targets::TargetSpec;
 use envs::{Env, Episode, pendulum::Pendulum};
+use firmware_sim::targets::TargetSpec;
 use object::{Object, ObjectSection, ObjectSymbol};
 use policy_core::Scratch;
 use policy_core::golden::GoldenVectors;
@@ -213,6 +213,17 @@ fn bit_exact_and_within_budget(machine: &str) {
             "golden {i}: filter, target vs host"
         );
     }
+
+    // The build's kernel (SXTB16/SMLAD on cores with the DSP extension) gave the portable
+    // kernel's integers on every random layer.
+    let kernel = &records(&stdout, "kernel")[0];
+    assert_eq!(
+        kernel["name"],
+        if spec.dsp { "dsp" } else { "portable" },
+        "{machine}: the kernel built is not the one the core calls for"
+    );
+    assert!(num(kernel, "cases") >= 1000, "{kernel:?}");
+    assert_eq!(num(kernel, "mismatches"), 0, "{machine}: DSP kernel vs portable");
 
     // The closed loop on the MCU returns exactly what the host computes.
     let mut env = Episode::new(Pendulum::default());
