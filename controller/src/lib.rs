@@ -38,10 +38,10 @@ pub mod link;
 pub mod testing;
 
 use deployment::{Deployment, DeploymentError};
-use envs::{AnyEnv, Env, EnvId, MAX_OBS_DIM};
+use envs::{AnyEnv, Env, EnvId, MAX_OBS_DIM, MAX_STATE_DIM};
 use estimator::{Estimator, Source};
 use policy_core::{LoadError, Policy, Scratch};
-use safety_filter::{BarrierFilter, Constraint, FilterError, MAX_BARRIERS};
+use safety_filter::{BarrierFilter, FilterError};
 
 /// The capacities the firmware is built with, and `firmware-sim` runs the same controller at.
 ///
@@ -166,8 +166,12 @@ pub struct Tick {
     /// The actuator's reachable range this tick: its limits narrowed by its slew from the
     /// previous command.
     pub bounds: [f64; 2],
-    /// The CBF conditions `a u >= b` the filter used (empty when it did not run).
-    pub conditions: heapless::Vec<Constraint, MAX_BARRIERS>,
+    /// The state the filter acted on (empty when it did not run), for a host to check the
+    /// filter's answer against an exact reference.
+    pub state: heapless::Vec<f64, MAX_STATE_DIM>,
+    /// The filter's [`Filtered::margin`](safety_filter::Filtered::margin): how far inside
+    /// the exact CBF constraints its single-precision answer may sit.
+    pub margin: f64,
 }
 
 /// The control task: a policy borrowed from its bytes, a deployment config, the estimator.
@@ -322,9 +326,10 @@ impl<'a, const LAYERS: usize, const WIDTH: usize, const QUEUE: usize>
             policy_action: f64::NAN,
             status,
             bounds,
-            conditions: heapless::Vec::new(),
+            state: heapless::Vec::new(),
+            margin: 0.0,
         };
-        let mut x = [0.0; envs::MAX_STATE_DIM];
+        let mut x = [0.0; MAX_STATE_DIM];
         let n = match estimate {
             Some(e) => {
                 x[..e.len()].copy_from_slice(e);
@@ -355,12 +360,13 @@ impl<'a, const LAYERS: usize, const WIDTH: usize, const QUEUE: usize>
             tick.command = u_policy.clamp(bounds[0], bounds[1]);
             return tick;
         };
-        let Ok(conditions) = filter.conditions(model, &x[..n]) else {
+        // Single precision where it is provably safe (the MCU's FPU), f64 otherwise.
+        let Ok(filtered) = filter.filter_f32_within(model, &x[..n], u_policy, bounds) else {
             tick.status.set(Status::FILTER_FAILED);
             return tick;
         };
-        let filtered = safety_filter::solve(&conditions, u_policy, bounds, filter.slack_weight);
-        tick.conditions = conditions;
+        tick.state = heapless::Vec::from_slice(&x[..n]).unwrap_or_default();
+        tick.margin = filtered.margin;
         tick.command = filtered.u;
         if filtered.intervened {
             tick.status.set(Status::INTERVENED);

@@ -29,6 +29,8 @@
 //! assert!(reward > 0.99); // upright, centred, still
 //! ```
 
+use crate::bounded::Bounded;
+use crate::real::Real;
 use crate::rng::NumpyRng;
 use crate::{
     ControlAffine, Manipulator, Plant, Sigmoid, Spec, StepReward, hard_stop, rk4, tolerance,
@@ -222,34 +224,57 @@ impl StepReward for CartpoleSwingup {
     }
 }
 
-impl ControlAffine for CartpoleSwingup {
-    fn drift(&self, x: &[f64], f: &mut [f64]) {
-        let (s, c) = (libm::sin(x[1]), libm::cos(x[1]));
+impl CartpoleSwingup {
+    /// `f(x)`, in any [`Real`].
+    fn drift_in<R: Real>(&self, x: &[R], f: &mut [R]) {
+        let (s, c) = (x[1].sin(), x[1].cos());
         let (mt, ml, j) = (
-            self.cart_mass + self.pole_mass,
-            self.pole_mass * self.lc(),
-            self.hinge_inertia(),
+            R::constant(self.cart_mass + self.pole_mass),
+            R::constant(self.pole_mass * self.lc()),
+            R::constant(self.hinge_inertia()),
         );
         let det = mt * j - ml * ml * c * c;
-        let r1 = ml * s * x[3] * x[3] - self.slider_damping * x[2];
-        let r2 = ml * self.gravity * s - self.hinge_damping * x[3];
+        let r1 = ml * s * x[3] * x[3] - R::constant(self.slider_damping) * x[2];
+        let r2 = ml * R::constant(self.gravity) * s - R::constant(self.hinge_damping) * x[3];
         f[0] = x[2];
         f[1] = x[3];
         f[2] = (j * r1 - ml * c * r2) / det;
         f[3] = (mt * r2 - ml * c * r1) / det;
     }
 
-    fn input_matrix(&self, x: &[f64], g: &mut [f64]) {
-        let c = libm::cos(x[1]);
+    /// `g(x)`, in any [`Real`].
+    fn input_matrix_in<R: Real>(&self, x: &[R], g: &mut [R]) {
+        let c = x[1].cos();
         let (mt, ml, j) = (
-            self.cart_mass + self.pole_mass,
-            self.pole_mass * self.lc(),
-            self.hinge_inertia(),
+            R::constant(self.cart_mass + self.pole_mass),
+            R::constant(self.pole_mass * self.lc()),
+            R::constant(self.hinge_inertia()),
         );
         let det = mt * j - ml * ml * c * c;
-        g[0] = 0.0;
-        g[1] = 0.0;
-        g[2] = FORCE_GAIN * j / det;
-        g[3] = -FORCE_GAIN * ml * c / det;
+        let gain = R::constant(FORCE_GAIN);
+        g[0] = R::constant(0.0);
+        g[1] = R::constant(0.0);
+        g[2] = gain * j / det;
+        g[3] = -gain * ml * c / det;
+    }
+}
+
+impl ControlAffine for CartpoleSwingup {
+    fn drift(&self, x: &[f64], f: &mut [f64]) {
+        self.drift_in(x, f);
+    }
+
+    fn input_matrix(&self, x: &[f64], g: &mut [f64]) {
+        self.input_matrix_in(x, g);
+    }
+
+    fn drift_bounded(&self, x: &[Bounded], f: &mut [Bounded]) -> bool {
+        self.drift_in(x, f);
+        true
+    }
+
+    fn input_matrix_bounded(&self, x: &[Bounded], g: &mut [Bounded]) -> bool {
+        self.input_matrix_in(x, g);
+        true
     }
 }

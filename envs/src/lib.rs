@@ -29,10 +29,12 @@
 #![warn(missing_docs)]
 
 mod any;
+pub mod bounded;
 pub mod cartpole_swingup;
 pub mod mountain_car;
 pub mod pendulum;
 pub mod reacher;
+pub mod real;
 pub mod rng;
 
 pub use any::{AnyEnv, EnvId, UnknownEnv};
@@ -409,6 +411,24 @@ pub trait ControlAffine {
     fn drift(&self, x: &[f64], f: &mut [f64]);
     /// Writes `g(x)` row-major, `state_dim` rows by `act_dim` columns.
     fn input_matrix(&self, x: &[f64], g: &mut [f64]);
+    /// `f(x)` in f32 with a bound on its rounding error ([`bounded`]), for the safety
+    /// filter's single-precision path; `false` if the model has no such form (the filter
+    /// then computes in f64).
+    ///
+    /// ```
+    /// use envs::{ControlAffine, bounded::Bounded, pendulum::Pendulum};
+    /// let x = [Bounded::input(0.5), Bounded::input(1.0)];
+    /// let mut f = [Bounded::input(0.0); 2];
+    /// assert!(Pendulum::default().drift_bounded(&x, &mut f));
+    /// assert!((f64::from(f[1].value) - 15.0 * libm::sin(0.5)).abs() <= f64::from(f[1].error));
+    /// ```
+    fn drift_bounded(&self, _x: &[bounded::Bounded], _f: &mut [bounded::Bounded]) -> bool {
+        false
+    }
+    /// `g(x)` in f32 with a bound on its rounding error, as [`ControlAffine::drift_bounded`].
+    fn input_matrix_bounded(&self, _x: &[bounded::Bounded], _g: &mut [bounded::Bounded]) -> bool {
+        false
+    }
 }
 
 /// The 2x2 mass matrix and the generalised forces of a two-degree-of-freedom system.

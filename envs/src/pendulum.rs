@@ -25,6 +25,8 @@
 //! assert!((p.state()[1] - 0.3).abs() < 1e-12);
 //! ```
 
+use crate::bounded::Bounded;
+use crate::real::Real;
 use crate::rng::NumpyRng;
 use crate::{ControlAffine, Plant, Spec, StepReward};
 use core::f64::consts::PI;
@@ -90,12 +92,22 @@ fn python_mod(a: f64, b: f64) -> f64 {
 impl Pendulum {
     /// `3 g / (2 l)`: angular acceleration per unit `sin(theta)`, 1/s².
     fn gravity_gain(&self) -> f64 {
-        3.0 * self.g / (2.0 * self.l)
+        self.gravity_gain_in()
+    }
+
+    /// The gravity gain in any [`Real`] (on an f32 FPU, cheaper than converting the f64's).
+    fn gravity_gain_in<R: Real>(&self) -> R {
+        R::constant(3.0) * R::constant(self.g) / (R::constant(2.0) * R::constant(self.l))
     }
 
     /// `3 / (m l^2)`: angular acceleration per N·m.
     fn torque_gain(&self) -> f64 {
-        3.0 / (self.m * self.l * self.l)
+        self.torque_gain_in()
+    }
+
+    /// The torque gain in any [`Real`].
+    fn torque_gain_in<R: Real>(&self) -> R {
+        R::constant(3.0) / (R::constant(self.m) * R::constant(self.l) * R::constant(self.l))
     }
 
     /// The discrete-time step before the speed clip, `x' = F(x) + G u` (semi-implicit Euler
@@ -184,14 +196,36 @@ impl StepReward for Pendulum {
     }
 }
 
+impl Pendulum {
+    /// `f(x)`, in any [`Real`].
+    fn drift_in<R: Real>(&self, x: &[R], f: &mut [R]) {
+        f[0] = x[1];
+        f[1] = self.gravity_gain_in::<R>() * x[0].sin();
+    }
+
+    /// `g(x)`, in any [`Real`].
+    fn input_matrix_in<R: Real>(&self, g: &mut [R]) {
+        g[0] = R::constant(0.0);
+        g[1] = self.torque_gain_in();
+    }
+}
+
 impl ControlAffine for Pendulum {
     fn drift(&self, x: &[f64], f: &mut [f64]) {
-        f[0] = x[1];
-        f[1] = self.gravity_gain() * libm::sin(x[0]);
+        self.drift_in(x, f);
     }
 
     fn input_matrix(&self, _x: &[f64], g: &mut [f64]) {
-        g[0] = 0.0;
-        g[1] = self.torque_gain();
+        self.input_matrix_in(g);
+    }
+
+    fn drift_bounded(&self, x: &[Bounded], f: &mut [Bounded]) -> bool {
+        self.drift_in(x, f);
+        true
+    }
+
+    fn input_matrix_bounded(&self, _x: &[Bounded], g: &mut [Bounded]) -> bool {
+        self.input_matrix_in(g);
+        true
     }
 }

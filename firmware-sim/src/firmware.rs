@@ -64,6 +64,8 @@ pub struct TickOutput {
     pub qp: Option<QpSolve>,
     /// |clarabel - closed form|, with `--filter cbf-qp`.
     pub embedded_diff: Option<f64>,
+    /// The embedded filter's rounding margin ([`controller::Tick::margin`]).
+    pub margin: f64,
     /// Some channels of the state acted on were predicted, not measured.
     pub predicted: bool,
 }
@@ -75,6 +77,8 @@ pub type McuController<'a> = Controller<'a, { mcu::LAYERS }, { mcu::WIDTH }, { m
 pub struct Firmware<'a> {
     controller: McuController<'a>,
     qp: Option<QpFilter>,
+    /// The plant's model, for the reference's exact conditions.
+    model: envs::AnyEnv,
 }
 
 impl<'a> Firmware<'a> {
@@ -92,7 +96,16 @@ impl<'a> Firmware<'a> {
             ),
             _ => None,
         };
-        Ok(Firmware { controller, qp })
+        let model = controller
+            .config()
+            .env()
+            .map_err(|e| BootError::Controller(controller::BootError::Deployment(e)))?
+            .make();
+        Ok(Firmware {
+            controller,
+            qp,
+            model,
+        })
     }
 
     /// The loaded policy.
@@ -118,15 +131,24 @@ impl<'a> Firmware<'a> {
         } else {
             None
         };
-        let (qp, embedded_diff) = match self.qp.as_mut() {
-            Some(qp) if !t.conditions.is_empty() => {
-                match qp.solve(&t.conditions, t.policy_action, t.bounds) {
+        // The reference: clarabel on the exact (f64) conditions at the state the embedded
+        // filter acted on.
+        let exact = match (self.controller.filter(), self.model.control_affine()) {
+            (Some(filter), Some(model)) if !t.state.is_empty() => {
+                Some(filter.conditions(model, &t.state))
+            }
+            _ => None,
+        };
+        let (qp, embedded_diff) = match (self.qp.as_mut(), exact) {
+            (Some(qp), Some(Ok(conditions))) => {
+                match qp.solve(&conditions, t.policy_action, t.bounds) {
                     Ok(solve) => (Some(solve), Some((solve.filtered.u - t.command).abs())),
                     // The reference failed where the embedded filter did not: report the
                     // largest possible disagreement rather than none.
                     Err(_) => (None, Some(f64::INFINITY)),
                 }
             }
+            (Some(_), Some(Err(_))) => (None, Some(f64::INFINITY)),
             _ => (None, None),
         };
         TickOutput {
@@ -139,6 +161,7 @@ impl<'a> Firmware<'a> {
             fallback,
             qp,
             embedded_diff,
+            margin: t.margin,
             predicted: s.has(Status::PREDICTED),
         }
     }

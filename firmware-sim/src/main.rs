@@ -274,8 +274,14 @@ fn summary(r: &firmware_sim::report::Report, dir: &std::path::Path) -> String {
         if let Some(q) = &r.qp {
             let _ = writeln!(
                 out,
-                "clarabel: {} solves, median {:.1} us, p99 {:.1} us, {} iterations median; closed form within {:.2e}",
-                q.solves, q.median_us, q.p99_us, q.iterations_median, r.embedded_max_diff
+                "clarabel: {} solves, median {:.1} us, p99 {:.1} us, {} iterations median; embedded f32 filter within {:.2e} of it (its rounding bound at most {:.2e}; beyond it on {} ticks)",
+                q.solves,
+                q.median_us,
+                q.p99_us,
+                q.iterations_median,
+                r.embedded_max_diff,
+                r.embedded_max_bound,
+                r.embedded_beyond_bound
             );
         }
         if let Some(p) = &r.pil {

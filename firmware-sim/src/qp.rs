@@ -213,6 +213,8 @@ impl QpFilter {
                     slack: 0.0,
                     feasible: true,
                     intervened: (u - clipped).abs() > INTERVENTION,
+                    margin: 0.0,
+                    in_f32: false,
                 }
             }
             // Proven infeasible, or no progress towards a solution: the slack problem, which is
@@ -236,6 +238,8 @@ impl QpFilter {
                             slack: s.max(0.0),
                             feasible: false,
                             intervened: (u - clipped).abs() > INTERVENTION,
+                            margin: 0.0,
+                            in_f32: false,
                         }
                     }
                     status => return Err(QpError::Solver(format!("slack problem: {status:?}"))),

@@ -272,6 +272,11 @@ pub struct Boot {
     pub error: Option<String>,
 }
 
+/// How closely clarabel's interior-point answer matches the exact QP's (its tolerances are
+/// set for agreement to 1e-6, `qp.rs`), in the action's units: the part of the embedded
+/// filter's bound that is the reference's, not the filter's.
+pub const REFERENCE_TOLERANCE: f64 = 1e-6;
+
 /// Everything a run measured. `passed` is false, with reasons in `failures`, if any bound was
 /// violated, a deadline was missed where the scenario forbids it, or a corrupted policy booted.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -326,6 +331,11 @@ pub struct Report {
     pub qp_p99_us: Option<f64>,
     /// Largest |clarabel - closed form| action difference, with `--filter cbf-qp`.
     pub embedded_max_diff: f64,
+    /// Largest bound the embedded filter gave on that difference (its f32 rounding margin,
+    /// [`controller::Tick::margin`], plus [`REFERENCE_TOLERANCE`]).
+    pub embedded_max_bound: f64,
+    /// Ticks on which |clarabel - closed form| exceeded the embedded filter's bound.
+    pub embedded_beyond_bound: u64,
     /// The modelled cost of one tick on the MCU.
     pub timing: Option<TickCost>,
     /// The task's return per episode (for plants whose reward is a function of the state and
@@ -384,6 +394,8 @@ impl Report {
             qp: None,
             qp_p99_us: None,
             embedded_max_diff: 0.0,
+            embedded_max_bound: 0.0,
+            embedded_beyond_bound: 0,
             timing: None,
             faults: Vec::new(),
             task_return: None,
@@ -442,6 +454,12 @@ impl Report {
                 p.ticks,
                 p.target,
                 p.first_mismatch.as_deref().unwrap_or("?")
+            ));
+        }
+        if self.embedded_beyond_bound > 0 {
+            self.failures.push(format!(
+                "on {} ticks the embedded filter's action was further from clarabel's than its rounding bound (largest difference {:.3e})",
+                self.embedded_beyond_bound, self.embedded_max_diff
             ));
         }
         if self.fail_on_deadline_miss && self.deadline_misses > 0 {

@@ -12,7 +12,8 @@ use rand_distr::StandardNormal;
 use crate::firmware::{BootError, Fallback, FilterKind, Firmware};
 use crate::pil::{Pil, PilError, Target};
 use crate::report::{
-    EpisodeTrace, FaultReport, InstructionStats, PilReport, QpRecorder, Report, ReturnRecorder,
+    EpisodeTrace, FaultReport, InstructionStats, PilReport, QpRecorder, REFERENCE_TOLERANCE,
+    Report, ReturnRecorder,
 };
 use crate::scenario::{Fault, Resolved};
 use crate::timing::{OpCount, TickCost};
@@ -326,7 +327,10 @@ pub fn run(
                 qp.record(s.micros, s.iterations);
             }
             if let Some(d) = out.embedded_diff {
+                let bound = out.margin + REFERENCE_TOLERANCE;
                 report.embedded_max_diff = report.embedded_max_diff.max(d);
+                report.embedded_max_bound = report.embedded_max_bound.max(bound);
+                report.embedded_beyond_bound += u64::from(d > bound);
             }
             if out.predicted {
                 report.predicted_ticks += 1;

@@ -39,7 +39,16 @@ fn report_figures_are_consistent() {
     assert_eq!(qp.solves as u64, 5 * 199);
     assert_eq!(r.qp_p99_us, Some(qp.p99_us));
     assert!(qp.median_us <= qp.p99_us && qp.p99_us <= qp.max_us);
-    assert!(r.embedded_max_diff < 1e-6, "{}", r.embedded_max_diff);
+    // The embedded filter runs in f32: within its own rounding bound of clarabel's exact
+    // answer on every tick, and that bound small.
+    assert_eq!(r.embedded_beyond_bound, 0);
+    assert!(
+        r.embedded_max_diff <= r.embedded_max_bound,
+        "{} > {}",
+        r.embedded_max_diff,
+        r.embedded_max_bound
+    );
+    assert!(r.embedded_max_bound < 1e-3, "{}", r.embedded_max_bound);
     assert!(r.interventions <= 5 * 199);
     let t = r.timing.unwrap();
     assert_eq!(t.ops.macs, 3 * 16 + 16 * 16 + 16);

@@ -207,7 +207,8 @@ fn main() -> ! {
             libm::atan2(f64::from(obs[1]), f64::from(obs[0])),
             f64::from(obs[2]),
         ];
-        let (filtered, fticks) = timer.time(|| filter.filter(&plant, &state, f64::from(action[0])));
+        let (filtered, fticks) =
+            timer.time(|| filter.filter_f32(&plant, &state, f64::from(action[0])));
         (fmin, fmax) = (fmin.min(fticks), fmax.max(fticks));
         let u_bits = filtered.map_or(u64::MAX, |f| f.u.to_bits());
         hprintln!(

@@ -1,5 +1,7 @@
 //! Linear barriers and the CBF condition they give at a state.
 
+use envs::bounded::Bounded;
+use envs::real::Real;
 use envs::{ControlAffine, MAX_STATE_DIM};
 
 /// Most barriers one filter keeps (cartpole: two cart-position and two pole-rate barriers).
@@ -116,13 +118,17 @@ impl LinearBarrier {
     /// assert_eq!(b.value(&[0.0, -6.0]), 0.0);
     /// ```
     pub fn value(&self, x: &[f64]) -> f64 {
+        self.value_in(x)
+    }
+
+    /// `h(x)` in any [`Real`].
+    fn value_in<R: Real>(&self, x: &[R]) -> R {
         self.c
             .iter()
             .zip(x)
             .take(self.state_dim)
-            .map(|(c, x)| c * x)
-            .sum::<f64>()
-            + self.d
+            .fold(R::constant(0.0), |acc, (c, x)| acc + R::constant(*c) * *x)
+            + R::constant(self.d)
     }
 
     /// The CBF condition `Lf h + Lg h u >= -alpha h` at `x` as `a u >= b`, for a plant with one
@@ -241,8 +247,13 @@ impl Barrier {
     /// assert!(b.value(&[0.0, 0.0]) < 0.0);
     /// ```
     pub fn value(&self, x: &[f64]) -> f64 {
+        self.value_in(x, f64::NAN)
+    }
+
+    /// `h(x)` in any [`Real`]; a state too short for the barrier reads `missing`.
+    fn value_in<R: Real>(&self, x: &[R], missing: R) -> R {
         match *self {
-            Barrier::Linear(ref b) => b.value(x),
+            Barrier::Linear(ref b) => b.value_in(x),
             Barrier::SwingRate {
                 angle,
                 rate,
@@ -250,21 +261,23 @@ impl Barrier {
                 gravity_gain,
             } => {
                 let (th, w) = (
-                    x.get(angle).copied().unwrap_or(f64::NAN),
-                    x.get(rate).copied().unwrap_or(f64::NAN),
+                    x.get(angle).copied().unwrap_or(missing),
+                    x.get(rate).copied().unwrap_or(missing),
                 );
-                max_rate * max_rate - w * w - 2.0 * gravity_gain * (1.0 + libm::cos(th))
+                R::constant(max_rate) * R::constant(max_rate)
+                    - w * w
+                    - R::constant(2.0) * R::constant(gravity_gain) * (R::constant(1.0) + th.cos())
             }
         }
     }
 
     /// Writes `dh/dx` (length of `grad`; components past the state are left zero).
-    fn gradient(&self, x: &[f64], grad: &mut [f64]) {
-        grad.iter_mut().for_each(|g| *g = 0.0);
+    fn gradient_in<R: Real>(&self, x: &[R], grad: &mut [R], missing: R) {
+        grad.iter_mut().for_each(|g| *g = R::constant(0.0));
         match *self {
             Barrier::Linear(ref b) => {
                 for (g, c) in grad.iter_mut().zip(&b.c).take(b.state_dim) {
-                    *g = *c;
+                    *g = R::constant(*c);
                 }
             }
             Barrier::SwingRate {
@@ -273,16 +286,49 @@ impl Barrier {
                 gravity_gain,
                 ..
             } => {
-                let th = x.get(angle).copied().unwrap_or(f64::NAN);
-                let w = x.get(rate).copied().unwrap_or(f64::NAN);
+                let th = x.get(angle).copied().unwrap_or(missing);
+                let w = x.get(rate).copied().unwrap_or(missing);
                 if let Some(g) = grad.get_mut(angle) {
-                    *g = 2.0 * gravity_gain * libm::sin(th);
+                    *g = R::constant(2.0) * R::constant(gravity_gain) * th.sin();
                 }
                 if let Some(g) = grad.get_mut(rate) {
-                    *g = -2.0 * w;
+                    *g = R::constant(-2.0) * w;
                 }
             }
         }
+    }
+
+    /// The condition `(a, b)` from the model's `f(x)` and `g(x)`, in any [`Real`].
+    fn terms_in<R: Real>(&self, f: &[R], g: &[R], x: &[R], alpha: R, missing: R) -> (R, R) {
+        let mut dh = [R::constant(0.0); MAX_STATE_DIM];
+        let n = x.len().min(MAX_STATE_DIM);
+        self.gradient_in(x, &mut dh[..n], missing);
+        let zero = R::constant(0.0);
+        let lf = dh[..n]
+            .iter()
+            .zip(f)
+            .fold(zero, |acc, (d, f)| acc + *d * *f);
+        let lg = dh[..n]
+            .iter()
+            .zip(g)
+            .fold(zero, |acc, (d, g)| acc + *d * *g);
+        (lg, -alpha * self.value_in(x, missing) - lf)
+    }
+
+    /// The condition at `x` in f32 with error bounds, from the model's bounded `f(x)` and
+    /// `g(x)` (see [`BarrierFilter::filter_f32`](crate::BarrierFilter::filter_f32)).
+    pub(crate) fn bounded_condition(
+        &self,
+        f: &[Bounded],
+        g: &[Bounded],
+        x: &[Bounded],
+        alpha: Bounded,
+    ) -> (Bounded, Bounded) {
+        let missing = Bounded {
+            value: f32::NAN,
+            error: f32::INFINITY,
+        };
+        self.terms_in(f, g, x, alpha, missing)
     }
 
     /// The CBF condition at `x` for a one-input plant with `state_dim` states, as `a u >= b`:
@@ -304,19 +350,10 @@ impl Barrier {
         alpha: f64,
     ) -> Constraint {
         let n = state_dim.min(MAX_STATE_DIM).min(x.len());
-        let (mut f, mut g, mut dh) = (
-            [0.0; MAX_STATE_DIM],
-            [0.0; MAX_STATE_DIM],
-            [0.0; MAX_STATE_DIM],
-        );
+        let (mut f, mut g) = ([0.0; MAX_STATE_DIM], [0.0; MAX_STATE_DIM]);
         model.drift(&x[..n], &mut f[..n]);
         model.input_matrix(&x[..n], &mut g[..n]);
-        self.gradient(&x[..n], &mut dh[..n]);
-        let lf: f64 = dh[..n].iter().zip(&f[..n]).map(|(d, f)| d * f).sum();
-        let lg: f64 = dh[..n].iter().zip(&g[..n]).map(|(d, g)| d * g).sum();
-        Constraint {
-            a: lg,
-            b: -alpha * self.value(x) - lf,
-        }
+        let (a, b) = self.terms_in(&f[..n], &g[..n], &x[..n], alpha, f64::NAN);
+        Constraint { a, b }
     }
 }

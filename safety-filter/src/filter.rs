@@ -1,6 +1,7 @@
 //! The closed-form one-input CBF filter.
 
-use envs::ControlAffine;
+use envs::bounded::Bounded;
+use envs::{ControlAffine, MAX_STATE_DIM};
 use heapless::Vec;
 
 use crate::barrier::{Barrier, Constraint, MAX_BARRIERS};
@@ -60,6 +61,7 @@ impl core::error::Error for FilterError {}
 /// ```
 /// let out = safety_filter::solve(&[], 0.5, [-1.0, 1.0], 1e4);
 /// assert_eq!((out.u, out.slack, out.feasible, out.intervened), (0.5, 0.0, true, false));
+/// assert_eq!((out.margin, out.in_f32), (0.0, false));
 /// ```
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Filtered {
@@ -71,6 +73,13 @@ pub struct Filtered {
     pub feasible: bool,
     /// Whether `u` differs from the policy's action clipped to the input bounds.
     pub intervened: bool,
+    /// How far inside the exact constraints the answer may sit because the single-precision
+    /// path ([`BarrierFilter::filter_f32`]) tightened them by its rounding bound, in the
+    /// action's units: the answer is within this (and a few f32 ulps) of the exact filter's.
+    /// 0 on the exact path, and when no barrier condition binds.
+    pub margin: f64,
+    /// Whether the single-precision path answered (false: the exact f64 filter did).
+    pub in_f32: bool,
 }
 
 /// Solves `min (u - u_policy)^2` subject to every `a_i u >= b_i` and `low <= u <= high`; if no
@@ -124,6 +133,8 @@ pub fn solve(
             slack: 0.0,
             feasible: true,
             intervened: u != clipped,
+            margin: 0.0,
+            in_f32: false,
         };
     }
 
@@ -172,6 +183,25 @@ pub fn solve(
         slack: violation(best),
         feasible: false,
         intervened: best != clipped,
+        margin: 0.0,
+        in_f32: false,
+    }
+}
+
+/// The safety factor on the f32 path's rounding bound: [`Bounded`]'s per-operation bounds are
+/// first order in the bounds themselves; doubling covers the neglected terms (relative size
+/// below 2^-20 here) with room to spare.
+const MARGIN_FACTOR: f32 = 2.0;
+
+/// The f32 nearest `x` on the side towards the interval's inside: `up` rounds up. Compared
+/// with `total_cmp` (integer operations): an f64 `<` is a library call on an f32-only FPU.
+fn f32_towards(x: f64, up: bool) -> f32 {
+    use core::cmp::Ordering::{Greater, Less};
+    let r = x as f32;
+    match (f64::from(r).total_cmp(&x), up) {
+        (Less, true) => r.next_up(),
+        (Greater, false) => r.next_down(),
+        _ => r,
     }
 }
 
@@ -322,5 +352,138 @@ impl BarrierFilter {
         }
         let conditions = self.conditions(model, x)?;
         Ok(solve(&conditions, u_policy, self.bounds, self.slack_weight))
+    }
+
+    /// The filtered action as [`BarrierFilter::filter`] gives it, computed in single precision
+    /// (an MCU's FPU) where that is safe. Each condition `a u >= b` is evaluated in f32 with a
+    /// bound on its rounding error ([`envs::bounded`]), `|a' - a| <= e_a` and `|b' - b| <= e_b`,
+    /// and tightened to `a' u >= b' + m` with `m = 2 (e_b + e_a U)`, `U` the largest `|u|`
+    /// allowed: every `u` that satisfies the tightened condition satisfies the exact one, and
+    /// the divisions that turn conditions into the interval round inwards. So the answer never
+    /// admits an action the exact filter would refuse, and sits at most
+    /// [`Filtered::margin`] inside its boundary. When the tightened interval is empty (the
+    /// exact problem is infeasible, or within rounding of it) or the model has no f32 form,
+    /// the exact f64 filter answers.
+    ///
+    /// ```
+    /// use safety_filter::{BarrierFilter, Barrier};
+    /// let swing = Barrier::SwingRate { angle: 0, rate: 1, max_rate: 7.8, gravity_gain: 15.0 };
+    /// let f = BarrierFilter::new(&[swing], 2, 5.0, [-2.0, 2.0]).unwrap();
+    /// let plant = envs::pendulum::Pendulum::default();
+    /// let (x, u) = ([3.0, 7.7], 2.0);
+    /// let fast = f.filter_f32(&plant, &x, u).unwrap();
+    /// let exact = f.filter(&plant, &x, u).unwrap();
+    /// assert!(fast.u <= exact.u && exact.u - fast.u <= fast.margin + 1e-6);
+    /// // The exact condition holds at the f32 answer.
+    /// let k = f.conditions(&plant, &x).unwrap();
+    /// assert!(k[0].a * fast.u >= k[0].b);
+    /// ```
+    pub fn filter_f32(
+        &self,
+        model: &dyn ControlAffine,
+        x: &[f64],
+        u_policy: f64,
+    ) -> Result<Filtered, FilterError> {
+        self.filter_f32_within(model, x, u_policy, self.bounds)
+    }
+
+    /// [`BarrierFilter::filter_f32`] with this tick's input bounds (an actuator's range
+    /// narrowed by its slew), `low <= high` inside the filter's own.
+    pub fn filter_f32_within(
+        &self,
+        model: &dyn ControlAffine,
+        x: &[f64],
+        u_policy: f64,
+        bounds: [f64; 2],
+    ) -> Result<Filtered, FilterError> {
+        // The exact filter also answers every input it refuses (a non-finite action or state,
+        // a wrong length), with its typed error.
+        let exact = |filter: &Self| -> Result<Filtered, FilterError> {
+            if !u_policy.is_finite() {
+                return Err(FilterError::NonFiniteAction);
+            }
+            let conditions = filter.conditions(model, x)?;
+            Ok(solve(&conditions, u_policy, bounds, filter.slack_weight))
+        };
+        if x.len() != self.state_dim {
+            return Err(FilterError::StateLength);
+        }
+        let n = self.state_dim.min(MAX_STATE_DIM);
+        let zero = Bounded::input(0.0);
+        let (mut xs, mut f, mut g) = (
+            [zero; MAX_STATE_DIM],
+            [zero; MAX_STATE_DIM],
+            [zero; MAX_STATE_DIM],
+        );
+        for (b, v) in xs.iter_mut().zip(x) {
+            *b = Bounded::input(*v);
+        }
+        // Finiteness in f32 (an f64 beyond f32's range is left to the exact filter).
+        let u32_policy = u_policy as f32;
+        if !(u32_policy.is_finite() && xs[..n].iter().all(Bounded::is_finite)) {
+            return exact(self);
+        }
+        if !(model.drift_bounded(&xs[..n], &mut f[..n])
+            && model.input_matrix_bounded(&xs[..n], &mut g[..n]))
+        {
+            return exact(self);
+        }
+        let [low, high] = bounds;
+        let (low32, high32) = (f32_towards(low, true), f32_towards(high, false));
+        let (mut lo, mut hi) = (low32, high32);
+        let reach = low32.abs().max(high32.abs());
+        let alpha = Bounded::input(self.alpha);
+        // The margin of the condition that set each end of the interval.
+        let (mut lo_margin, mut hi_margin) = (0.0f32, 0.0f32);
+        for barrier in &self.barriers {
+            let (a, b) = barrier.bounded_condition(&f[..n], &g[..n], &xs[..n], alpha);
+            if !(a.is_finite() && b.is_finite()) {
+                return exact(self);
+            }
+            let slack = b.error + a.error * reach;
+            let m = MARGIN_FACTOR * slack;
+            // `need` >= b' + m exactly; each quotient is rounded away from the inside.
+            let need = (b.value + m).next_up();
+            // The answer's distance from the exact boundary: the tightening, and the computed
+            // boundary's own error, over the smallest `|a|` the bound allows.
+            let distance = |a_abs: f32| (m + slack) / (a_abs - a.error);
+            if a.value > 0.0 {
+                let end = (need / a.value).next_up();
+                if end > lo {
+                    (lo, lo_margin) = (end, distance(a.value));
+                }
+            } else if a.value < 0.0 {
+                let end = (need / a.value).next_down();
+                if end < hi {
+                    (hi, hi_margin) = (end, distance(-a.value));
+                }
+            } else if need > 0.0 {
+                return exact(self);
+            }
+        }
+        if lo.is_nan() || hi.is_nan() || lo > hi {
+            return exact(self);
+        }
+        let clipped = u32_policy.max(low32).min(high32);
+        let u = clipped.max(lo).min(hi);
+        let margin = if u == lo {
+            lo_margin
+        } else if u == hi {
+            hi_margin
+        } else {
+            0.0
+        };
+        Ok(Filtered {
+            u: f64::from(u),
+            slack: 0.0,
+            feasible: true,
+            intervened: u != clipped,
+            margin: if margin > 0.0 {
+                f64::from(margin.next_up())
+            } else {
+                0.0
+            },
+            in_f32: true,
+        })
     }
 }

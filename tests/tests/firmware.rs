@@ -204,7 +204,7 @@ fn bit_exact_and_within_budget(machine: &str) {
             f64::from(obs[2]),
         ];
         let u = filter
-            .filter(&plant, &state, f64::from(action[0]))
+            .filter_f32(&plant, &state, f64::from(action[0]))
             .unwrap()
             .u;
         assert_eq!(
@@ -223,7 +223,11 @@ fn bit_exact_and_within_budget(machine: &str) {
         "{machine}: the kernel built is not the one the core calls for"
     );
     assert!(num(kernel, "cases") >= 1000, "{kernel:?}");
-    assert_eq!(num(kernel, "mismatches"), 0, "{machine}: DSP kernel vs portable");
+    assert_eq!(
+        num(kernel, "mismatches"),
+        0,
+        "{machine}: DSP kernel vs portable"
+    );
 
     // The closed loop on the MCU returns exactly what the host computes.
     let mut env = Episode::new(Pendulum::default());
