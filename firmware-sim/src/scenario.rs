@@ -97,26 +97,37 @@ fn default_episodes() -> u32 {
     100
 }
 
-/// The cycle model of the MCU that runs the control task.
+/// The MCU that runs the control task: one of the firmware's targets, whose measured timing
+/// model (`firmware/timing.toml`) and clock cost each tick.
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Mcu {
-    /// Name, e.g. `stm32f405`.
-    pub name: String,
-    /// Core clock, Hz.
-    pub clock_hz: f64,
-    /// Cycles per int8 multiply-accumulate of the inner loop.
-    pub cycles_per_mac: f64,
-    /// Cycles per output neuron (bias, requantisation, activation, store).
-    pub cycles_per_output: f64,
-    /// Cycles per layer (loop set-up).
-    pub cycles_per_layer: f64,
-    /// Cycles per tick outside the policy: sensor reads, observation, actuator write.
-    pub cycles_per_tick: f64,
-    /// Cycles of the embedded safety filter per barrier.
-    pub cycles_per_barrier: f64,
+    /// The target's QEMU machine name, e.g. `netduinoplus2` (`firmware_sim::targets`).
+    pub target: String,
+    /// Core clock, Hz (default: the target board's).
+    pub clock_hz: Option<f64>,
     /// Share of the control period the control task may use.
     pub budget_fraction: f64,
+}
+
+impl Mcu {
+    /// The target and its timing model (checked to exist when the scenario resolves).
+    pub fn spec(
+        &self,
+    ) -> Option<(
+        &'static crate::targets::TargetSpec,
+        crate::targets::TimingModel,
+    )> {
+        let spec = crate::targets::find(&self.target)?;
+        Some((spec, spec.timing()?))
+    }
+
+    /// The clock the tick is costed at, Hz.
+    pub fn clock(&self) -> f64 {
+        self.clock_hz.unwrap_or_else(|| {
+            crate::targets::find(&self.target).map_or(f64::NAN, |t| f64::from(t.clock_hz))
+        })
+    }
 }
 
 /// One measured state component: ADC quantisation over a range, noise.
@@ -581,12 +592,17 @@ impl Scenario {
         }
         per_input("safe_action", &self.safe_action, spec)?;
         let m = &self.mcu;
-        positive("mcu.clock_hz", m.clock_hz)?;
-        non_negative("mcu.cycles_per_mac", m.cycles_per_mac)?;
-        non_negative("mcu.cycles_per_output", m.cycles_per_output)?;
-        non_negative("mcu.cycles_per_layer", m.cycles_per_layer)?;
-        non_negative("mcu.cycles_per_tick", m.cycles_per_tick)?;
-        non_negative("mcu.cycles_per_barrier", m.cycles_per_barrier)?;
+        if m.spec().is_none() {
+            return Err(field(
+                "mcu.target",
+                format!(
+                    "no target `{}` with a timing model; one of {}",
+                    m.target,
+                    crate::targets::machine_list()
+                ),
+            ));
+        }
+        positive("mcu.clock_hz", m.clock())?;
         if !(m.budget_fraction > 0.0 && m.budget_fraction <= 1.0) {
             return Err(field("mcu.budget_fraction", "must be in (0, 1]"));
         }

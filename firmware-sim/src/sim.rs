@@ -174,15 +174,11 @@ pub fn run(
     }
     report.policy_env = firmware.policy().env().to_string();
 
-    let barriers = if options.filter == FilterKind::None {
-        0
-    } else {
-        scenario.barriers().len()
-    };
+    let filtered = options.filter != FilterKind::None && !scenario.barriers().is_empty();
     let cost = TickCost::model(
         OpCount::of(firmware.policy().header()),
         &sc.mcu,
-        barriers,
+        filtered,
         sc.control_period_s,
     );
     report.timing = Some(cost);
@@ -429,7 +425,18 @@ pub fn run(
         mismatched_ticks: mismatched,
         first_mismatch,
         instructions: InstructionStats::of(&instructions),
-        model_tick_cycles: cost.tick_cycles,
+        // The model of the target the ticks ran on, not the scenario's.
+        model_tick_cycles: TickCost::model(
+            cost.ops,
+            &crate::scenario::Mcu {
+                target: t.spec.machine.to_string(),
+                clock_hz: None,
+                budget_fraction: sc.mcu.budget_fraction,
+            },
+            filtered,
+            sc.control_period_s,
+        )
+        .tick_cycles,
         wall_s: started.elapsed().as_secs_f64(),
     });
     report.task_return = returns.stats();

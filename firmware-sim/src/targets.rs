@@ -203,3 +203,38 @@ impl TargetSpec {
             .join("release")
     }
 }
+
+/// A target's measured cost model, from `firmware/timing.toml`: instructions, counted under
+/// QEMU, at one per cycle (no flash wait states or pipeline effects).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct TimingModel {
+    /// The int8 kernel's inner loop, per multiply-accumulate.
+    pub per_mac: f64,
+    /// Per output neuron beyond its MACs (row overhead, requantisation).
+    pub per_output: f64,
+    /// The rest of one inference.
+    pub per_inference: f64,
+    /// One call of the embedded safety filter.
+    pub per_filter_call: f64,
+    /// The rest of a control tick (the pendulum deployment's estimator and checks).
+    pub per_tick: f64,
+}
+
+/// `firmware/timing.toml`, as built into this binary.
+pub const TIMING_TOML: &str = include_str!("../../firmware/timing.toml");
+
+impl TargetSpec {
+    /// The target's measured timing model (`None` if `firmware/timing.toml` has none).
+    ///
+    /// ```
+    /// let m4f = firmware_sim::targets::find("netduinoplus2").unwrap();
+    /// let model = m4f.timing().unwrap();
+    /// assert!(model.per_mac > 1.0 && model.per_mac < 3.0);
+    /// ```
+    pub fn timing(&self) -> Option<TimingModel> {
+        let table: std::collections::BTreeMap<String, TimingModel> =
+            toml::from_str(TIMING_TOML).ok()?;
+        table.get(self.machine).copied()
+    }
+}

@@ -1,5 +1,7 @@
-//! The policy's cost per control tick: operation counts from its architecture, and the MCU
-//! profile's cycle model turned into microseconds against the tick's budget.
+//! The policy's cost per control tick: operation counts from its architecture, and the
+//! target's measured timing model (`firmware/timing.toml`: instructions counted under QEMU,
+//! at one per cycle, without flash wait states or pipeline effects) turned into microseconds
+//! at the MCU's clock against the tick's budget.
 
 use policy_core::format::Header;
 use serde::Serialize;
@@ -49,11 +51,13 @@ impl OpCount {
 pub struct TickCost {
     /// The policy's operations.
     pub ops: OpCount,
-    /// Policy inference, cycles.
+    /// The target the model is for.
+    pub target: &'static str,
+    /// Policy inference, cycles (= instructions).
     pub policy_cycles: f64,
     /// Safety filter, cycles.
     pub filter_cycles: f64,
-    /// Sensor reads, observation and actuator write, cycles.
+    /// The rest of the tick (sample checks, estimator, actuator limits), cycles.
     pub io_cycles: f64,
     /// The whole tick, cycles.
     pub tick_cycles: f64,
@@ -66,26 +70,32 @@ pub struct TickCost {
 }
 
 impl TickCost {
-    /// The cost of a tick that runs the policy and a filter over `barriers` conditions.
+    /// The cost of a tick that runs the policy and, with `filter`, the safety filter.
     ///
     /// ```
     /// use firmware_sim::{scenario::Scenario, timing::{OpCount, TickCost}};
     /// let s = Scenario::load("pendulum").unwrap();
-    /// let ops = OpCount { macs: 4288, outputs: 129, layers: 3, inputs: 3, tanh: 1 };
-    /// let c = TickCost::model(ops, &s.mcu, 2, s.control_period_s);
-    /// assert!(c.tick_us < c.budget_us);
+    /// let ops = OpCount { macs: 4352, outputs: 129, layers: 3, inputs: 3, tanh: 1 };
+    /// let c = TickCost::model(ops, &s.mcu, true, s.control_period_s);
+    /// assert!(c.tick_us < c.budget_us && c.filter_cycles > 0.0);
     /// ```
-    pub fn model(ops: OpCount, mcu: &Mcu, barriers: usize, period_s: f64) -> TickCost {
-        let policy_cycles = ops.macs as f64 * mcu.cycles_per_mac
-            + ops.outputs as f64 * mcu.cycles_per_output
-            + ops.layers as f64 * mcu.cycles_per_layer;
-        let filter_cycles = barriers as f64 * mcu.cycles_per_barrier;
-        let io_cycles = mcu.cycles_per_tick;
+    pub fn model(ops: OpCount, mcu: &Mcu, filter: bool, period_s: f64) -> TickCost {
+        let model = mcu.spec().map(|(_, m)| m);
+        let nan = f64::NAN;
+        let policy_cycles = model.map_or(nan, |m| {
+            ops.macs as f64 * m.per_mac + ops.outputs as f64 * m.per_output + m.per_inference
+        });
+        let filter_cycles = match (filter, model) {
+            (false, _) => 0.0,
+            (true, m) => m.map_or(nan, |m| m.per_filter_call),
+        };
+        let io_cycles = model.map_or(nan, |m| m.per_tick);
         let tick_cycles = policy_cycles + filter_cycles + io_cycles;
-        let tick_us = tick_cycles / mcu.clock_hz * 1e6;
+        let tick_us = tick_cycles / mcu.clock() * 1e6;
         let budget_us = period_s * mcu.budget_fraction * 1e6;
         TickCost {
             ops,
+            target: mcu.spec().map_or("?", |(t, _)| t.machine),
             policy_cycles,
             filter_cycles,
             io_cycles,

@@ -232,7 +232,7 @@ fn a_corrupted_policy_never_boots() {
 #[test]
 fn deadline_misses_fail_the_run() {
     let mut s = pendulum();
-    s.mcu.clock_hz = 1e5;
+    s.mcu.clock_hz = Some(1e5);
     let r = go(s, FilterKind::Embedded, 2);
     assert_eq!(r.deadline_misses, 400);
     assert!(!r.passed && r.failures.iter().any(|f| f.contains("deadline")));

@@ -46,7 +46,17 @@ fn bad_values_name_their_field() {
             "safe_action",
             edit("safe_action = [0.0]", "safe_action = [0.0, 1.0]"),
         ),
-        ("mcu.clock_hz", edit("clock_hz = 168e6", "clock_hz = 0.0")),
+        (
+            "mcu.target",
+            edit("target = \"netduinoplus2\"", "target = \"esp32\""),
+        ),
+        (
+            "mcu.clock_hz",
+            edit(
+                "budget_fraction = 0.5",
+                "budget_fraction = 0.5\nclock_hz = 0.0",
+            ),
+        ),
         (
             "mcu.budget_fraction",
             edit("budget_fraction = 0.5", "budget_fraction = 1.5"),

@@ -96,6 +96,73 @@ fn sizes(elf: &Path) -> (u64, u64, u64) {
     (flash, ram, policy_core)
 }
 
+/// Checks `firmware/timing.toml`'s model for the target against the measured one: a figure
+/// more than 2% (or 20 instructions, for the small ones) away fails, with the figures to
+/// write there.
+fn check_timing_model(
+    spec: &TargetSpec,
+    measured: &firmware_sim::targets::TimingModel,
+    failures: &mut Vec<String>,
+) {
+    let fitted = format!(
+        "[{}]\nper_mac = {:.3}\nper_output = {:.1}\nper_inference = {:.0}\nper_filter_call = {:.0}\nper_tick = {:.0}",
+        spec.machine,
+        measured.per_mac,
+        measured.per_output,
+        measured.per_inference,
+        measured.per_filter_call,
+        measured.per_tick
+    );
+    println!("measured timing model:\n{fitted}");
+    let Some(model) = spec.timing() else {
+        failures.push(format!(
+            "firmware/timing.toml has no model for {}; measured:\n{fitted}",
+            spec.machine
+        ));
+        return;
+    };
+    let pairs = [
+        (
+            "per_mac",
+            model.per_mac,
+            measured.per_mac,
+            0.02 * measured.per_mac,
+        ),
+        (
+            "per_output",
+            model.per_output,
+            measured.per_output,
+            (0.02 * measured.per_output).max(2.0),
+        ),
+        (
+            "per_inference",
+            model.per_inference,
+            measured.per_inference,
+            (0.02 * measured.per_inference.abs()).max(20.0),
+        ),
+        (
+            "per_filter_call",
+            model.per_filter_call,
+            measured.per_filter_call,
+            (0.02 * measured.per_filter_call).max(20.0),
+        ),
+        (
+            "per_tick",
+            model.per_tick,
+            measured.per_tick,
+            (0.02 * measured.per_tick).max(20.0),
+        ),
+    ];
+    for (key, theirs, ours, tolerance) in pairs {
+        if (theirs - ours).abs() > tolerance {
+            failures.push(format!(
+                "firmware/timing.toml [{}] {key} = {theirs} but the target measures {ours:.3}; the fitted model:\n{fitted}",
+                spec.machine
+            ));
+        }
+    }
+}
+
 /// Checks `figure` against the target's budget: above (or no budget) fails, below prints the
 /// new figure.
 fn within_budget(
@@ -269,10 +336,38 @@ fn bit_exact_and_within_budget(machine: &str) {
         policy_bytes.len()
     );
 
+    // The timing model firmware-sim costs ticks with, fitted to this run's counts.
+    let kernel_at = |inputs: u64| {
+        let row = records(&stdout, "kernel_timing")
+            .into_iter()
+            .find(|r| num(r, "inputs") == inputs)
+            .unwrap_or_else(|| panic!("no kernel timing for {inputs} inputs"));
+        num(&row, "ticks") as f64 * per_tick
+    };
+    let (t64, t32) = (kernel_at(64), kernel_at(32));
+    let per_mac = (t64 - t32) / (64.0 * 32.0);
+    let row_overhead = (t64 - 64.0 * 64.0 * per_mac) / 64.0;
+    let requant = num(&records(&stdout, "requant_timing")[0], "ticks") as f64 * per_tick / 64.0;
+    let outputs: f64 = policy
+        .header()
+        .layers
+        .iter()
+        .map(|l| f64::from(l.outputs))
+        .sum();
+    let per_output = row_overhead + requant;
+    let measured = firmware_sim::targets::TimingModel {
+        per_mac,
+        per_output,
+        per_inference: inference as f64 - per_mac * macs as f64 - per_output * outputs,
+        per_filter_call: filter_instr as f64,
+        per_tick: (tick_instr - inference - filter_instr) as f64,
+    };
+    let mut failures = Vec::new();
+    check_timing_model(spec, &measured, &mut failures);
+
     let budgets: toml::Value =
         toml::from_str(&std::fs::read_to_string(firmware_dir().join("budgets.toml")).unwrap())
             .unwrap();
-    let mut failures = Vec::new();
     for (key, figure) in [
         ("inference_instructions", inference),
         ("filter_instructions", filter_instr),
