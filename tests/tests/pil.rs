@@ -1,8 +1,9 @@
 //! Processor in the loop: the firmware's control task on the target, driven tick by tick by
 //! firmware-sim, gives bit-identical commands, policy actions and status words to the
 //! simulated firmware on every tick of 100 episodes: the pendulum on every core, the
-//! pendulum-faults and cartpole swing-up scenarios on the Cortex-M4F (`netduinoplus2`) and the
-//! Cortex-M7 (`mps2-an500`, whose double-precision FPU makes its ticks ten times shorter);
+//! pendulum-faults and cartpole swing-up scenarios on the Cortex-M7 (`mps2-an500`, whose
+//! double-precision FPU makes its ticks ten times shorter) and the Cortex-M4F (`netduinoplus2`;
+//! cartpole for 20 episodes there, 20,000 ticks, to keep CI in its budget);
 //! bad bundles and bad frames are refused on the target with a typed answer, never a panic.
 //!
 //! Ignored (the counts say so) without `qemu-system-arm` on a developer's machine; under
@@ -24,10 +25,10 @@ fn target(machine: &str) -> Target {
     .unwrap()
 }
 
-fn in_the_loop(machine: &str, scenario: &str, policy: &str) {
+fn in_the_loop(machine: &str, scenario: &str, policy: &str, episodes: u32) {
     let scenario = Scenario::load(scenario).unwrap().resolve().unwrap();
     let options = RunOptions {
-        episodes: 100,
+        episodes,
         filter: FilterKind::CbfQp,
         seed: 0,
         progress: false,
@@ -47,33 +48,36 @@ fn in_the_loop(machine: &str, scenario: &str, policy: &str) {
         i.p99,
         i.max
     );
-    assert_eq!(pil.ticks, 100 * u64::from(scenario.scenario.ticks));
+    assert_eq!(
+        pil.ticks,
+        u64::from(episodes) * u64::from(scenario.scenario.ticks)
+    );
     assert_eq!(pil.mismatched_ticks, 0, "{:?}", pil.first_mismatch);
     assert!(report.passed, "{:?}", report.failures);
     assert!(i.min > 0 && i.min <= i.median && i.median <= i.p99 && i.p99 <= i.max);
 }
 
 macro_rules! in_the_loop {
-    ($($name:ident: $machine:literal, $scenario:literal, $policy:literal;)*) => {$(
+    ($($name:ident: $machine:literal, $scenario:literal, $policy:literal, $episodes:literal;)*) => {$(
         #[test]
         #[cfg_attr(no_qemu, ignore = "qemu-system-arm not found")]
         fn $name() {
-            in_the_loop($machine, $scenario, $policy);
+            in_the_loop($machine, $scenario, $policy, $episodes);
         }
     )*};
 }
 
 in_the_loop! {
-    pendulum_on_cortex_m0: "microbit", "pendulum", "pendulum-td3-tiny-int8.policy";
-    pendulum_on_cortex_m3: "mps2-an385", "pendulum", "pendulum-td3-tiny-int8.policy";
-    pendulum_on_cortex_m4f: "netduinoplus2", "pendulum", "pendulum-td3-tiny-int8.policy";
-    pendulum_on_cortex_m7: "mps2-an500", "pendulum", "pendulum-td3-tiny-int8.policy";
-    pendulum_on_cortex_m33: "mps2-an505", "pendulum", "pendulum-td3-tiny-int8.policy";
-    pendulum_on_cortex_m55: "mps3-an547", "pendulum", "pendulum-td3-tiny-int8.policy";
-    pendulum_faults_on_cortex_m4f: "netduinoplus2", "pendulum-faults", "pendulum-td3-tiny-int8.policy";
-    pendulum_faults_on_cortex_m7: "mps2-an500", "pendulum-faults", "pendulum-td3-tiny-int8.policy";
-    cartpole_on_cortex_m4f: "netduinoplus2", "cartpole-swingup", "cartpole-td3-tiny-int8.policy";
-    cartpole_on_cortex_m7: "mps2-an500", "cartpole-swingup", "cartpole-td3-tiny-int8.policy";
+    pendulum_on_cortex_m0: "microbit", "pendulum", "pendulum-td3-tiny-int8.policy", 100;
+    pendulum_on_cortex_m3: "mps2-an385", "pendulum", "pendulum-td3-tiny-int8.policy", 100;
+    pendulum_on_cortex_m4f: "netduinoplus2", "pendulum", "pendulum-td3-tiny-int8.policy", 100;
+    pendulum_on_cortex_m7: "mps2-an500", "pendulum", "pendulum-td3-tiny-int8.policy", 100;
+    pendulum_on_cortex_m33: "mps2-an505", "pendulum", "pendulum-td3-tiny-int8.policy", 100;
+    pendulum_on_cortex_m55: "mps3-an547", "pendulum", "pendulum-td3-tiny-int8.policy", 100;
+    pendulum_faults_on_cortex_m4f: "netduinoplus2", "pendulum-faults", "pendulum-td3-tiny-int8.policy", 100;
+    pendulum_faults_on_cortex_m7: "mps2-an500", "pendulum-faults", "pendulum-td3-tiny-int8.policy", 100;
+    cartpole_on_cortex_m4f: "netduinoplus2", "cartpole-swingup", "cartpole-td3-tiny-int8.policy", 20;
+    cartpole_on_cortex_m7: "mps2-an500", "cartpole-swingup", "cartpole-td3-tiny-int8.policy", 100;
 }
 
 #[test]
