@@ -1,14 +1,15 @@
-//! The control task on a real Cortex-M4F: boots the `controller` crate from the embedded
-//! policy file and deployment config (each checked, CRC included; on any error it refuses to
-//! run), replays every golden observation through policy-core's int8 path and compares the
+//! The control task on a Cortex-M core (one build per board, `src/board.rs`): boots the
+//! `controller` crate from the embedded policy file and deployment config (each checked, CRC
+//! included; on any error it refuses to run), replays every golden observation through policy-core's int8 path and compares the
 //! action's bits with the host's, times each inference and each filter call with SysTick,
+//! checks the build's int8 kernel against the portable one on random layers and times it,
 //! then flies the pendulum in closed loop on the MCU through the controller's ticks and prints
 //! its return. Every scenario constant comes from the deployment config.
 //!
 //! The report is one `key=value ...` line per record on semihosting stdout; the exit status is
-//! 0 only if the policy booted and every golden action matched. Under QEMU with
-//! `-icount shift=0` (the runner in `.cargo/config.toml`) SysTick counts are deterministic and
-//! proportional to instructions.
+//! 0 only if the policy booted, every golden action matched and the kernels agreed. Under
+//! QEMU with `-icount` (`firmware_sim::targets` has each board's shift) SysTick counts are
+//! deterministic and proportional to instructions.
 //!
 //! Not here: the checks against host figures and budgets (`tests/tests/firmware.rs`).
 #![no_std]

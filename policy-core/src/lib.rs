@@ -3,14 +3,17 @@
 //! identical bits on x86-64 and Cortex-M.
 //!
 //! Not here: training and quantisation (the `trainer` crate's export writes policy files),
-//! the plants (`envs`) and the safety filter (`firmware-sim`).
+//! the plants (`envs`) and the safety filter (`safety-filter`).
 //!
 //! A [`Policy`] borrows the file's bytes (in flash on the MCU) and is checked completely when
 //! loaded. Its capacities are const generics, `LAYERS` and `WIDTH`, and inference needs only a
-//! [`Scratch`] of `2 * WIDTH` bytes, so the RAM is known before flashing. The int8 path uses
-//! integer arithmetic (TFLite's scheme: per-output-channel int8 weights, int32 accumulators,
-//! Q31 requantisation); the last layer is dequantised and goes through `libm`'s `tanhf`, whose
-//! IEEE single-precision arithmetic gives the same bits on every target.
+//! [`Scratch`] of `2 * WIDTH` bytes (and `4 * WIDTH` bytes of stack for a layer's
+//! accumulators), so the RAM is known before flashing. The int8 path uses integer arithmetic
+//! (TFLite's scheme: per-output-channel int8 weights, int32 accumulators, Q31 requantisation)
+//! through [`kernel`], which on cores with the Arm DSP extension is an SXTB16/SMLAD loop and
+//! elsewhere portable Rust, the same integers either way; the last layer is dequantised and
+//! goes through `libm`'s `tanhf`, whose IEEE single-precision arithmetic gives the same bits
+//! on every target.
 //!
 //! ```
 //! use policy_core::{Policy, Scratch};
