@@ -163,8 +163,19 @@ fn check_timing_model(
     }
 }
 
-/// Checks `figure` against the target's budget: above (or no budget) fails, below prints the
-/// new figure.
+/// How far a figure may rise above its budget before the test fails: instruction counts move
+/// by a few with code layout (SysTick resolves one instruction), a tick's by a little more, and
+/// sizes by alignment when unrelated code changes.
+fn slack(key: &str, budget: u64) -> u64 {
+    match key {
+        "tick_instructions" => budget / 1000,
+        k if k.ends_with("_instructions") => 16,
+        _ => 128,
+    }
+}
+
+/// Checks `figure` against the target's budget: above it by more than [`slack`] (or no
+/// budget) fails, below it prints the new figure.
 fn within_budget(
     budgets: &toml::Value,
     machine: &str,
@@ -184,9 +195,10 @@ fn within_budget(
     };
     let budget = budget as u64;
     println!("[{machine}] {key}: {figure} (budget {budget})");
-    if figure > budget {
+    if figure > budget + slack(key, budget) {
         failures.push(format!(
-            "[{machine}] {key} regressed: {figure} > budget {budget}"
+            "[{machine}] {key} regressed: {figure} > budget {budget} + {}",
+            slack(key, budget)
         ));
     } else if figure < budget {
         println!("  improvement: set [{machine}] {key} = {figure} in firmware/budgets.toml");
