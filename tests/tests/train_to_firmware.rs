@@ -79,7 +79,11 @@ fn trained_policy_runs_filtered_in_the_firmware_simulator() {
     assert!(filtered.interventions > 0);
     let qp = filtered.qp.as_ref().unwrap();
     assert_eq!(qp.solves as u64, 100 * 199);
-    assert!(filtered.embedded_max_diff < 1e-6);
+    // The embedded filter (f32, rounding bounded) against clarabel on the exact conditions:
+    // never beyond its own bound, and that bound small.
+    assert_eq!(filtered.embedded_beyond_bound, 0);
+    assert!(filtered.embedded_max_diff <= filtered.embedded_max_bound);
+    assert!(filtered.embedded_max_bound < 1e-3);
     // The bound leaves room for the task: the filtered policy's return is no more than 10%
     // worse than the unfiltered one's (returns are negative costs).
     let (with, without) = (
