@@ -79,12 +79,9 @@ impl Add for Bounded {
 
 impl Sub for Bounded {
     type Output = Bounded;
+    /// `a - b` is `a + (-b)` in IEEE arithmetic (negation is exact), bound included.
     fn sub(self, o: Bounded) -> Bounded {
-        let value = self.value - o.value;
-        Bounded {
-            value,
-            error: self.error + o.error + rounding(value),
-        }
+        self + -o
     }
 }
 
