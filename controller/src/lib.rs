@@ -278,6 +278,12 @@ impl<'a, const LAYERS: usize, const WIDTH: usize, const QUEUE: usize>
         &self.config
     }
 
+    /// The plant's model the controller estimates and filters with (built from the config's
+    /// plant).
+    pub fn model(&self) -> &AnyEnv {
+        &self.model
+    }
+
     /// The safety filter built from the config (None without one).
     pub fn filter(&self) -> Option<&BarrierFilter> {
         self.filter.as_ref()

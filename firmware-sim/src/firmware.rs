@@ -77,8 +77,6 @@ pub type McuController<'a> = Controller<'a, { mcu::LAYERS }, { mcu::WIDTH }, { m
 pub struct Firmware<'a> {
     controller: McuController<'a>,
     qp: Option<QpFilter>,
-    /// The plant's model, for the reference's exact conditions.
-    model: envs::AnyEnv,
 }
 
 impl<'a> Firmware<'a> {
@@ -96,16 +94,7 @@ impl<'a> Firmware<'a> {
             ),
             _ => None,
         };
-        let model = controller
-            .config()
-            .env()
-            .map_err(|e| BootError::Controller(controller::BootError::Deployment(e)))?
-            .make();
-        Ok(Firmware {
-            controller,
-            qp,
-            model,
-        })
+        Ok(Firmware { controller, qp })
     }
 
     /// The loaded policy.
@@ -133,7 +122,8 @@ impl<'a> Firmware<'a> {
         };
         // The reference: clarabel on the exact (f64) conditions at the state the embedded
         // filter acted on.
-        let exact = match (self.controller.filter(), self.model.control_affine()) {
+        let model = self.controller.model().control_affine();
+        let exact = match (self.controller.filter(), model) {
             (Some(filter), Some(model)) if !t.state.is_empty() => {
                 Some(filter.conditions(model, &t.state))
             }
