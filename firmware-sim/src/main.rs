@@ -152,15 +152,7 @@ fn execute(cli: Cli) -> Result<u8, String> {
             target,
             firmware_dir,
         } => {
-            let spec = target
-                .strip_prefix("qemu:")
-                .and_then(firmware_sim::targets::find)
-                .ok_or_else(|| {
-                    format!(
-                        "unknown target `{target}`: expected qemu:<machine>, one of {}",
-                        firmware_sim::targets::machine_list()
-                    )
-                })?;
+            let spec = firmware_sim::pil::machine(&target).map_err(|e| e.to_string())?;
             let dir = spec.build_firmware(&firmware_dir)?;
             println!("{}", dir.display());
             return Ok(exit::OK);
@@ -195,12 +187,10 @@ fn execute(cli: Cli) -> Result<u8, String> {
         target: target
             .map(|t| {
                 let elf = firmware.clone().unwrap_or_else(|| {
-                    let machine = t
-                        .strip_prefix("qemu:")
-                        .and_then(firmware_sim::targets::find);
-                    machine.map_or_else(PathBuf::new, |m| {
-                        PathBuf::from("firmware").join(m.elf_dir()).join("pil")
-                    })
+                    firmware_sim::pil::machine(&t).map_or_else(
+                        |_| PathBuf::new(),
+                        |m| PathBuf::from("firmware").join(m.elf_dir()).join("pil"),
+                    )
                 });
                 firmware_sim::pil::Target::parse(&t, &elf)
             })

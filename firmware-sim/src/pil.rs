@@ -37,15 +37,23 @@ impl Target {
     /// assert!(Target::parse("jlink:stm32", "pil".as_ref()).is_err());
     /// ```
     pub fn parse(spec: &str, elf: &Path) -> Result<Target, PilError> {
-        let found = spec
-            .strip_prefix("qemu:")
-            .and_then(targets::find)
-            .ok_or_else(|| PilError::UnknownTarget(spec.to_string()))?;
         Ok(Target {
-            spec: found,
+            spec: machine(spec)?,
             elf: elf.to_path_buf(),
         })
     }
+}
+
+/// The target a `qemu:<machine>` argument names.
+///
+/// ```
+/// assert_eq!(firmware_sim::pil::machine("qemu:microbit").unwrap().core, "Cortex-M0");
+/// assert!(firmware_sim::pil::machine("microbit").is_err());
+/// ```
+pub fn machine(spec: &str) -> Result<&'static TargetSpec, PilError> {
+    spec.strip_prefix("qemu:")
+        .and_then(targets::find)
+        .ok_or_else(|| PilError::UnknownTarget(spec.to_string()))
 }
 
 /// The processor-in-the-loop link failed.
