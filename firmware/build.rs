@@ -1,32 +1,21 @@
-//! Puts the board's `memory/<board>.x` where the linker finds it as `memory.x`, and copies the files to embed:
-//! `FIRMWARE_POLICY`, `FIRMWARE_CONFIG` (a deployment config from `firmware-sim bundle`) and
+//! Puts the board's `memory/<board>.x` where the linker finds it as `memory.x`, and copies
+//! the files to embed: `FIRMWARE_POLICY`, `FIRMWARE_CONFIG` (a deployment config from `firmware-sim bundle`) and
 //! `FIRMWARE_GOLDEN` (paths), by default the repository's 64-64 pendulum fixtures.
 
 use std::path::PathBuf;
 
-/// The boards, by their features (and QEMU machine names).
-const BOARDS: [&str; 6] = [
-    "netduinoplus2",
-    "microbit",
-    "mps2-an385",
-    "mps2-an500",
-    "mps2-an505",
-    "mps3-an547",
-];
-
 fn main() {
     let out = PathBuf::from(std::env::var_os("OUT_DIR").expect("cargo sets OUT_DIR"));
-    // The board's memory map: `memory/<board>.x` for the one board feature enabled.
-    let board = BOARDS
-        .iter()
-        .find(|b| {
-            std::env::var_os(format!(
-                "CARGO_FEATURE_{}",
-                b.to_uppercase().replace('-', "_")
-            ))
-            .is_some()
-        })
-        .expect("one board feature is enabled");
+    // The board's memory map: `memory/<board>.x` for the one board feature enabled (cargo
+    // passes features as CARGO_FEATURE_<NAME>, upper case with `-` as `_`).
+    let boards: Vec<String> = std::env::vars()
+        .filter_map(|(k, _)| k.strip_prefix("CARGO_FEATURE_").map(str::to_string))
+        .map(|f| f.to_lowercase().replace('_', "-"))
+        .filter(|b| std::path::Path::new(&format!("memory/{b}.x")).is_file())
+        .collect();
+    let [board] = boards.as_slice() else {
+        panic!("enable exactly one board feature, got {boards:?}");
+    };
     let memory = format!("memory/{board}.x");
     std::fs::copy(&memory, out.join("memory.x")).unwrap_or_else(|e| panic!("{memory}: {e}"));
     println!("cargo:rustc-link-search={}", out.display());
