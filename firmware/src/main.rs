@@ -21,10 +21,14 @@ use cortex_m_semihosting::hprintln;
 use envs::{Env, Episode, pendulum::Pendulum};
 use firmware::{Timer, exit};
 use panic_semihosting as _;
+use policy_core::format::Aligned;
 use policy_core::golden::GoldenVectors;
-use policy_core::{Scratch, kernel, quant};
+use policy_core::kernel::{self, Requant};
+use policy_core::layout::{self, padded};
+use policy_core::{Scratch, quant};
 
-static POLICY: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/policy.bin"));
+/// Aligned, so that the DSP kernel reads the weights with LDRD.
+static POLICY: &Aligned<[u8]> = &Aligned(*include_bytes!(concat!(env!("OUT_DIR"), "/policy.bin")));
 static CONFIG: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/config.bin"));
 static GOLDEN: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/golden.bin"));
 
@@ -44,35 +48,55 @@ fn xorshift(state: &mut u32) -> u32 {
     *state
 }
 
-/// The build's kernel against the portable one on random layers (1 to 64 inputs, 1 to 9
-/// rows, so every tail and remainder is met; weights and inputs over all of int8): every
-/// accumulator must be the same integer. Returns the mismatched cases.
+/// The build's kernel against the portable one on random packed layers (1 to 64 inputs, 1 to
+/// 9 rows, so every tail and padding is met; every byte over all of int8, padding too;
+/// activations over int8), and the build's requantisation loop against `quant::requantize`
+/// on random accumulators, multipliers, shifts and zero points: every integer must be the
+/// same. Returns the mismatched cases.
 fn check_kernel() -> u32 {
     let mut rng = 0x2545_F491u32;
-    let mut weights = [0u8; KERNEL_MAX_INPUTS * KERNEL_MAX_ROWS];
-    let mut bias = [0u8; 4 * KERNEL_MAX_ROWS];
-    let mut input = [0i8; KERNEL_MAX_INPUTS];
+    let mut weights = Aligned([0u8; padded(KERNEL_MAX_INPUTS) * padded(KERNEL_MAX_ROWS)]);
+    let mut bias = [0u8; 4 * padded(KERNEL_MAX_ROWS)];
+    let mut input = Aligned([0i16; KERNEL_MAX_INPUTS]);
     let mut mismatches = 0;
     for _ in 0..KERNEL_CASES {
         let n_in = 1 + xorshift(&mut rng) as usize % KERNEL_MAX_INPUTS;
         let rows = 1 + xorshift(&mut rng) as usize % KERNEL_MAX_ROWS;
         weights
+            .0
             .iter_mut()
             .for_each(|w| *w = xorshift(&mut rng) as u8);
         bias.iter_mut().for_each(|b| *b = xorshift(&mut rng) as u8);
-        input.iter_mut().for_each(|x| *x = xorshift(&mut rng) as i8);
-        let (w, b, x) = (&weights[..n_in * rows], &bias[..4 * rows], &input[..n_in]);
-        let (mut fast, mut reference) = ([0i32; KERNEL_MAX_ROWS], [0i32; KERNEL_MAX_ROWS]);
-        let (mut i, mut j) = (0, 0);
-        kernel::accumulate(w, b, x, |acc| {
-            fast[i % KERNEL_MAX_ROWS] = acc;
-            i += 1;
-        });
-        kernel::portable(w, b, x, |acc| {
-            reference[j % KERNEL_MAX_ROWS] = acc;
-            j += 1;
-        });
-        mismatches += u32::from(i != rows || j != rows || fast != reference);
+        input
+            .0
+            .iter_mut()
+            .for_each(|x| *x = i16::from(xorshift(&mut rng) as i8));
+        input.0[n_in..].fill(0);
+        let (w, b) = (
+            &weights.0[..layout::weights_len(n_in, rows)],
+            &bias[..4 * padded(rows)],
+        );
+        let x = &input.0[..padded(n_in)];
+        let (mut fast, mut reference) = ([0i32; 12], [0i32; 12]);
+        // Every row of the layer: whole blocks, then a last block of 1 to 4 rows.
+        kernel::accumulate(w, b, x, &mut fast[..rows]);
+        kernel::portable(w, b, x, &mut reference[..rows]);
+        let mut requant_ok = true;
+        for a in fast {
+            let m = (xorshift(&mut rng) >> 1) as i32;
+            let shift = 1 + (xorshift(&mut rng) % 54) as u8;
+            let zero_point = xorshift(&mut rng) as i8;
+            let mut out = [0i16; 1];
+            let rq = Requant {
+                shift,
+                zero_point,
+                floor: zero_point.min(0),
+            };
+            kernel::requantize(&[a], &m.to_le_bytes(), rq, &mut out);
+            let expected = quant::requantize(a, m, shift, zero_point, rq.floor);
+            requant_ok &= out[0] == i16::from(expected);
+        }
+        mismatches += u32::from(fast != reference || !requant_ok);
     }
     hprintln!(
         "kernel name={} cases={} mismatches={}",
@@ -83,8 +107,9 @@ fn check_kernel() -> u32 {
     mismatches
 }
 
-/// The timed layer's weights, in flash (the micro:bit's 16 KiB of RAM has no room for them).
-static TIMING_WEIGHTS: [u8; 64 * 64] = {
+/// The timed layer's weights, in flash (the micro:bit's 16 KiB of RAM has no room for them):
+/// packed, 64 rows of 64 inputs.
+static TIMING_WEIGHTS: Aligned<[u8; 64 * 64]> = {
     let mut w = [0u8; 64 * 64];
     let mut state = 0x1234_5678u32;
     let mut i = 0;
@@ -93,7 +118,7 @@ static TIMING_WEIGHTS: [u8; 64 * 64] = {
         w[i] = (state >> 24) as u8;
         i += 1;
     }
-    w
+    Aligned(w)
 };
 
 /// Times the kernel on two layer shapes (64 and 32 inputs, 64 rows each) and the hidden
@@ -102,19 +127,21 @@ static TIMING_WEIGHTS: [u8; 64 * 64] = {
 fn time_kernel(timer: &mut Timer) {
     const ROWS: usize = 64;
     let mut rng = 0x1234_5678u32;
-    let weights = &TIMING_WEIGHTS;
+    let weights = &TIMING_WEIGHTS.0;
     let mut bias = [0u8; 4 * ROWS];
-    let mut input = [0i8; 64];
+    let mut input = Aligned([0i16; 64]);
     bias.iter_mut()
         .for_each(|b| *b = xorshift(&mut rng) as u8 & 0x0F);
-    input.iter_mut().for_each(|x| *x = xorshift(&mut rng) as i8);
+    input
+        .0
+        .iter_mut()
+        .for_each(|x| *x = i16::from(xorshift(&mut rng) as i8));
+    let mut acc = [0i32; ROWS];
     for n_in in [64usize, 32] {
-        let mut sum = 0i32;
         let (_, ticks) = timer.time(|| {
-            kernel::accumulate(&weights[..n_in * ROWS], &bias, &input[..n_in], |acc| {
-                sum = sum.wrapping_add(acc)
-            })
+            kernel::accumulate(&weights[..n_in * ROWS], &bias, &input.0[..n_in], &mut acc);
         });
+        let sum = acc.iter().fold(0i32, |s, a| s.wrapping_add(*a));
         hprintln!(
             "kernel_timing inputs={} rows={} ticks={} sum={}",
             n_in,
@@ -123,15 +150,21 @@ fn time_kernel(timer: &mut Timer) {
             sum
         );
     }
-    let (multiplier, shift) = core::hint::black_box((1_518_500_250, -7));
-    let mut out = [0i8; ROWS];
+    let mut multipliers = [0u8; 4 * ROWS];
+    for (i, m) in multipliers.chunks_exact_mut(4).enumerate() {
+        m.copy_from_slice(&(1_518_500_250 - 1000 * i as i32).to_le_bytes());
+    }
+    for (i, a) in acc.iter_mut().enumerate() {
+        *a = (i as i32 - 32) * 1_000_003;
+    }
+    let rq = core::hint::black_box(Requant {
+        shift: quant::FAST_SHIFT,
+        zero_point: -128,
+        floor: -128,
+    });
+    let mut out = Aligned([0i16; ROWS]);
     let (_, ticks) = timer.time(|| {
-        for (i, o) in out.iter_mut().enumerate() {
-            let acc = (i as i32 - 32) * 1_000_003;
-            let q =
-                quant::multiply_by_quantized_multiplier(acc, multiplier, shift).saturating_add(-3);
-            *o = q.clamp(-3, 127) as i8;
-        }
+        kernel::requantize(&acc, &multipliers, rq, &mut out.0);
         core::hint::black_box(&out);
     });
     hprintln!("requant_timing count={} ticks={}", ROWS, ticks);
@@ -188,7 +221,7 @@ fn main() -> ! {
     );
 
     let (booted, load_ticks) = timer.time(|| {
-        Controller::<{ mcu::LAYERS }, { mcu::WIDTH }, { mcu::QUEUE }>::boot(POLICY, CONFIG)
+        Controller::<{ mcu::LAYERS }, { mcu::WIDTH }, { mcu::QUEUE }>::boot(&POLICY.0, CONFIG)
     });
     let mut controller = match booted {
         Ok(c) => c,
@@ -203,7 +236,7 @@ fn main() -> ! {
         policy.env(),
         policy.header().layers.len(),
         policy.macs(),
-        POLICY.len(),
+        POLICY.0.len(),
         CONFIG.len(),
         load_ticks
     );

@@ -1,17 +1,23 @@
 //! The policy file: what the trainer's export writes and the firmware loads.
 //!
 //! ```text
-//! "DPOL"  u16 version (LE)  postcard(Header)  postcard(Payload)  u32 CRC-32 (LE)
+//! "DPOL"  u16 version (LE)  postcard(Header)  postcard(Payload)  zeros to a multiple of 4
+//! weights of every layer, input to output                         u32 CRC-32 (LE)
 //! ```
 //!
 //! The CRC-32 covers every byte before it: magic, version, header (architecture, environment
-//! name, lengths) and payload, so no byte that decides an action goes unchecked. The header's
-//! `payload_len` says where the payload ends. The payload's arrays are byte slices (int8
-//! weights, little-endian i32 biases and multipliers, little-endian f32 scales) borrowed from
-//! the file itself, so a policy in flash is used in place: loading copies no weights into RAM.
+//! name, lengths), payload and weights, so no byte that decides an action goes unchecked. The
+//! header's `payload_len` says where the payload ends; the weights start at the next multiple
+//! of four bytes from the file's start ([`WEIGHTS_ALIGN`]), so that a file at an aligned
+//! address has aligned weights (the DSP kernel's loads need it), and each layer's are
+//! [`layout::weights_len`](crate::layout::weights_len) bytes in the kernel's packed layout
+//! ([`crate::layout`]). The payload's arrays are byte slices (little-endian i32 biases and
+//! multipliers, little-endian f32 scales) borrowed from the file itself, as the weights are, so
+//! a policy in flash is used in place: loading copies nothing into RAM.
 //!
-//! Version 1 files (whose CRC covered the payload only) are refused with
-//! [`LoadError::UnsupportedVersion`](crate::LoadError::UnsupportedVersion): export them again.
+//! Versions 1 and 2 (row-major weights inside the payload, TFLite's requantisation) are
+//! refused with [`LoadError::UnsupportedVersion`](crate::LoadError::UnsupportedVersion):
+//! export them again.
 //!
 //! ```
 //! use policy_core::format::{CRC_LEN, VERSION, encode};
@@ -20,8 +26,12 @@
 //! // `file` is a policy written by `encode` (the trainer's export); flip any one bit of it
 //! // and the loader refuses it.
 //! assert!(Policy::<4, 64>::load(&file).is_ok());
-//! file[12] ^= 0x02; // inside the header: an activation, a width, the env name...
+//! let middle = file.len() / 2;
+//! file[middle] ^= 0x02; // a weight, a bias, a scale...
 //! assert!(matches!(Policy::<4, 64>::load(&file), Err(LoadError::BadCrc { .. })));
+//! file[middle] ^= 0x02;
+//! file[12] ^= 0x02; // inside the header: an activation, a width, the env name...
+//! assert!(Policy::<4, 64>::load(&file).is_err());
 //! ```
 
 use serde::{Deserialize, Serialize};
@@ -29,7 +39,9 @@ use serde::{Deserialize, Serialize};
 /// The first four bytes of every policy file.
 pub const MAGIC: [u8; 4] = *b"DPOL";
 /// The format version this crate reads and writes.
-pub const VERSION: u16 = 2;
+pub const VERSION: u16 = 3;
+/// The weights start at a multiple of this many bytes from the file's start.
+pub const WEIGHTS_ALIGN: usize = 4;
 /// Bytes of the trailing CRC-32.
 pub const CRC_LEN: usize = 4;
 /// The most layers a file may declare.
@@ -39,6 +51,18 @@ pub const MAX_ENV_NAME: usize = 32;
 /// CRC-32 as zlib and PNG use it (ISO-HDLC). A `static`, so that its 1 KiB table is in
 /// flash once however many checks use it (a `const` copies it into each crate that does).
 pub static CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+
+/// Bytes at an address that is a multiple of [`WEIGHTS_ALIGN`]: a policy file kept in one
+/// has aligned weights, as the DSP kernel's loads want (elsewhere it takes the portable
+/// kernel: the same bits, about twice the instructions).
+///
+/// ```
+/// use policy_core::format::{Aligned, WEIGHTS_ALIGN};
+/// static POLICY: &Aligned<[u8]> = &Aligned(*b"DPOL..."); // or *include_bytes!("x.policy")
+/// assert_eq!(POLICY.0.as_ptr() as usize % WEIGHTS_ALIGN, 0);
+/// ```
+#[repr(C, align(4))]
+pub struct Aligned<B: ?Sized>(pub B);
 
 /// A layer's nonlinearity.
 ///
@@ -147,32 +171,39 @@ pub struct Input<'a> {
 ///
 /// ```
 /// use policy_core::format::LayerData;
-/// // An output layer of one unit over two inputs: weights 3 and -2, bias 10, and each
-/// // accumulator unit worth 0.01 before tanh.
-/// let (w, b, dq) = ([3i8 as u8, -2i8 as u8], 10i32.to_le_bytes(), 0.01f32.to_le_bytes());
+/// // An output layer of one unit over two inputs (packed: one block of four rows, one group
+/// // of four inputs), weights 3 and -2, bias 10, and each accumulator unit worth 0.01
+/// // before tanh.
+/// let mut w = [0u8; 16];
+/// policy_core::layout::pack(&[3, -2], 2, &mut w).unwrap();
+/// let b: Vec<u8> = [10i32, 0, 0, 0].iter().flat_map(|b| b.to_le_bytes()).collect();
+/// let dq = 0.01f32.to_le_bytes();
 /// let out = LayerData { weights: &w, bias: &b, dequant: &dq, ..LayerData::default() };
 /// assert!(out.multiplier.is_empty() && out.f32_weights.is_empty());
 /// ```
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct LayerData<'a> {
-    /// int8 weights, `outputs x inputs`, one output's row after another; zero point 0.
-    #[serde(borrow)]
+    /// int8 weights in the packed layout ([`crate::layout`]), zero point 0, padding zero. In
+    /// the file they follow the payload (see the module's layout), not inside it.
+    #[serde(skip)]
     pub weights: &'a [u8],
-    /// i32 per output: the bias in accumulator units minus `input_zero_point * sum(row)`.
+    /// i32 per padded output (padding zero): the bias in accumulator units minus
+    /// `input_zero_point * sum(row)`.
     #[serde(borrow)]
     pub bias: &'a [u8],
-    /// Hidden layers: i32 Q31 requantisation multiplier per output (empty on the output layer).
+    /// Hidden layers: i32 multiplier `m` per padded output (padding zero), the real
+    /// multiplier being `m / 2^shift` ([`crate::quant`]); empty on the output layer.
     #[serde(borrow)]
     pub multiplier: &'a [u8],
-    /// Hidden layers: i8 shift per output (empty on the output layer).
-    #[serde(borrow)]
-    pub shift: &'a [u8],
+    /// Hidden layers: the layer's power of two, in [`crate::quant::SHIFTS`] (0 on the output
+    /// layer).
+    pub shift: u8,
     /// Hidden layers: the zero point of the layer's int8 output.
     pub output_zero_point: i8,
     /// Output layer: f32 per output, `real = accumulator * dequant` (empty on hidden layers).
     #[serde(borrow)]
     pub dequant: &'a [u8],
-    /// f32 weights for the reference path (empty without them), same layout as `weights`.
+    /// f32 weights for the reference path (empty without them), row-major, unpadded.
     #[serde(borrow)]
     pub f32_weights: &'a [u8],
     /// f32 biases for the reference path (empty without them).
@@ -220,6 +251,9 @@ pub enum EncodeError {
     BufferTooSmall,
     /// The payload is larger than 4 GiB.
     TooLarge,
+    /// A layer's weights are not [`crate::layout::weights_len`] bytes for its shape (or the
+    /// header and payload have different numbers of layers).
+    Layout,
 }
 
 impl core::fmt::Display for EncodeError {
@@ -227,6 +261,7 @@ impl core::fmt::Display for EncodeError {
         f.write_str(match self {
             EncodeError::BufferTooSmall => "the output buffer is too small for the policy file",
             EncodeError::TooLarge => "the policy payload is larger than 4 GiB",
+            EncodeError::Layout => "a layer's weights do not have the packed length of its shape",
         })
     }
 }
@@ -284,6 +319,41 @@ pub fn seal(out: &mut [u8], end: usize) -> Option<usize> {
     Some(end + CRC_LEN)
 }
 
+/// Where the parts of a file lie, as byte ranges from its start, by what its header says.
+///
+/// ```
+/// use policy_core::format::{Activation, Header, LayerShape, sections};
+/// let mut h = Header { payload_len: 101, ..Header::default() };
+/// h.layers.push(LayerShape { inputs: 3, outputs: 64, activation: Activation::Relu }).unwrap();
+/// let s = sections(&h, 30).unwrap();
+/// assert_eq!(s.payload, 30..131);
+/// assert_eq!(s.weights, 132..132 + 4 * 64); // from the next multiple of four
+/// ```
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Sections {
+    /// The postcard-encoded payload.
+    pub payload: core::ops::Range<usize>,
+    /// Every layer's packed weights, one after another; the CRC follows.
+    pub weights: core::ops::Range<usize>,
+}
+
+/// The sections of a file whose header ends (and payload starts) at `payload_start`; `None`
+/// if they would not fit in `usize`.
+pub fn sections(header: &Header, payload_start: usize) -> Option<Sections> {
+    let payload_end = payload_start.checked_add(usize::try_from(header.payload_len).ok()?)?;
+    let weights_start = payload_end.checked_next_multiple_of(WEIGHTS_ALIGN)?;
+    let mut len = 0usize;
+    for l in &header.layers {
+        let inputs = crate::layout::padded(usize::from(l.inputs));
+        len =
+            len.checked_add(inputs.checked_mul(crate::layout::padded(usize::from(l.outputs)))?)?;
+    }
+    Some(Sections {
+        payload: payload_start..payload_end,
+        weights: weights_start..weights_start.checked_add(len)?,
+    })
+}
+
 /// The most bytes a postcard-encoded [`Header`] takes: magic and version aside, every field
 /// at its widest (varints of u16 take 3 bytes, of u32 5).
 const MAX_HEADER_LEN: usize = 3 + 3 + 1 + MAX_FILE_LAYERS * 7 + 1 + MAX_ENV_NAME + 1 + 5;
@@ -304,6 +374,14 @@ pub fn encode(
     payload: &Payload<'_>,
     out: &mut [u8],
 ) -> Result<usize, EncodeError> {
+    let shapes_fit = header.layers.len() == payload.layers.len()
+        && header.layers.iter().zip(&payload.layers).all(|(l, d)| {
+            d.weights.len()
+                == crate::layout::weights_len(usize::from(l.inputs), usize::from(l.outputs))
+        });
+    if !shapes_fit {
+        return Err(EncodeError::Layout);
+    }
     // The payload goes behind room for the widest header first, so that its length is known
     // before the header is written in front of it.
     let reserve = 6 + MAX_HEADER_LEN;
@@ -318,13 +396,19 @@ pub fn encode(
     let mut head = [0u8; MAX_HEADER_LEN];
     let head = postcard::to_slice(&header, &mut head).map_err(|_| EncodeError::BufferTooSmall)?;
     let start = 6 + head.len();
-    let end = start + payload_len;
-    if out.len() < end + CRC_LEN {
+    let sections = sections(&header, start).ok_or(EncodeError::TooLarge)?;
+    if out.len() < sections.weights.end + CRC_LEN {
         return Err(EncodeError::BufferTooSmall);
     }
     out[..4].copy_from_slice(&MAGIC);
     out[4..6].copy_from_slice(&VERSION.to_le_bytes());
     out[6..start].copy_from_slice(head);
     out.copy_within(reserve..reserve + payload_len, start);
-    seal(out, end).ok_or(EncodeError::BufferTooSmall)
+    out[sections.payload.end..sections.weights.start].fill(0);
+    let mut at = sections.weights.start;
+    for d in &payload.layers {
+        out[at..at + d.weights.len()].copy_from_slice(d.weights);
+        at += d.weights.len();
+    }
+    seal(out, sections.weights.end).ok_or(EncodeError::BufferTooSmall)
 }

@@ -7,11 +7,11 @@
 //!
 //! A [`Policy`] borrows the file's bytes (in flash on the MCU) and is checked completely when
 //! loaded. Its capacities are const generics, `LAYERS` and `WIDTH`, and inference needs only a
-//! [`Scratch`] of `2 * WIDTH` bytes (and `4 * WIDTH` bytes of stack for a layer's
-//! accumulators), so the RAM is known before flashing. The int8 path uses integer arithmetic
-//! (TFLite's scheme: per-output-channel int8 weights, int32 accumulators, Q31 requantisation)
-//! through [`kernel`], which on cores with the Arm DSP extension is an SXTB16/SMLAD loop and
-//! elsewhere portable Rust, the same integers either way; the last layer is dequantised and
+//! [`Scratch`] of `6 * WIDTH` bytes, so the RAM is known before flashing. The int8 path uses
+//! integer arithmetic (per-output-channel int8 weights in the kernel's packed [`layout`], int32
+//! accumulators, a 64-bit requantisation with one rounding, [`quant`]) through [`kernel`],
+//! which on cores with the Arm DSP extension is an SXTB16/SMLAD loop and elsewhere portable
+//! Rust, the same integers either way; the last layer is dequantised and
 //! goes through `libm`'s `tanhf`, whose IEEE single-precision arithmetic gives the same bits
 //! on every target.
 //!
@@ -34,6 +34,7 @@
 pub mod format;
 pub mod golden;
 pub mod kernel;
+pub mod layout;
 mod policy;
 pub mod quant;
 #[doc(hidden)]

@@ -2,7 +2,7 @@
 //! uses, and the f32 reference path.
 //!
 //! `Policy<'a, LAYERS, WIDTH>` borrows the file's bytes; `Scratch<WIDTH>` holds the only RAM
-//! that inference needs, `2 * WIDTH` bytes, known at compile time.
+//! that inference needs, `6 * WIDTH` bytes, known at compile time.
 //!
 //! ```
 //! use policy_core::{LoadError, Policy};
@@ -11,9 +11,11 @@
 //! ```
 
 use crate::format::{
-    Activation, CRC_LEN, Header, LayerData, LayerShape, MAGIC, Payload, VERSION, unseal,
+    Activation, CRC_LEN, Header, LayerData, LayerShape, MAGIC, Payload, VERSION, sections, unseal,
 };
-use crate::quant::{multiply_by_quantized_multiplier, saturate_round_i8};
+use crate::kernel::{self, Requant};
+use crate::layout::{self, padded};
+use crate::quant::{self, saturate_round_i8};
 
 /// Why a policy file was refused.
 ///
@@ -157,20 +159,49 @@ impl core::fmt::Display for ActError {
 
 impl core::error::Error for ActError {}
 
-/// Working memory of one inference: two activation buffers of `WIDTH` elements, one being
+/// The int8 path's working memory: a layer's `WIDTH` int16 activations (int8 values) and
+/// its `WIDTH` int32 accumulators, `6 * WIDTH` bytes, word-aligned for the DSP kernel's loads.
+/// A layer reads the activations into the accumulators, then writes its outputs over them.
+/// `WIDTH` is a multiple of four (the kernel's groups); another is refused when compiling.
+///
+/// ```
+/// let s = policy_core::Scratch::<64>::new();
+/// assert_eq!(core::mem::size_of_val(&s), 384);
+/// ```
+#[repr(C, align(4))]
+pub struct Scratch<const WIDTH: usize> {
+    x: [i16; WIDTH],
+    acc: [i32; WIDTH],
+}
+
+impl<const WIDTH: usize> Scratch<WIDTH> {
+    /// Zeroed buffers.
+    pub const fn new() -> Self {
+        const {
+            assert!(
+                WIDTH.is_multiple_of(layout::GROUP),
+                "WIDTH must be a multiple of four"
+            )
+        };
+        Scratch {
+            x: [0; WIDTH],
+            acc: [0; WIDTH],
+        }
+    }
+}
+
+impl<const WIDTH: usize> Default for Scratch<WIDTH> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// Working memory of the f32 path: two activation buffers of `WIDTH` elements, one being
 /// read while the next layer writes the other.
 pub struct Buffers<T, const WIDTH: usize> {
     a: [T; WIDTH],
     b: [T; WIDTH],
 }
-
-/// The int8 path's working memory: `2 * WIDTH` bytes.
-///
-/// ```
-/// let s = policy_core::Scratch::<64>::new();
-/// assert_eq!(core::mem::size_of_val(&s), 128);
-/// ```
-pub type Scratch<const WIDTH: usize> = Buffers<i8, WIDTH>;
 
 /// The f32 path's working memory: `2 * WIDTH` floats.
 ///
@@ -179,16 +210,6 @@ pub type Scratch<const WIDTH: usize> = Buffers<i8, WIDTH>;
 /// assert_eq!(core::mem::size_of_val(&s), 512);
 /// ```
 pub type ScratchF32<const WIDTH: usize> = Buffers<f32, WIDTH>;
-
-impl<const WIDTH: usize> Buffers<i8, WIDTH> {
-    /// Zeroed buffers.
-    pub const fn new() -> Self {
-        Buffers {
-            a: [0; WIDTH],
-            b: [0; WIDTH],
-        }
-    }
-}
 
 impl<const WIDTH: usize> Buffers<f32, WIDTH> {
     /// Zeroed buffers.
@@ -222,6 +243,14 @@ fn f32s(bytes: &[u8]) -> impl Iterator<Item = f32> + '_ {
         .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
 }
 
+/// The `i`th little-endian f32 of `bytes` (0 past the end: lengths are checked at load).
+fn f32_at(bytes: &[u8], i: usize) -> f32 {
+    match bytes.get(4 * i..4 * i + 4) {
+        Some(c) => f32::from_le_bytes([c[0], c[1], c[2], c[3]]),
+        None => 0.0,
+    }
+}
+
 fn i32s(bytes: &[u8]) -> impl Iterator<Item = i32> + '_ {
     bytes
         .chunks_exact(4)
@@ -247,7 +276,16 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
     /// Checks a policy file completely: magic, version, length, the CRC over every byte,
     /// capacity, and that every array has the length and range its layer needs. After this,
     /// inference cannot fail on the file's account.
+    // Out of line: its temporaries then share no stack frame with the caller's (on the
+    // micro:bit the controller's boot is the deepest the stack goes).
+    #[inline(never)]
     pub fn load(bytes: &'a [u8]) -> Result<Self, LoadError> {
+        const {
+            assert!(
+                WIDTH.is_multiple_of(layout::GROUP),
+                "WIDTH must be a multiple of four"
+            )
+        };
         let (magic, rest) = bytes.split_at_checked(4).ok_or(LoadError::BadMagic)?;
         if magic != MAGIC {
             return Err(LoadError::BadMagic);
@@ -261,12 +299,16 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
         // none of its values is used until the CRC has vouched for it.
         let (header, rest): (Header, &[u8]) =
             postcard::take_from_bytes(rest).map_err(decode_error)?;
-        let declared = header.payload_len as usize;
-        let need = declared.checked_add(CRC_LEN).ok_or(LoadError::Truncated)?;
-        if rest.len() < need {
+        let s = sections(&header, bytes.len() - rest.len()).ok_or(LoadError::Truncated)?;
+        let need = s
+            .weights
+            .end
+            .checked_add(CRC_LEN)
+            .ok_or(LoadError::Truncated)?;
+        if bytes.len() < need {
             return Err(LoadError::Truncated);
         }
-        require(rest.len() == need, "bytes after the CRC")?;
+        require(bytes.len() == need, "bytes after the CRC")?;
         let sealed = unseal(bytes).ok_or(LoadError::Truncated)?;
         if !sealed.intact() {
             return Err(LoadError::BadCrc {
@@ -275,8 +317,19 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
             });
         }
         Self::check_architecture(&header)?;
-        let payload = rest.get(..declared).ok_or(LoadError::Truncated)?;
-        let payload: Payload<'a> = postcard::from_bytes(payload).map_err(decode_error)?;
+        let payload = bytes.get(s.payload.clone()).ok_or(LoadError::Truncated)?;
+        let mut payload: Payload<'a> = postcard::from_bytes(payload).map_err(decode_error)?;
+        let padding = bytes.get(s.payload.end..s.weights.start).unwrap_or(&[]);
+        require(
+            padding.iter().all(|b| *b == 0),
+            "padding before the weights",
+        )?;
+        let mut weights = bytes.get(s.weights).ok_or(LoadError::Truncated)?;
+        require(payload.layers.len() == header.layers.len(), "layer count")?;
+        for (d, l) in payload.layers.iter_mut().zip(&header.layers) {
+            let len = layout::weights_len(usize::from(l.inputs), usize::from(l.outputs));
+            (d.weights, weights) = weights.split_at_checked(len).ok_or(LoadError::Truncated)?;
+        }
         Self::check_payload(&header, &payload)?;
         Ok(Policy { header, payload })
     }
@@ -380,13 +433,20 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
         is_output: bool,
         has_f32: bool,
     ) -> Result<(), LoadError> {
-        let out = usize::from(shape.outputs);
-        let n = shape.macs();
-        require(d.weights.len() == n, "weights length")?;
-        require(d.bias.len() == 4 * out, "bias length")?;
+        let (inputs, out) = (usize::from(shape.inputs), usize::from(shape.outputs));
+        let rows = padded(out);
+        require(
+            layout::padding_is_zero(d.weights, inputs, out),
+            "weights padding is not zero",
+        )?;
+        require(d.bias.len() == 4 * rows, "bias length")?;
+        require(
+            d.bias.get(4 * out..).unwrap_or(&[]).iter().all(|b| *b == 0),
+            "bias padding is not zero",
+        )?;
         if is_output {
             require(
-                d.multiplier.is_empty() && d.shift.is_empty(),
+                d.multiplier.is_empty() && d.shift == 0,
                 "requantisation on the output layer",
             )?;
             require(d.dequant.len() == 4 * out, "output dequantisation length")?;
@@ -395,17 +455,20 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
                 "non-finite output dequantisation",
             )?;
         } else {
+            require(d.multiplier.len() == 4 * rows, "requantisation length")?;
             require(
-                d.multiplier.len() == 4 * out && d.shift.len() == out,
-                "requantisation length",
+                d.multiplier
+                    .get(4 * out..)
+                    .unwrap_or(&[])
+                    .iter()
+                    .all(|b| *b == 0),
+                "multiplier padding is not zero",
             )?;
             require(d.dequant.is_empty(), "dequantisation on a hidden layer")?;
             require(i32s(d.multiplier).all(|m| m >= 0), "negative multiplier")?;
-            require(
-                d.shift.iter().all(|s| (-31..=30).contains(&(*s as i8))),
-                "shift out of range",
-            )?;
+            require(quant::SHIFTS.contains(&d.shift), "shift out of range")?;
         }
+        let n = shape.macs();
         if has_f32 {
             require(
                 d.f32_weights.len() == 4 * n && d.f32_bias.len() == 4 * out,
@@ -422,6 +485,18 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
             )?;
         }
         Ok(())
+    }
+
+    /// The payload: the input transform, every layer's arrays (the weights too) and the
+    /// action bounds, as the file holds them.
+    ///
+    /// ```
+    /// # let bytes = policy_core::testing::tiny_policy_bytes();
+    /// let policy = policy_core::Policy::<4, 64>::load(&bytes).unwrap();
+    /// assert_eq!(policy.payload().layers[0].weights.len(), 4 * 16);
+    /// ```
+    pub fn payload(&self) -> &Payload<'a> {
+        &self.payload
     }
 
     /// The header: architecture, environment name, sizes.
@@ -465,10 +540,20 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
     /// The normalised input `x_i` for observation component `i`.
     fn normalized<'s>(&'s self, obs: &'s [f32]) -> impl Iterator<Item = f32> + 's {
         let inp = &self.payload.input;
-        obs.iter()
-            .zip(f32s(inp.scale).zip(f32s(inp.offset)))
-            .zip(f32s(inp.low).zip(f32s(inp.high)))
-            .map(|((o, (s, b)), (lo, hi))| (o * s + b).max(lo).min(hi))
+        obs.iter().enumerate().map(|(i, o)| {
+            // By index, and comparisons rather than `max` and `min`: on a Cortex-M4 a zip of
+            // the four arrays' iterators and the library calls cost 90 instructions a
+            // component. The value is never NaN (finite observation and transform).
+            let x = o * f32_at(inp.scale, i) + f32_at(inp.offset, i);
+            let (lo, hi) = (f32_at(inp.low, i), f32_at(inp.high, i));
+            if x < lo {
+                lo
+            } else if x > hi {
+                hi
+            } else {
+                x
+            }
+        })
     }
 
     fn write_action(
@@ -499,11 +584,14 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
         self.check_io(obs, action)?;
         let inp = &self.payload.input;
         let inv = 1.0 / inp.quant_scale;
-        let Buffers { a, b } = scratch;
-        let (mut x, mut y) = (a, b);
+        let Scratch { x, acc } = scratch;
+        let obs_dim = usize::from(self.header.obs_dim);
         for (q, v) in x.iter_mut().zip(self.normalized(obs)) {
-            *q = saturate_round_i8(v * inv + f32::from(inp.zero_point));
+            *q = i16::from(saturate_round_i8(v * inv + f32::from(inp.zero_point)));
         }
+        x.get_mut(obs_dim..padded(obs_dim))
+            .unwrap_or(&mut [])
+            .fill(0);
         let n_layers = self.header.layers.len();
         for (i, (shape, d)) in self
             .header
@@ -512,21 +600,21 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
             .zip(&self.payload.layers)
             .enumerate()
         {
-            let (n_in, n_out) = (usize::from(shape.inputs), usize::from(shape.outputs));
-            let input = x.get(..n_in).unwrap_or(&[]);
+            let n_out = usize::from(shape.outputs);
+            let input = x.get(..padded(usize::from(shape.inputs))).unwrap_or(&[]);
+            let acc = acc.get_mut(..n_out).unwrap_or(&mut []);
+            kernel::accumulate(d.weights, d.bias, input, acc);
             if i + 1 == n_layers {
-                // Dequantise the accumulators straight into the action; the output buffer is
-                // not needed.
+                // Dequantise the accumulators straight into the action.
                 let p = &self.payload;
-                let mut slots = action
+                let slots = action
                     .iter_mut()
+                    .zip(acc.iter())
                     .zip(f32s(d.dequant))
                     .zip(f32s(p.action_low).zip(f32s(p.action_high)));
-                crate::kernel::accumulate(d.weights, d.bias, input, |acc| {
-                    if let Some(((a, scale), (lo, hi))) = slots.next() {
-                        *a = onto_bounds(acc as f32 * scale, shape.activation, lo, hi);
-                    }
-                });
+                for (((a, acc), scale), (lo, hi)) in slots {
+                    *a = onto_bounds(*acc as f32 * scale, shape.activation, lo, hi);
+                }
                 return Ok(());
             }
             let floor = if shape.activation == Activation::Relu {
@@ -534,29 +622,18 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
             } else {
                 i8::MIN
             };
-            let zp = i32::from(d.output_zero_point);
-            // The accumulators first, then one tight requantisation loop: interleaved with the
-            // kernel's four rows, the requantisation spilled registers and cost about 60
-            // instructions per neuron on the Cortex-M4, against about 20 here.
-            let mut accumulators = [0i32; WIDTH];
-            let mut slots = accumulators.iter_mut();
-            crate::kernel::accumulate(d.weights, d.bias, input, |acc| {
-                if let Some(slot) = slots.next() {
-                    *slot = acc;
-                }
-            });
-            let params = d.multiplier.chunks_exact(4).zip(d.shift);
-            for ((o, acc), (m, s)) in y
-                .iter_mut()
-                .zip(&accumulators[..n_out.min(WIDTH)])
-                .zip(params)
-            {
-                let m = i32::from_le_bytes([m[0], m[1], m[2], m[3]]);
-                let q = multiply_by_quantized_multiplier(*acc, m, i32::from(*s as i8))
-                    .saturating_add(zp);
-                *o = q.clamp(i32::from(floor), 127) as i8;
-            }
-            core::mem::swap(&mut x, &mut y);
+            let rq = Requant {
+                shift: d.shift,
+                zero_point: d.output_zero_point,
+                floor,
+            };
+            // The layer's inputs are spent: its outputs go over them.
+            let (real, pad) = x.split_at_mut(n_out.min(WIDTH));
+            kernel::requantize(acc, d.multiplier, rq, real);
+            // The next layer's padded inputs: zero, as the first layer's are.
+            pad.get_mut(..padded(n_out) - n_out)
+                .unwrap_or(&mut [])
+                .fill(0);
         }
         Ok(())
     }

@@ -2,7 +2,8 @@
 //! 3-16-16-1 int8 network with f32 weights, built without a heap.
 
 use crate::format::{Activation, Header, Input, LayerData, LayerShape, Payload, encode};
-use crate::quant::quantize_multiplier;
+use crate::layout::{pack, padded, weights_len};
+use crate::quant::{layer_shift, multiplier};
 
 /// Capacity of [`tiny_policy_bytes`]' buffer.
 pub const TINY_CAPACITY: usize = 4096;
@@ -22,25 +23,34 @@ pub fn tiny_policy_bytes() -> heapless::Vec<u8, TINY_CAPACITY> {
     let mut bias = [[0u8; 64]; 3];
     let mut f32_bias = [[0u8; 64]; 3];
     let mut mult = [[0u8; 64]; 2];
-    let mut shift = [[0u8; 16]; 2];
+    let mut shift = [0u8; 2];
     let mut dequant = [0u8; 4];
     let mut layers = heapless::Vec::new();
     let mut shapes = heapless::Vec::new();
     for l in 0..3 {
         let (n_in, n_out) = (SIZES[l], SIZES[l + 1]);
+        let mut rows = [0i8; 256];
         for i in 0..n_in * n_out {
             let w = (lcg(&mut seed) as i8) / 2;
-            weights[l][i] = w as u8;
+            rows[i] = w;
             f32_weights[l][4 * i..4 * i + 4].copy_from_slice(&(f32::from(w) / 64.0).to_le_bytes());
         }
+        let _ = pack(
+            &rows[..n_in * n_out],
+            n_in,
+            &mut weights[l][..weights_len(n_in, n_out)],
+        );
+        let mut reals = [0.0f64; 16];
         for j in 0..n_out {
             let b = i32::from(lcg(&mut seed) as i8) * 4;
             bias[l][4 * j..4 * j + 4].copy_from_slice(&b.to_le_bytes());
             f32_bias[l][4 * j..4 * j + 4].copy_from_slice(&(b as f32 / 640.0).to_le_bytes());
-            if l < 2 {
-                let (m, s) = quantize_multiplier(0.004 + f64::from(lcg(&mut seed)) * 1e-5);
-                mult[l][4 * j..4 * j + 4].copy_from_slice(&m.to_le_bytes());
-                shift[l][j] = s as i8 as u8;
+            reals[j] = 0.004 + f64::from(lcg(&mut seed)) * 1e-5;
+        }
+        if l < 2 {
+            shift[l] = layer_shift(reals.iter().copied().fold(0.0, f64::max));
+            for (j, r) in reals[..n_out].iter().enumerate() {
+                mult[l][4 * j..4 * j + 4].copy_from_slice(&multiplier(*r, shift[l]).to_le_bytes());
             }
         }
         let activation = if l == 2 {
@@ -58,11 +68,12 @@ pub fn tiny_policy_bytes() -> heapless::Vec<u8, TINY_CAPACITY> {
     for l in 0..3 {
         let (n_in, n_out) = (SIZES[l], SIZES[l + 1]);
         let hidden = l < 2;
+        let rows = padded(n_out);
         let _ = layers.push(LayerData {
-            weights: &weights[l][..n_in * n_out],
-            bias: &bias[l][..4 * n_out],
-            multiplier: if hidden { &mult[l][..4 * n_out] } else { &[] },
-            shift: if hidden { &shift[l][..n_out] } else { &[] },
+            weights: &weights[l][..weights_len(n_in, n_out)],
+            bias: &bias[l][..4 * rows],
+            multiplier: if hidden { &mult[l][..4 * rows] } else { &[] },
+            shift: if hidden { shift[l] } else { 0 },
             output_zero_point: if hidden { -128 } else { 0 },
             dequant: if hidden { &[] } else { &dequant },
             f32_weights: &f32_weights[l][..4 * n_in * n_out],

@@ -2,7 +2,10 @@
 //! and bit-flips policy files and requires an error or a valid policy, never a panic, and
 //! that every policy that loads acts without panicking on any finite observation.
 
-use policy_core::format::{CRC_LEN, Header, MAGIC, VERSION, seal};
+use policy_core::format::{
+    CRC_LEN, EncodeError, Header, LayerData, MAGIC, VERSION, WEIGHTS_ALIGN, encode, seal,
+};
+use policy_core::layout;
 use policy_core::testing::tiny_policy_bytes;
 use policy_core::{ActError, LoadError, Policy, Scratch, ScratchF32};
 use proptest::prelude::*;
@@ -54,12 +57,14 @@ fn each_kind_of_bad_file_gets_its_own_error() {
         Tiny::load(&flipped).unwrap_err(),
         LoadError::BadCrc { .. }
     ));
-    let mut v1 = good.clone();
-    v1[4..6].copy_from_slice(&1u16.to_le_bytes());
-    assert_eq!(
-        Tiny::load(&v1).unwrap_err(),
-        LoadError::UnsupportedVersion(1)
-    );
+    for old in [1u16, 2] {
+        let mut v = good.clone();
+        v[4..6].copy_from_slice(&old.to_le_bytes());
+        assert_eq!(
+            Tiny::load(&v).unwrap_err(),
+            LoadError::UnsupportedVersion(old)
+        );
+    }
     let mut longer = good.clone();
     longer.push(0).unwrap();
     assert!(matches!(
@@ -81,6 +86,66 @@ fn each_kind_of_bad_file_gets_its_own_error() {
         }
     );
     assert_eq!(&good[..4], &MAGIC);
+}
+
+/// `good` with `edit` applied to its layers (the weights are still packed), encoded.
+fn edited<'a>(good: &'a [u8], edit: impl FnOnce(&mut [LayerData<'a>])) -> Vec<u8> {
+    let p = Tiny::load(good).unwrap();
+    let (header, mut payload) = (p.header().clone(), p.payload().clone());
+    edit(&mut payload.layers);
+    let mut out = vec![0u8; 8192];
+    let n = encode(&header, &payload, &mut out).unwrap();
+    out.truncate(n);
+    out
+}
+
+#[test]
+fn the_packed_layout_is_checked_behind_a_valid_crc() {
+    let good = tiny_policy_bytes();
+    // A non-zero weight where the layout pads (input 3 of the first layer's row 0).
+    let mut weights = Tiny::load(&good).unwrap().payload().layers[0]
+        .weights
+        .to_vec();
+    weights[layout::offset(0, 3, 3)] = 1;
+    let bias = [1u8; 4 * 4];
+    let cases: [(Vec<u8>, &str); 3] = [
+        (
+            edited(&good, |l| l[0].weights = &weights),
+            "weights padding is not zero",
+        ),
+        (edited(&good, |l| l[1].shift = 60), "shift out of range"),
+        (
+            edited(&good, |l| l[2].bias = &bias),
+            "bias padding is not zero",
+        ),
+    ];
+    for (bad, why) in cases {
+        assert_eq!(Tiny::load(&bad).unwrap_err(), LoadError::Inconsistent(why));
+    }
+    // The zeros before the weights, which align them, are checked too.
+    let weights_at = {
+        let p = Tiny::load(&good).unwrap();
+        p.payload().layers[0].weights.as_ptr() as usize - good.as_ptr() as usize
+    };
+    assert_eq!(weights_at % WEIGHTS_ALIGN, 0);
+    let mut padded = good.clone();
+    if padded[weights_at - 1] == 0 {
+        padded[weights_at - 1] = 7;
+        recrc(&mut padded);
+        assert_eq!(
+            Tiny::load(&padded).unwrap_err(),
+            LoadError::Inconsistent("padding before the weights")
+        );
+    }
+    // Weights that are not the packed length of their shape are not written at all.
+    let short = [0u8; 12];
+    let p = Tiny::load(&good).unwrap();
+    let (header, mut payload) = (p.header().clone(), p.payload().clone());
+    payload.layers[0].weights = &short;
+    assert_eq!(
+        encode(&header, &payload, &mut [0u8; 8192]).unwrap_err(),
+        EncodeError::Layout
+    );
 }
 
 #[test]

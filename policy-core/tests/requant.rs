@@ -1,132 +1,146 @@
-//! Requantisation against a straightforward 128-bit reference of the same arithmetic:
-//! `x * 2^left * m / 2^31` rounded to nearest with ties up (gemmlowp's doubling high
-//! multiply), then divided by `2^right` rounded with ties away from zero. Random inputs and
-//! every rounding tie.
+//! Requantisation against the exact arithmetic in 128 bits: `acc * m / 2^shift` rounded to
+//! nearest with ties up, plus the zero point, clamped; the kernel's requantisation loop (its
+//! one-SMLAL fast path for shifts from 32) against `quant::requantize`; the multipliers the
+//! export chooses; and the observation's rounding against libm's `roundf`.
 
-use policy_core::quant::{
-    multiply_by_quantized_multiplier, quantize_multiplier, rounding_divide_by_pot,
-};
+use policy_core::kernel::{Requant, requantize as requantize_layer};
+use policy_core::quant::{SHIFTS, layer_shift, multiplier, requantize, saturate_round_i8};
 use proptest::prelude::*;
 
-/// `n / d` rounded half away from zero, for d > 0.
-fn round_div(n: i128, d: i128) -> i128 {
-    let q = n / d;
-    let r = n % d;
-    if 2 * r.abs() >= d { q + n.signum() } else { q }
+/// The exact result: `floor(acc * m / 2^shift + 1/2) + zero_point`, clamped to `[floor, 127]`.
+fn reference(acc: i32, m: i32, shift: u8, zero_point: i8, floor: i8) -> i8 {
+    let product = i128::from(acc) * i128::from(m);
+    let rounded = (2 * product + (1i128 << shift)).div_euclid(1i128 << (shift + 1));
+    (rounded + i128::from(zero_point)).clamp(i128::from(floor), 127) as i8
 }
 
-fn reference(x: i32, m: i32, shift: i32) -> i32 {
-    let left = shift.clamp(0, 30);
-    let right = (-shift).clamp(0, 31);
-    let scaled = (i128::from(x) << left).clamp(i128::from(i32::MIN), i128::from(i32::MAX));
-    let high = if scaled == i128::from(i32::MIN) && m == i32::MIN {
-        i128::from(i32::MAX)
-    } else {
-        (scaled * i128::from(m) + (1 << 30)).div_euclid(1 << 31)
+/// The kernel's loop on one accumulator.
+fn layer(acc: i32, m: i32, shift: u8, zero_point: i8, floor: i8) -> i8 {
+    let mut out = [0i16; 1];
+    let rq = Requant {
+        shift,
+        zero_point,
+        floor,
     };
-    round_div(high, 1i128 << right) as i32
+    requantize_layer(&[acc], &m.to_le_bytes(), rq, &mut out);
+    out[0] as i8
 }
 
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(20_000))]
 
     #[test]
-    fn matches_the_reference(x in any::<i32>(), m in (1i32 << 30)..=i32::MAX, shift in -31i32..=30) {
-        prop_assert_eq!(multiply_by_quantized_multiplier(x, m, shift), reference(x, m, shift));
+    fn matches_the_exact_arithmetic(
+        acc in any::<i32>(), m in 0..=i32::MAX, shift in SHIFTS, zero_point in any::<i8>(), floor in any::<i8>(),
+    ) {
+        let expected = reference(acc, m, shift, zero_point, floor);
+        prop_assert_eq!(requantize(acc, m, shift, zero_point, floor), expected);
+        prop_assert_eq!(layer(acc, m, shift, zero_point, floor), expected);
     }
 
     #[test]
-    fn matches_the_reference_for_accumulator_sized_inputs(x in -(1i32 << 20)..(1 << 20), m in any::<i32>(), shift in -31i32..=30) {
-        prop_assert_eq!(multiply_by_quantized_multiplier(x, m, shift), reference(x, m, shift));
+    fn matches_it_for_accumulator_sized_inputs(
+        acc in -(1i32 << 20)..(1 << 20), real in 1e-6f64..4.0, zero_point in any::<i8>(),
+    ) {
+        let shift = layer_shift(real);
+        let m = multiplier(real, shift);
+        let expected = reference(acc, m, shift, zero_point, -128);
+        prop_assert_eq!(requantize(acc, m, shift, zero_point, -128), expected);
+        prop_assert_eq!(layer(acc, m, shift, zero_point, -128), expected);
     }
 
     #[test]
-    fn quantized_multipliers_represent_the_real_value(real in 1e-9f64..1e9) {
-        let (m, shift) = quantize_multiplier(real);
-        prop_assert!((1 << 30..=i32::MAX).contains(&m));
-        let back = f64::from(m) / 2f64.powi(31) * 2f64.powi(shift);
-        prop_assert!(((back - real) / real).abs() <= 2f64.powi(-30));
+    fn multipliers_are_within_their_bound(real in 1e-7f64..1e3) {
+        let shift = layer_shift(real);
+        let m = multiplier(real, shift);
+        prop_assert!(SHIFTS.contains(&shift));
+        prop_assert!((0..=i32::MAX).contains(&m), "{real}: m {m} shift {shift}");
+        let back = f64::from(m) / 2f64.powi(i32::from(shift));
+        if real < 0.5 {
+            // The fast shift: within half a unit of 2^-32.
+            prop_assert_eq!(shift, 32);
+            prop_assert!((back - real).abs() <= 2f64.powi(-33));
+        } else {
+            // The largest shift that fits: 30 bits or more of the multiplier.
+            prop_assert!(m >= 1 << 30);
+            prop_assert!(((back - real) / real).abs() <= 2f64.powi(-30));
+        }
     }
 
     #[test]
-    fn the_result_is_within_one_of_the_exact_product(x in -(1i32 << 20)..(1 << 20), real in 1e-6f64..0.999) {
-        let (m, shift) = quantize_multiplier(real);
-        let exact = f64::from(x) * f64::from(m) / 2f64.powi(31) * 2f64.powi(shift);
-        let got = multiply_by_quantized_multiplier(x, m, shift);
-        prop_assert!((f64::from(got) - exact).abs() <= 1.0, "{got} vs {exact}");
+    fn the_result_is_within_half_a_step_of_the_exact_product(acc in -(1i32 << 20)..(1 << 20), real in 1e-6f64..0.99) {
+        let shift = layer_shift(real);
+        let m = multiplier(real, shift);
+        let exact = f64::from(acc) * real;
+        let got = f64::from(requantize(acc, m, shift, 0, -128));
+        if exact.abs() < 126.0 {
+            // Half a step of rounding, plus the multiplier's error of 2^-33 times |acc|.
+            let bound = 0.5 + f64::from(acc).abs() * 2f64.powi(-33);
+            prop_assert!((got - exact).abs() <= bound, "{got} vs {exact}");
+        }
+    }
+
+    #[test]
+    fn observations_round_as_roundf_does(x in any::<f32>()) {
+        prop_assert_eq!(saturate_round_i8(x), libm_round_i8(x));
     }
 }
 
 #[test]
-fn every_tie_rounds_away_from_zero() {
-    // x / 2^e with remainder exactly half: ties away from zero, both signs, every exponent.
-    for e in 1..=30u32 {
-        let half = 1i32 << (e - 1);
-        for q in [0i64, 1, 5, 1000] {
-            // |x| / 2^e = q + 1/2 exactly: away from zero is q + 1 in magnitude.
-            let Ok(x) = i32::try_from((q << e) + i64::from(half)) else {
-                continue;
-            };
-            let q = q as i32;
-            assert_eq!(rounding_divide_by_pot(x, e), q + 1, "x {x} e {e}");
-            assert_eq!(rounding_divide_by_pot(-x, e), -(q + 1), "x {} e {e}", -x);
+fn ties_round_up_at_every_shift() {
+    for shift in SHIFTS {
+        // m = 2^(shift - 1) makes acc * m / 2^shift = acc / 2: every odd acc is a tie.
+        let Ok(m) = i32::try_from(1i64 << (shift - 1)) else {
+            continue;
+        };
+        for acc in [-5i32, -3, -1, 1, 3, 5] {
+            let expected = (acc + 1).div_euclid(2) as i8;
             assert_eq!(
-                i128::from(rounding_divide_by_pot(-x, e)),
-                round_div(-i128::from(x), 1 << e)
+                requantize(acc, m, shift, 0, -128),
+                expected,
+                "acc {acc} shift {shift}"
+            );
+            assert_eq!(
+                layer(acc, m, shift, 0, -128),
+                expected,
+                "acc {acc} shift {shift}"
             );
         }
     }
-    // The doubling high multiply's ties, a b = 2^30 (mod 2^31): they round up.
-    for (x, expected) in [(1, 1), (-1, 0), (3, 2), (-3, -1), (5, 3), (-5, -2)] {
-        assert_eq!(
-            multiply_by_quantized_multiplier(x, 1 << 30, 0),
-            expected,
-            "x {x}"
-        );
-        assert_eq!(reference(x, 1 << 30, 0), expected, "reference, x {x}");
+    // The extremes of every input stay exact (no 64-bit overflow).
+    for shift in [*SHIFTS.start(), 32, *SHIFTS.end()] {
+        for (acc, m) in [(i32::MIN, i32::MAX), (i32::MAX, i32::MAX), (i32::MIN, 0)] {
+            for zp in [-128i8, 127] {
+                assert_eq!(
+                    requantize(acc, m, shift, zp, -128),
+                    reference(acc, m, shift, zp, -128)
+                );
+                assert_eq!(
+                    layer(acc, m, shift, zp, -128),
+                    reference(acc, m, shift, zp, -128)
+                );
+            }
+        }
     }
-    assert_eq!(
-        multiply_by_quantized_multiplier(i32::MIN, i32::MIN, 0),
-        i32::MAX
-    );
-    assert_eq!(
-        multiply_by_quantized_multiplier(i32::MAX, i32::MAX, 30),
-        reference(i32::MAX, i32::MAX, 30)
-    );
-    assert_eq!(quantize_multiplier(0.0), (0, 0));
-    assert_eq!(quantize_multiplier(f64::NAN), (0, 0));
+    assert_eq!(layer_shift(0.0), 32);
+    assert_eq!(layer_shift(f64::NAN), 32);
+    assert_eq!(multiplier(f64::NAN, 32), 0);
 }
 
-/// gemmlowp's `SaturatingRoundingDoublingHighMul` as written there: nudge, then a division
-/// that truncates towards zero.
-fn gemmlowp_srdhm(a: i32, b: i32) -> i32 {
-    if a == i32::MIN && b == i32::MIN {
-        return i32::MAX;
-    }
-    let ab = i64::from(a) * i64::from(b);
-    let nudge: i64 = if ab >= 0 { 1 << 30 } else { 1 - (1 << 30) };
-    ((ab + nudge) / (1i64 << 31)) as i32
-}
-
-proptest! {
-    #![proptest_config(ProptestConfig::with_cases(50_000))]
-
-    #[test]
-    fn doubling_high_mul_is_gemmlowps(a in any::<i32>(), b in any::<i32>()) {
-        use policy_core::quant::saturating_rounding_doubling_high_mul as srdhm;
-        prop_assert_eq!(srdhm(a, b), gemmlowp_srdhm(a, b));
-    }
+/// The observation's quantisation as it was written before: libm's `roundf`, clamped.
+fn libm_round_i8(x: f32) -> i8 {
+    libm::roundf(x).clamp(-128.0, 127.0) as i8
 }
 
 #[test]
-fn doubling_high_mul_is_gemmlowps_at_the_ties() {
-    use policy_core::quant::saturating_rounding_doubling_high_mul as srdhm;
-    // Products at and around every half: a * 2^k with b = 2^(30 - k), signs both ways.
-    for k in 0..31 {
-        for a in [-3i32, -2, -1, 0, 1, 2, 3, i32::MIN, i32::MAX] {
-            for b in [1i32 << (30 - k), -(1i32 << (30 - k)), (1 << (30 - k)) + 1] {
-                assert_eq!(srdhm(a, b), gemmlowp_srdhm(a, b), "a={a} b={b}");
-            }
-        }
+fn observations_round_as_roundf_does_on_every_float_near_the_range() {
+    // Every f32 of magnitude in [2^-2, 2^9), both signs: every tie and every clamp edge.
+    for bits in 0x3E80_0000u32..0x4400_0000 {
+        let x = f32::from_bits(bits);
+        assert_eq!(saturate_round_i8(x), libm_round_i8(x), "{x}");
+        assert_eq!(saturate_round_i8(-x), libm_round_i8(-x), "{}", -x);
+    }
+    for x in [0.0f32, -0.0, f32::INFINITY, f32::NEG_INFINITY, f32::NAN] {
+        assert_eq!(saturate_round_i8(x), libm_round_i8(x), "{x}");
     }
 }

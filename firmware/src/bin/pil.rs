@@ -12,6 +12,7 @@ use controller::{Controller, mcu};
 use cortex_m_rt::entry;
 use firmware::{BOOT_BUFFER, Timer, Uart, exit};
 use panic_semihosting as _;
+use policy_core::format::Aligned;
 
 type Mcu = Controller<'static, { mcu::LAYERS }, { mcu::WIDTH }, { mcu::QUEUE }>;
 
@@ -26,32 +27,54 @@ fn send(uart: &mut Uart, frame: &TargetFrame) {
 /// `Booted`; or answers why not and returns `None`. The controller is written in place into
 /// a static and this function's temporaries leave the stack before the tick loop: the
 /// micro:bit has 16 KiB of RAM for everything.
+///
+/// The policy file is moved to the start of `buf` (aligned) first: in the frame it follows a
+/// tag and a length, and the DSP kernel reads its weights with aligned loads, as from flash.
 #[inline(never)]
 fn boot(
     uart: &mut Uart,
     buf: &'static mut [u8],
     slot: &'static mut Option<Mcu>,
 ) -> Option<&'static mut Mcu> {
-    let refusal = match uart.read_frame(buf) {
-        None => TargetFrame::BadFrame(LinkError::TooLong),
-        Some(n) => match link::decode::<HostFrame<'static>>(&mut buf[..n]) {
-            Ok(HostFrame::Boot { policy, config }) => match Mcu::boot_into(slot, policy, config) {
+    let base = buf.as_ptr() as usize;
+    let at = |s: &[u8]| s.as_ptr() as usize - base..s.as_ptr() as usize - base + s.len();
+    let parts = match uart.read_frame(buf) {
+        None => Err(TargetFrame::BadFrame(LinkError::TooLong)),
+        Some(n) => match link::decode::<HostFrame<'_>>(&mut buf[..n]) {
+            Ok(HostFrame::Boot { policy, config }) => Ok((at(policy), at(config))),
+            Ok(_) => Err(TargetFrame::BadFrame(LinkError::OutOfOrder)),
+            Err(e) => Err(TargetFrame::BadFrame(e)),
+        },
+    };
+    let refusal = match parts {
+        Ok((mut policy, config)) => {
+            // The config follows the policy in the frame, so the move leaves it whole.
+            if config.start >= policy.len() {
+                buf.copy_within(policy.clone(), 0);
+                policy = 0..policy.len();
+            }
+            let buf: &'static [u8] = buf;
+            match Mcu::boot_into(slot, &buf[policy], &buf[config]) {
                 Ok(()) => {
                     send(uart, &TargetFrame::Booted { error: None });
                     return slot.as_mut();
                 }
-                Err(e) => {
-                    let mut text = heapless::String::new();
-                    let _ = core::fmt::write(&mut text, format_args!("{e}"));
-                    TargetFrame::Booted { error: Some(text) }
-                }
-            },
-            Ok(_) => TargetFrame::BadFrame(LinkError::OutOfOrder),
-            Err(e) => TargetFrame::BadFrame(e),
-        },
+                Err(e) => booted_with(&e),
+            }
+        }
+        Err(refusal) => refusal,
     };
     send(uart, &refusal);
     None
+}
+
+/// The answer to a refused bundle: why, in words. Out of line, as `Policy::load` is: the
+/// boot is the deepest the stack goes.
+#[inline(never)]
+fn booted_with(e: &controller::BootError) -> TargetFrame {
+    let mut text = heapless::String::new();
+    let _ = core::fmt::write(&mut text, format_args!("{e}"));
+    TargetFrame::Booted { error: Some(text) }
 }
 
 #[entry]
@@ -70,7 +93,8 @@ fn main() -> ! {
         },
     );
     // The boot frame's buffer lives as long as the controller that borrows the policy in it.
-    let Some(buf) = cortex_m::singleton!(: [u8; BOOT_BUFFER] = [0; BOOT_BUFFER]) else {
+    let Some(buf) = cortex_m::singleton!(: Aligned<[u8; BOOT_BUFFER]> = Aligned([0; BOOT_BUFFER]))
+    else {
         exit(false)
     };
     // The first frame must boot the controller. If it does not (a bad frame, a refused
@@ -78,17 +102,32 @@ fn main() -> ! {
     let Some(slot) = cortex_m::singleton!(: Option<Mcu> = None) else {
         exit(false)
     };
-    let Some(controller) = boot(&mut uart, buf, slot) else {
-        loop {
-            let mut buf = [0u8; MAX_TICK_FRAME];
-            let _ = uart.read_frame(&mut buf);
-            send(&mut uart, &TargetFrame::BadFrame(LinkError::OutOfOrder));
-        }
-    };
+    match boot(&mut uart, &mut buf.0, slot) {
+        Some(controller) => serve(controller, &mut uart, &mut timer),
+        None => refuse(&mut uart),
+    }
+}
+
+/// Answers every frame after a failed boot as out of order: the target never drives the
+/// actuator.
+#[inline(never)]
+fn refuse(uart: &mut Uart) -> ! {
+    loop {
+        let mut buf = [0u8; MAX_TICK_FRAME];
+        let _ = uart.read_frame(&mut buf);
+        send(uart, &TargetFrame::BadFrame(LinkError::OutOfOrder));
+    }
+}
+
+/// The tick loop. Out of line, so that its buffers are not on the stack while the controller
+/// boots, the deepest the stack goes: on the micro:bit the boot needs 8 KiB of stack with them
+/// and 7 KiB without, of the 7.7 KiB the boot buffer leaves.
+#[inline(never)]
+fn serve(controller: &mut Mcu, uart: &mut Uart, timer: &mut Timer) -> ! {
     let mut buf = [0u8; MAX_TICK_FRAME];
     loop {
         let Some(n) = uart.read_frame(&mut buf) else {
-            send(&mut uart, &TargetFrame::BadFrame(LinkError::TooLong));
+            send(uart, &TargetFrame::BadFrame(LinkError::TooLong));
             continue;
         };
         let reply = match link::decode::<HostFrame>(&mut buf[..n]) {
@@ -108,6 +147,6 @@ fn main() -> ! {
             Ok(HostFrame::Boot { .. }) => TargetFrame::BadFrame(LinkError::OutOfOrder),
             Err(e) => TargetFrame::BadFrame(e),
         };
-        send(&mut uart, &reply);
+        send(uart, &reply);
     }
 }

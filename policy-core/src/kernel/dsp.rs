@@ -1,136 +1,259 @@
-//! The kernel for cores with the Arm DSP extension: SXTB16 sign-extends bytes 0 and 2 (or,
-//! rotated by 8, bytes 1 and 3) of a word into two halfwords, and SMLAD multiplies two pairs
-//! of halfwords and adds both products to an accumulator: four int8 MACs from one weight
-//! load, two extensions and two SMLADs. CMSIS-NN's `arm_nn_vec_mat_mult_t_s8` takes two rows
-//! at a time; here four rows share each input word's load and extension, 26 instructions per
-//! 16 MACs in the loop. Rows past the last block of four, and layers the loop cannot take,
-//! go through the portable code.
+//! The kernel for cores with the Arm DSP extension. Per group of four inputs and block of four
+//! rows: one LDRD of the four int16 activations, two LDRDs of the four rows' weight words, and
+//! per row SXTB16 (bytes 0 and 2 sign-extended into halfwords), SMLAD (two products into the
+//! accumulator), SXTB16 rotated by 8 (bytes 1 and 3) and SMLAD: 19 instructions per 16 MACs,
+//! and the loop's compare and branch once per two groups. CMSIS-NN's
+//! `arm_nn_vec_mat_mult_t_s8` takes 13 per 8 (two rows, int8 activations, unaligned loads);
+//! the packed layout (`crate::layout`) and int16 activations are what save the rest. The loop
+//! over blocks is in the same assembly, its four counters on the stack (about 20 instructions
+//! a block; in Rust, with the registers the inner loop leaves, it took 40).
 //!
-//! Inputs whose length is not a multiple of four are copied, zero-padded, into a word-sized
-//! buffer, and each row's last word is read whole: its bytes past the row are the next row's
-//! weights, multiplied by the zero padding, so they add nothing.
+//! LDRD faults on an address that is not a multiple of four, so the loop runs only on
+//! aligned weights and activations (a policy file at an aligned address has them: its weight
+//! section starts on a multiple of four); anything else goes the portable way.
+//!
+//! The requantisation at the export's shift of 32 with the floor at -128 is SMMLAR (the
+//! rounded high word of `acc * m` plus the zero point, exactly `quant::requantize`'s sum) and
+//! SSAT: seven instructions an output with the loads, the store and the loop.
 
 use core::arch::asm;
 
-use super::{biases, dot, portable};
+use super::{BLOCK, BLOCK_GROUP_BYTES, GROUP, portable};
 
-/// The longest padded input the kernel copies: observations are short, hidden widths are
-/// multiples of four; a longer ragged input goes the portable way.
-const MAX_PADDED: usize = 64;
+/// LDRD's alignment on every M-profile core (an unaligned one faults): a word.
+const LDRD_ALIGN: usize = 4;
 
-/// Adds four rows' `sum(w_i * x_i)` over `words` words to `acc`.
-///
-/// # Safety
-/// `words >= 1`; `x` is readable for `4 * words` bytes; `row0` for `3 * stride + 4 * words`
-/// bytes (rows 1 to 3 start `stride`, `2 * stride` and `3 * stride` bytes after row 0).
-#[inline(always)]
-unsafe fn four_rows(
-    x: *const u8,
-    row0: *const u8,
-    stride: usize,
-    words: usize,
-    acc: &mut [i32; 4],
-) {
-    let [mut a0, mut a1, mut a2, mut a3] = *acc;
-    // SAFETY: by the caller's contract, every load below is in bounds.
-    let end = unsafe { x.add(4 * words) };
-    let row3 = row0.wrapping_add(3 * stride);
-    // Contract: reads `4 * words` bytes from `x` and from each of the four rows, one word at
-    // a time (unaligned LDR, which these cores allow on normal memory), writes nothing but
-    // the operand registers and eight bytes below the stack pointer, which it restores (the
-    // loop's end address lives there: the loop needs every other register). Per word: the
-    // input's bytes (0, 2) and (1, 3) sign-extended once, then for each row the same for its
-    // weights and two SMLADs. SMLAD may set the sticky Q flag; nothing reads it, and the
-    // condition flags are clobbered by the loop's compare, so flags are not preserved.
-    unsafe {
-        asm!(
-            "str {t}, [sp, #-8]!",
-            "2:",
-            "ldr {x}, [{px}], #4",
-            "sxtb16 {xo}, {x}, ror #8",
-            "sxtb16 {x}, {x}",
-            "ldr {w}, [{p0}, {s}]",
-            "sxtb16 {t}, {w}",
-            "smlad {a1}, {t}, {x}, {a1}",
-            "sxtb16 {w}, {w}, ror #8",
-            "smlad {a1}, {w}, {xo}, {a1}",
-            "ldr {w}, [{p0}, {s}, lsl #1]",
-            "sxtb16 {t}, {w}",
-            "smlad {a2}, {t}, {x}, {a2}",
-            "sxtb16 {w}, {w}, ror #8",
-            "smlad {a2}, {w}, {xo}, {a2}",
-            "ldr {w}, [{p3}], #4",
-            "sxtb16 {t}, {w}",
-            "smlad {a3}, {t}, {x}, {a3}",
-            "sxtb16 {w}, {w}, ror #8",
-            "smlad {a3}, {w}, {xo}, {a3}",
-            "ldr {w}, [{p0}], #4",
-            "sxtb16 {t}, {w}",
-            "smlad {a0}, {t}, {x}, {a0}",
-            "sxtb16 {w}, {w}, ror #8",
-            "smlad {a0}, {w}, {xo}, {a0}",
-            "ldr {t}, [sp]",
-            "cmp {px}, {t}",
-            "bne 2b",
-            "add sp, sp, #8",
-            px = inout(reg) x => _,
-            p0 = inout(reg) row0 => _,
-            p3 = inout(reg) row3 => _,
-            s = in(reg) stride,
-            t = inout(reg) end => _,
-            x = out(reg) _,
-            xo = out(reg) _,
-            w = out(reg) _,
-            a0 = inout(reg) a0,
-            a1 = inout(reg) a1,
-            a2 = inout(reg) a2,
-            a3 = inout(reg) a3,
-            options(readonly),
-        );
-    }
-    *acc = [a0, a1, a2, a3];
+/// One group's 16 MACs: four activations, two rows' words, two rows' SXTB16s and SMLADs, then
+/// the other two rows'.
+macro_rules! group {
+    () => {
+        concat!(
+            "ldrd {x01}, {x23}, [{px}], #8\n",
+            "ldrd {wa}, {wb}, [{pw}], #8\n",
+            "sxtb16 {t}, {wa}\n",
+            "smlad {a0}, {t}, {x01}, {a0}\n",
+            "sxtb16 {wa}, {wa}, ror #8\n",
+            "smlad {a0}, {wa}, {x23}, {a0}\n",
+            "sxtb16 {t}, {wb}\n",
+            "smlad {a1}, {t}, {x01}, {a1}\n",
+            "sxtb16 {wb}, {wb}, ror #8\n",
+            "smlad {a1}, {wb}, {x23}, {a1}\n",
+            "ldrd {wa}, {wb}, [{pw}], #8\n",
+            "sxtb16 {t}, {wa}\n",
+            "smlad {a2}, {t}, {x01}, {a2}\n",
+            "sxtb16 {wa}, {wa}, ror #8\n",
+            "smlad {a2}, {wa}, {x23}, {a2}\n",
+            "sxtb16 {t}, {wb}\n",
+            "smlad {a3}, {t}, {x01}, {a3}\n",
+            "sxtb16 {wb}, {wb}, ror #8\n",
+            "smlad {a3}, {wb}, {x23}, {a3}\n",
+        )
+    };
 }
 
-/// As [`super::portable`].
-pub fn accumulate(weights: &[u8], bias: &[u8], input: &[i8], mut emit: impl FnMut(i32)) {
-    let n_in = input.len();
-    let words = n_in.div_ceil(4);
-    if n_in == 0 || (!n_in.is_multiple_of(4) && n_in > MAX_PADDED) {
-        return portable(weights, bias, input, emit);
+/// Every block's accumulators into `acc`: the biases plus `sum(w_i * x_i)` over `groups`
+/// groups, for `blocks` blocks.
+///
+/// # Safety
+/// `groups >= 1` and `blocks >= 1`; `x` is 4-byte aligned and readable for `8 * groups`
+/// bytes; `w` is 4-byte aligned and readable for `16 * groups * blocks` bytes; `bias` is
+/// readable for `16 * blocks` bytes; `acc` is 4-byte aligned and writable for `16 * blocks`
+/// bytes.
+unsafe fn layer(
+    x: *const i16,
+    w: *const u8,
+    bias: *const u8,
+    acc: *mut i32,
+    groups: usize,
+    blocks: usize,
+) {
+    // Contract: reads `8 * groups` bytes from `x` per block, `16 * groups * blocks` bytes
+    // from `w` and `16 * blocks` from `bias`, front to back (LDRD on `x` and `w`, aligned by
+    // the caller; LDR on `bias`, which may be unaligned); writes `16 * blocks` bytes to `acc`
+    // (STRD) and 24 bytes below the stack pointer, which it restores: the outer loop's four
+    // values live there, the inner loop needing every register. The inner loop is unrolled
+    // twice; an odd count enters at the second copy. SMLAD may set the sticky Q flag (nothing
+    // reads it); the condition flags are clobbered (no `preserves_flags`).
+    unsafe {
+        asm!(
+            // [sp]: blocks left, [sp, 4]: acc, [sp, 8]: bias, [sp, 12]: x, [sp, 16]: 8 * groups.
+            "str {x23}, [sp, #-24]!",
+            "str {x01}, [sp, #4]",
+            "str {end}, [sp, #8]",
+            "str {px}, [sp, #12]",
+            "lsl {t}, {t}, #3",
+            "str {t}, [sp, #16]",
+            "4:",
+            "ldr {end}, [sp, #8]",
+            "ldr {a0}, [{end}], #4",
+            "ldr {a1}, [{end}], #4",
+            "ldr {a2}, [{end}], #4",
+            "ldr {a3}, [{end}], #4",
+            "str {end}, [sp, #8]",
+            "ldr {px}, [sp, #12]",
+            "ldr {t}, [sp, #16]",
+            "add {end}, {px}, {t}",
+            "tst {t}, #8",
+            "bne 3f",
+            "2:",
+            group!(),
+            "3:",
+            group!(),
+            "cmp {px}, {end}",
+            "bne 2b",
+            "ldr {t}, [sp, #4]",
+            "strd {a0}, {a1}, [{t}], #8",
+            "strd {a2}, {a3}, [{t}], #8",
+            "str {t}, [sp, #4]",
+            "ldr {t}, [sp]",
+            "subs {t}, {t}, #1",
+            "str {t}, [sp]",
+            "bne 4b",
+            "add sp, sp, #24",
+            px = inout(reg) x => _,
+            pw = inout(reg) w => _,
+            t = inout(reg) groups => _,
+            end = inout(reg) bias => _,
+            x01 = inout(reg) acc => _,
+            x23 = inout(reg) blocks => _,
+            wa = out(reg) _,
+            wb = out(reg) _,
+            a0 = out(reg) _,
+            a1 = out(reg) _,
+            a2 = out(reg) _,
+            a3 = out(reg) _,
+        );
     }
-    // A whole number of words is read in place; a ragged input is copied, zero-padded.
-    let mut padded = [0u8; MAX_PADDED];
-    let x: *const u8 = if n_in.is_multiple_of(4) {
-        input.as_ptr().cast()
-    } else {
-        for (p, x) in padded.iter_mut().zip(input) {
-            *p = *x as u8;
-        }
-        padded.as_ptr()
-    };
-    let mut biases = biases(bias);
-    let rows = (weights.len() / n_in).min(bias.len() / 4);
-    let mut row = 0;
-    while row + 4 <= rows {
-        // The block's last word may run past its fourth row into the next one; without a
-        // next row, the block goes the portable way.
-        let start = row * n_in;
-        let Some(block) = weights.get(start..start + 3 * n_in + 4 * words) else {
-            break;
+}
+
+/// One row's `bias + sum(w_i * x_i)` over `groups` groups, its words 16 bytes apart (the
+/// first row of a block).
+///
+/// # Safety
+/// `groups >= 1`; `x` is 4-byte aligned and readable for `8 * groups` bytes; `w` is readable
+/// for `16 * groups - 12` bytes.
+unsafe fn row(x: *const i16, w: *const u8, groups: usize, bias: i32) -> i32 {
+    let mut a = bias;
+    // Contract: reads `8 * groups` bytes from `x` (LDRD, aligned by the caller) and one word
+    // every 16 bytes from `w` (LDR, which may be unaligned); writes only its operand
+    // registers. SMLAD may set the sticky Q flag (nothing reads it); the condition flags
+    // are clobbered.
+    unsafe {
+        asm!(
+            "2:",
+            "ldrd {x01}, {x23}, [{px}], #8",
+            "ldr {w}, [{pw}], #16",
+            "sxtb16 {t}, {w}",
+            "smlad {a}, {t}, {x01}, {a}",
+            "sxtb16 {w}, {w}, ror #8",
+            "smlad {a}, {w}, {x23}, {a}",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            px = inout(reg) x => _,
+            pw = inout(reg) w => _,
+            n = inout(reg) groups => _,
+            x01 = out(reg) _,
+            x23 = out(reg) _,
+            w = out(reg) _,
+            t = out(reg) _,
+            a = inout(reg) a,
+            options(readonly, nostack),
+        );
+    }
+    a
+}
+
+/// As [`super::accumulate`]: whole blocks in [`layer`], a last block of one row in [`row`]
+/// (an action of one dimension: a quarter of the block's work), anything else portably.
+pub fn accumulate(weights: &[u8], bias: &[u8], input: &[i16], acc: &mut [i32]) {
+    let groups = input.len() / GROUP;
+    let aligned = (weights.as_ptr() as usize).is_multiple_of(LDRD_ALIGN)
+        && (input.as_ptr() as usize).is_multiple_of(LDRD_ALIGN);
+    if groups == 0 || !aligned {
+        return portable(weights, bias, input, acc);
+    }
+    let block_bytes = BLOCK_GROUP_BYTES * groups;
+    let blocks = (weights.len() / block_bytes)
+        .min(bias.len() / (4 * BLOCK))
+        .min(acc.len() / BLOCK);
+    if blocks > 0 {
+        // SAFETY: `groups` and `blocks` are at least 1; `input` holds `4 * groups` int16s
+        // and `weights` `16 * groups * blocks` bytes, both aligned; `bias` holds
+        // `16 * blocks` bytes and `acc` (aligned, as every `i32` is) `4 * blocks`
+        // accumulators.
+        unsafe {
+            layer(
+                input.as_ptr(),
+                weights.as_ptr(),
+                bias.as_ptr(),
+                acc.as_mut_ptr(),
+                groups,
+                blocks,
+            )
         };
-        let mut acc = [0i32; 4];
-        for (a, b) in acc.iter_mut().zip(&mut biases) {
-            *a = b;
-        }
-        // SAFETY: `block` holds `3 * n_in + 4 * words` bytes from row 0; `x` points at
-        // `4 * words` bytes (the input itself when `n_in = 4 * words`, else `padded`), with
-        // `words >= 1`.
-        unsafe { four_rows(x, block.as_ptr(), n_in, words, &mut acc) };
-        acc.into_iter().for_each(&mut emit);
-        row += 4;
     }
-    let rest = weights.get(row * n_in..rows * n_in).unwrap_or(&[]);
-    for (r, b) in rest.chunks_exact(n_in).zip(biases) {
-        emit(dot(r, input, b));
+    let (w, b) = (
+        weights.get(blocks * block_bytes..).unwrap_or(&[]),
+        bias.get(blocks * 4 * BLOCK..).unwrap_or(&[]),
+    );
+    let rest = acc.get_mut(blocks * BLOCK..).unwrap_or(&mut []);
+    match (rest, b) {
+        ([a], [b0, b1, b2, b3, ..]) if w.len() >= block_bytes - 12 => {
+            // SAFETY: `groups >= 1`; `input` is aligned with `4 * groups` int16s; `w` holds
+            // at least `16 * groups - 12` bytes.
+            *a = unsafe {
+                row(
+                    input.as_ptr(),
+                    w.as_ptr(),
+                    groups,
+                    i32::from_le_bytes([*b0, *b1, *b2, *b3]),
+                )
+            };
+        }
+        (rest, b) => portable(w, b, input, rest),
+    }
+}
+
+/// `quant::requantize` at shift 32 with the floor at -128, for every output while `acc`,
+/// `multiplier` (little-endian int32s) and `out` last.
+pub fn requantize_fast(acc: &[i32], multiplier: &[u8], zero_point: i8, out: &mut [i16]) {
+    let n = acc.len().min(multiplier.len() / 4).min(out.len());
+    if n == 0 {
+        return;
+    }
+    // Contract: reads `4 * n` bytes from `acc` and from `multiplier` (LDR, which may be
+    // unaligned), writes `2 * n` bytes to `out` (STRH; `out` is an `i16` slice, so aligned),
+    // front to back; SMMLAR gives `(zp * 2^32 + acc * m + 2^31) >> 32` and SSAT clamps it to
+    // [-128, 127]. Unrolled twice; an odd count enters at the second copy. SSAT may set the
+    // sticky Q flag (nothing reads it); the condition flags are clobbered.
+    // SAFETY: `n` is at least 1 and within all three slices.
+    unsafe {
+        asm!(
+            "tst {n}, #1",
+            "bne 3f",
+            "2:",
+            "ldr {a}, [{pa}], #4",
+            "ldr {m}, [{pm}], #4",
+            "smmlar {a}, {a}, {m}, {zp}",
+            "ssat {a}, #8, {a}",
+            "strh {a}, [{po}], #2",
+            "sub {n}, {n}, #1",
+            "3:",
+            "ldr {a}, [{pa}], #4",
+            "ldr {m}, [{pm}], #4",
+            "smmlar {a}, {a}, {m}, {zp}",
+            "ssat {a}, #8, {a}",
+            "strh {a}, [{po}], #2",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            pa = inout(reg) acc.as_ptr() => _,
+            pm = inout(reg) multiplier.as_ptr() => _,
+            po = inout(reg) out.as_mut_ptr() => _,
+            n = inout(reg) n => _,
+            zp = in(reg) i32::from(zero_point),
+            a = out(reg) _,
+            m = out(reg) _,
+            options(nostack),
+        );
     }
 }

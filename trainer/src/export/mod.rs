@@ -12,9 +12,10 @@
 //! 3. **Quantise.** Weights are symmetric int8 per output channel (`[-127, 127]`). Biases are
 //!    int32 in accumulator units, with the input zero point folded in and corrected for the
 //!    mean shift that quantisation leaves in each output over the calibration states (bias
-//!    correction). The hidden layers requantise with a Q31 multiplier and shift
-//!    (`policy_core::quant::quantize_multiplier`), and the output layer's accumulators are
-//!    dequantised in float for tanh.
+//!    correction). The weights go into the kernel's packed layout (`policy_core::layout`).
+//!    The hidden layers requantise with an integer multiplier per output over a power of two
+//!    per layer (`policy_core::quant::layer_shift` and `multiplier`), and the output layer's
+//!    accumulators are dequantised in float for tanh.
 //!
 //! 4. **Parity.** The int8 path (and the f32 path) against the trainer's own float actor:
 //!    action errors over the newest replay states (the final policy with its exploration

@@ -1,11 +1,13 @@
 //! Stage 3, **quantise**: activation ranges from the calibration states, int8 weights per
-//! output channel, int32 biases with bias correction, Q31 requantisation, and the encoded
-//! policy file and its golden vectors.
+//! output channel in the kernel's packed layout, int32 biases with bias correction, a
+//! multiplier per output over a power of two per layer, and the encoded policy file and its
+//! golden vectors.
 
 use super::{FoldedActor, HOST_WIDTH, HostPolicy};
 use policy_core::Scratch;
 use policy_core::format::{self, Activation, Header, Input, LayerData, LayerShape, Payload};
-use policy_core::quant::quantize_multiplier;
+use policy_core::layout;
+use policy_core::quant;
 
 /// Symmetric int8 scale for a value range: `max |x| / 127`.
 fn symmetric_scale(max_abs: f64) -> f64 {
@@ -35,7 +37,7 @@ struct LayerBytes {
     weights: Vec<u8>,
     bias: Vec<u8>,
     multiplier: Vec<u8>,
-    shift: Vec<u8>,
+    shift: u8,
     zero_point: i8,
     dequant: Vec<u8>,
     f32_weights: Vec<u8>,
@@ -155,7 +157,7 @@ pub fn quantize(
         let (s_in, z_in) = quant[i];
         let last = i + 1 == n;
         let mut weights = Vec::with_capacity(l.inputs * l.outputs);
-        let (mut bias, mut mult, mut shift, mut dequant) = (vec![], vec![], vec![], vec![]);
+        let (mut bias, mut reals, mut dequant) = (vec![], vec![], vec![]);
         let rows = l.weights.chunks_exact(l.inputs);
         for ((row, b), correction) in rows.zip(&l.bias).zip(&corrections[i]) {
             let (q_row, s_w) = quantize_row(row);
@@ -169,17 +171,30 @@ pub fn quantize(
                 (q_bias - i64::from(z_in) * row_sum).clamp(i64::from(i32::MIN), i64::from(i32::MAX))
                     as i32,
             );
-            weights.extend(q_row.iter().map(|q| *q as u8));
+            weights.extend(q_row);
             if last {
                 dequant.push(acc_scale);
             } else {
-                let (m, s) = quantize_multiplier(acc_scale / quant[i + 1].0);
-                mult.push(m);
-                shift.push(s as i8 as u8);
+                reals.push(acc_scale / quant[i + 1].0);
             }
         }
+        let shift = if last {
+            0
+        } else {
+            quant::layer_shift(reals.iter().copied().fold(0.0, f64::max))
+        };
+        // The kernel's padded rows: zero bias, zero multiplier.
+        let rows = layout::padded(l.outputs);
+        bias.resize(rows, 0);
+        let mut mult: Vec<i32> = reals.iter().map(|r| quant::multiplier(*r, shift)).collect();
+        if !last {
+            mult.resize(rows, 0);
+        }
+        let mut packed = vec![0u8; layout::weights_len(l.inputs, l.outputs)];
+        layout::pack(&weights, l.inputs, &mut packed)
+            .expect("the buffer has the packed length of the layer");
         owned.push(LayerBytes {
-            weights,
+            weights: packed,
             bias: le_i32(bias),
             multiplier: le_i32(mult),
             shift,
@@ -210,7 +225,7 @@ pub fn quantize(
             weights: &b.weights,
             bias: &b.bias,
             multiplier: &b.multiplier,
-            shift: &b.shift,
+            shift: b.shift,
             output_zero_point: b.zero_point,
             dequant: &b.dequant,
             f32_weights: &b.f32_weights,
@@ -254,7 +269,6 @@ pub fn quantize(
             b.weights.len()
                 + b.bias.len()
                 + b.multiplier.len()
-                + b.shift.len()
                 + b.dequant.len()
                 + b.f32_weights.len()
                 + b.f32_bias.len()
