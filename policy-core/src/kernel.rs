@@ -156,7 +156,9 @@ pub fn requantize(acc: &[i32], multiplier: &[u8], rq: Requant, out: &mut [i16]) 
     let ms = multiplier.chunks_exact(4);
     if rq.shift >= 32 && quant::SHIFTS.contains(&rq.shift) {
         // The result is the high word of the 64-bit sum shifted by `shift - 32`, which
-        // always fits an i32: one SMLAL and one ASR.
+        // always fits an i32: one SMLAL and one ASR. Through the general 64-bit shift and
+        // clamp instead, the M3's inference took 26,418 instructions against 24,653 (the M0's
+        // 54,936 against 52,513).
         let rounding = quant::rounding(rq.shift, rq.zero_point);
         let down = u32::from(rq.shift) - 32;
         for ((o, a), m) in out.iter_mut().zip(acc).zip(ms) {

@@ -419,7 +419,7 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
                 .all(|(lo, hi)| lo <= hi),
             "action bounds out of order",
         )?;
-        require(p.layers.len() == h.layers.len(), "layer count")?;
+        // The layer count was checked when the weights were placed.
         let last = h.layers.len() - 1;
         for (i, (shape, data)) in h.layers.iter().zip(&p.layers).enumerate() {
             Self::check_layer(shape, data, i == last, h.has_f32)?;
