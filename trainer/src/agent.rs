@@ -109,6 +109,7 @@ pub struct Agent {
     /// TD3's target smoothing noise for the whole minibatch (batch x act_dim).
     target_noise: Vec<f32>,
     ws_act: Workspace<f32>,
+    ws_q: Workspace<f32>,
 }
 
 /// Buffers of the target computation.
@@ -377,6 +378,7 @@ impl Agent {
             shards: vec![Shard::new(&state, 0..batch)],
             target_noise: vec![0.0; batch * state.actor.output_dim()],
             ws_act: Workspace::new(&state.actor, 1),
+            ws_q: Workspace::new(&state.critic, 1),
             batch,
             state,
         }
@@ -435,6 +437,21 @@ impl Agent {
             &mut self.ws_act,
         );
         action.copy_from_slice(out);
+    }
+
+    /// The first critic's estimate `Q(s, a)` for one (already normalised) observation and an
+    /// action in `[-1, 1]`, with batch norm on its running statistics: the value the actor
+    /// climbs (TD3's too: its actor follows the first twin).
+    pub fn q_value(&mut self, obs: &[f32], action: &[f32]) -> f32 {
+        let s = &self.state;
+        let q = s.critic.forward(
+            &s.critics[0].params,
+            Norm::Running(&s.critic_stats[0]),
+            obs,
+            Some(action),
+            &mut self.ws_q,
+        );
+        q[0]
     }
 
     /// One update from a minibatch: Algorithm 1's inner loop.

@@ -3,7 +3,7 @@
 
 use crate::agent::Agent;
 use crate::obs_norm::RunningMeanStd;
-use envs::{Env, EnvError, EnvId, MAX_ACT_DIM, MAX_OBS_DIM};
+use envs::{Env, EnvError, EnvId, MAX_ACT_DIM, MAX_OBS_DIM, Step};
 use serde::Serialize;
 
 /// Evaluation episode `i` starts from `reset(seed = EVAL_SEED_BASE + i)` unless a seed is
@@ -51,7 +51,18 @@ pub fn evaluate(
     id: EnvId,
     episodes: usize,
     seed: u64,
+    policy: impl FnMut(&[f32], &mut [f32]),
+) -> Result<EvalResult, EnvError> {
+    run_episodes(id, episodes, seed, policy, |_| {})
+}
+
+/// [`evaluate`], showing `on_step` what every step returned.
+pub fn run_episodes(
+    id: EnvId,
+    episodes: usize,
+    seed: u64,
     mut policy: impl FnMut(&[f32], &mut [f32]),
+    mut on_step: impl FnMut(&Step),
 ) -> Result<EvalResult, EnvError> {
     let mut env = id.make();
     let spec = env.spec();
@@ -66,6 +77,7 @@ pub fn evaluate(
         loop {
             policy(obs, act);
             let step = env.step(act, obs)?;
+            on_step(&step);
             total += step.reward;
             if step.done() {
                 break;

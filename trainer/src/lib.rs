@@ -8,7 +8,8 @@
 //! (the loop, run folder, checkpoints), [`agent`] (the update, Algorithm 1), [`nn`] (layers
 //! with explicit backward passes, Adam, soft updates), [`threads`] (how an update uses two
 //! cores), [`replay`], [`noise`], [`obs_norm`],
-//! [`eval`], [`plot`], and [`rollout`] for replaying actions through an environment.
+//! [`eval`], [`plot`], [`q_estimates`] (the critic against observed returns), and [`rollout`]
+//! for replaying actions through an environment.
 //!
 //! ```
 //! use trainer::{agent::Agent, config::Config, replay::Batch};
@@ -29,6 +30,7 @@ pub mod nn;
 pub mod noise;
 pub mod obs_norm;
 pub mod plot;
+pub mod q_estimates;
 pub mod replay;
 pub mod rollout;
 pub mod threads;

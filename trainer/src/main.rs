@@ -12,6 +12,7 @@ use trainer::eval::{EVAL_SEED_BASE, evaluate_agent};
 use trainer::export::{ExportError, ExportOptions, HostPolicy, evaluate_policy, export_run};
 use trainer::rollout::{Reset, RolloutError, parse_actions, parse_state, rollout};
 use trainer::train::{Run, RunOptions, TrainError, load_checkpoint};
+use trainer::{plot, q_estimates};
 
 /// Train, evaluate, export and replay continuous-control policies.
 ///
@@ -85,7 +86,7 @@ enum Command {
         #[arg(long)]
         policy: Option<PathBuf>,
         /// With --policy: use the f32 reference path instead of int8.
-        #[arg(long, requires = "policy")]
+        #[arg(long)]
         f32: bool,
         /// Episodes to run.
         #[arg(long, default_value_t = 10)]
@@ -93,9 +94,18 @@ enum Command {
         /// Seed of the first episode.
         #[arg(long, default_value_t = EVAL_SEED_BASE)]
         seed: u64,
-        /// Print one JSON object (eval_return_mean, eval_return_std, episodes, returns, seed).
+        /// Print one JSON object (eval_return_mean, eval_return_std, episodes, returns, seed;
+        /// with --q-vs-return also q_vs_return: gamma, and for all states and for those with
+        /// a full horizon, states, correlation and mean_bias).
         #[arg(long)]
         json: bool,
+        /// With --run: also plot the critic's estimate Q(s, mu(s)) against the discounted
+        /// return observed from each state of the episodes (the paper's Figure 3) into this
+        /// PNG, and report their correlation and mean bias (estimate minus return), over all
+        /// states and over those whose observed return is complete (the episode terminated,
+        /// or 1/(1-gamma) steps followed).
+        #[arg(long, value_name = "PNG")]
+        q_vs_return: Option<PathBuf>,
     },
     /// Export a run's actor as a policy-core int8 policy file.
     ///
@@ -285,18 +295,52 @@ fn run(cli: Cli) -> Result<(), Failure> {
             episodes,
             seed,
             json,
+            q_vs_return,
         } => {
             if episodes == 0 {
                 return Err(bad("--episodes must be at least 1".into()));
             }
+            // Checked here: clap's `requires` did not refuse these combinations (clap 4.6).
+            if f32 && policy.is_none() {
+                return Err(bad(
+                    "--f32 needs --policy (a run's actor is float already)".into()
+                ));
+            }
+            if q_vs_return.is_some() && run.is_none() {
+                return Err(bad(
+                    "--q-vs-return needs --run (a policy file has no critic)".into(),
+                ));
+            }
             let _ftz = trainer::nn::flush_denormals();
+            let mut estimates = None;
             let (name, result) = match (run, policy) {
                 (Some(run), _) => {
                     let state = load_checkpoint(&run)?;
                     let id = state.config.env_id();
+                    let gamma = state.config.gamma;
                     let mut agent = Agent::from_state(state.agent, 1);
-                    let r = evaluate_agent(id, &mut agent, state.obs_rms.as_ref(), episodes, seed)
-                        .map_err(TrainError::from)?;
+                    let rms = state.obs_rms.as_ref();
+                    let r = match &q_vs_return {
+                        Some(png) => {
+                            let (r, report) = q_estimates::q_vs_return(
+                                id, &mut agent, rms, episodes, seed, gamma,
+                            )
+                            .map_err(TrainError::from)?;
+                            let title = format!("{}: critic against observed returns", id.name());
+                            artifacts::replace_with(png, |tmp| {
+                                plot::q_vs_return(tmp, &title, &report.points)
+                                    .map_err(std::io::Error::other)
+                            })
+                            .map_err(|source| TrainError::Io {
+                                path: png.clone(),
+                                source,
+                            })?;
+                            estimates = Some(report);
+                            r
+                        }
+                        None => evaluate_agent(id, &mut agent, rms, episodes, seed)
+                            .map_err(TrainError::from)?,
+                    };
                     (id.name().to_string(), r)
                 }
                 (None, Some(path)) => {
@@ -310,7 +354,12 @@ fn run(cli: Cli) -> Result<(), Failure> {
             };
             let id = name;
             if json {
-                println!("{}", serde_json::to_string(&result).expect("serialisable"));
+                let mut value = serde_json::to_value(&result).expect("serialisable");
+                if let (Some(report), Some(object)) = (&estimates, value.as_object_mut()) {
+                    let report = serde_json::to_value(report).expect("serialisable");
+                    object.insert("q_vs_return".into(), report);
+                }
+                println!("{value}");
             } else {
                 println!(
                     "{}: eval return {:.2} ± {:.2} over {} episodes (seeds {}..{})",
@@ -321,6 +370,19 @@ fn run(cli: Cli) -> Result<(), Failure> {
                     seed,
                     seed + episodes as u64 - 1
                 );
+                if let (Some(r), Some(png)) = (&estimates, &q_vs_return) {
+                    println!(
+                        "Q(s, mu(s)) against the observed discounted return (gamma {}): correlation {:.3}, mean bias {:+.2} over {} states; {:.3}, {:+.2} over the {} with a full horizon -> {}",
+                        r.gamma,
+                        r.all.correlation,
+                        r.all.mean_bias,
+                        r.all.states,
+                        r.full_horizon.correlation,
+                        r.full_horizon.mean_bias,
+                        r.full_horizon.states,
+                        png.display()
+                    );
+                }
             }
             Ok(())
         }

@@ -1,7 +1,8 @@
 //! `learning_curve.png`: every training episode's return (with exploration noise) as faint
 //! points, and over them the evaluations' mean return (deterministic policy) with the spread
-//! of the evaluation episodes, against environment steps. Text uses the embedded DejaVu Sans,
-//! so no system fonts are needed.
+//! of the evaluation episodes, against environment steps; and `trainer eval --q-vs-return`'s
+//! plot of the critic's estimates against observed returns. Text uses the embedded DejaVu
+//! Sans, so no system fonts are needed.
 
 use plotters::prelude::*;
 use std::path::Path;
@@ -24,6 +25,16 @@ pub struct EpisodePoint {
     pub step: u64,
     /// Its return.
     pub ret: f64,
+}
+
+/// The data's range `[lo, hi]` with 5% to spare each side, or `[-1, 1]` without finite data.
+fn axis_range(lo: f64, hi: f64) -> (f64, f64) {
+    if lo.is_finite() && hi.is_finite() && hi > lo {
+        let pad = 0.05 * (hi - lo);
+        (lo - pad, hi + pad)
+    } else {
+        (-1.0, 1.0)
+    }
 }
 
 /// Draws the learning curve to `path` (PNG, 900 x 500).
@@ -66,12 +77,7 @@ pub fn learning_curve(
         .chain(episodes.iter().map(|e| e.ret))
         .filter(finite)
         .fold(f64::NEG_INFINITY, f64::max);
-    let (lo, hi) = if lo.is_finite() && hi.is_finite() && hi > lo {
-        let pad = 0.05 * (hi - lo);
-        (lo - pad, hi + pad)
-    } else {
-        (-1.0, 1.0)
-    };
+    let (lo, hi) = axis_range(lo, hi);
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 22))
         .margin(15)
@@ -125,6 +131,82 @@ pub fn learning_curve(
         .border_style(BLACK)
         .label_font(("sans-serif", 14))
         .position(SeriesLabelPosition::LowerRight)
+        .draw()
+        .map_err(|e| e.to_string())?;
+    root.present().map_err(|e| e.to_string())
+}
+
+/// Draws the critic's estimates against the observed discounted returns to `path` (PNG,
+/// 700 x 700): the paper's Figure 3, one point per state, states with a full horizon in blue,
+/// the rest in orange, and the line where estimate and return agree.
+///
+/// ```
+/// use trainer::plot::q_vs_return;
+/// use trainer::q_estimates::QPoint;
+/// let dir = tempfile::tempdir().unwrap();
+/// let path = dir.path().join("q.png");
+/// let points = [QPoint { q: -10.0, observed: -12.0, full_horizon: true },
+///               QPoint { q: -3.0, observed: -1.0, full_horizon: false }];
+/// q_vs_return(&path, "pendulum", &points).unwrap();
+/// assert!(std::fs::metadata(&path).unwrap().len() > 1000);
+/// ```
+pub fn q_vs_return(
+    path: &Path,
+    title: &str,
+    points: &[crate::q_estimates::QPoint],
+) -> Result<(), String> {
+    artifacts::register_font();
+    let root = BitMapBackend::new(path, (700, 700)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let values = points
+        .iter()
+        .flat_map(|p| [p.q, p.observed])
+        .filter(|v| v.is_finite());
+    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+        (lo.min(v), hi.max(v))
+    });
+    let (lo, hi) = axis_range(lo, hi);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 20))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(70)
+        .build_cartesian_2d(lo..hi, lo..hi)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc("observed discounted return")
+        .y_desc("critic's estimate Q(s, mu(s))")
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    let orange = RGBColor(230, 120, 0);
+    for (full, colour, label) in [
+        (true, BLUE.mix(0.4), "states with a full horizon"),
+        (false, orange.mix(0.5), "states near a time limit"),
+    ] {
+        chart
+            .draw_series(
+                points
+                    .iter()
+                    .filter(|p| p.full_horizon == full)
+                    .map(|p| Circle::new((p.observed, p.q), 2, colour.filled())),
+            )
+            .map_err(|e| e.to_string())?
+            .label(label)
+            .legend(move |(x, y)| Circle::new((x + 10, y), 3, colour.filled()));
+    }
+    chart
+        .draw_series(LineSeries::new([(lo, lo), (hi, hi)], BLACK.stroke_width(1)))
+        .map_err(|e| e.to_string())?
+        .label("estimate = return")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .position(SeriesLabelPosition::UpperLeft)
         .draw()
         .map_err(|e| e.to_string())?;
     root.present().map_err(|e| e.to_string())

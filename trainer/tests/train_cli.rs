@@ -197,6 +197,58 @@ fn eval_prints_one_json_object_and_is_deterministic() {
 }
 
 #[test]
+fn q_vs_return_plots_the_critic_over_the_same_episodes_as_the_evaluation() {
+    let dir = TempPath::new("q-vs-return");
+    assert!(train(&dir, &["--seed", "1"]).status.success());
+    let run = dir.to_str().unwrap();
+    let png = dir.join("q.png");
+    let args = ["eval", "--run", run, "--episodes", "3", "--json"];
+    let plain: serde_json::Value = serde_json::from_slice(&trainer(&args).stdout).unwrap();
+    let mut with_q = args.to_vec();
+    with_q.extend(["--q-vs-return", png.to_str().unwrap()]);
+    let out = trainer(&with_q);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    // The same episodes: the same returns.
+    assert_eq!(v["returns"], plain["returns"]);
+    let q = &v["q_vs_return"];
+    assert_eq!(q["gamma"], 0.99);
+    // Pendulum's episodes end at their 200-step limit: every state is counted, and those
+    // followed by at least 1 / (1 - gamma) = 100 steps (t = 0..=100) have a full horizon.
+    assert_eq!(q["all"]["states"], 3 * 200);
+    assert_eq!(q["full_horizon"]["states"], 3 * 101);
+    for part in ["all", "full_horizon"] {
+        let r = q[part]["correlation"].as_f64().unwrap();
+        assert!((-1.0..=1.0).contains(&r), "{part}: {r}");
+        assert!(q[part]["mean_bias"].as_f64().unwrap().is_finite());
+    }
+    assert!(std::fs::metadata(&png).unwrap().len() > 1000);
+    // A policy file has no critic; a run's actor has no f32 path apart from itself.
+    let policy = dir.join("p.policy");
+    let p = policy.to_str().unwrap();
+    assert!(
+        trainer(&["export", "--run", run, "--out", p])
+            .status
+            .success()
+    );
+    refused(
+        &[
+            "eval",
+            "--policy",
+            p,
+            "--q-vs-return",
+            png.to_str().unwrap(),
+        ],
+        "--q-vs-return needs --run",
+    );
+    refused(&["eval", "--run", run, "--f32"], "--f32 needs --policy");
+}
+
+#[test]
 fn bad_input_is_refused_with_exit_code_2_and_the_field_named() {
     let dir = TempPath::new("bad");
     let d = dir.to_str().unwrap();
