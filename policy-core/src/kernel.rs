@@ -153,7 +153,9 @@ pub fn requantize(acc: &[i32], multiplier: &[u8], rq: Requant, out: &mut [i16]) 
         return dsp::requantize_fast(acc, multiplier, rq.zero_point, out);
     }
     let floor = i32::from(rq.floor);
-    let ms = multiplier.chunks_exact(4);
+    let ms = multiplier
+        .chunks_exact(4)
+        .map(|m| i32::from_le_bytes([m[0], m[1], m[2], m[3]]));
     if rq.shift >= 32 && quant::SHIFTS.contains(&rq.shift) {
         // The result is the high word of the 64-bit sum shifted by `shift - 32`, which
         // always fits an i32: one SMLAL and one ASR. Through the general 64-bit shift and
@@ -162,13 +164,11 @@ pub fn requantize(acc: &[i32], multiplier: &[u8], rq: Requant, out: &mut [i16]) 
         let rounding = quant::rounding(rq.shift, rq.zero_point);
         let down = u32::from(rq.shift) - 32;
         for ((o, a), m) in out.iter_mut().zip(acc).zip(ms) {
-            let m = i32::from_le_bytes([m[0], m[1], m[2], m[3]]);
             let high = ((i64::from(*a) * i64::from(m) + rounding) >> 32) as i32;
             *o = (high >> down).clamp(floor, 127) as i16;
         }
     } else {
         for ((o, a), m) in out.iter_mut().zip(acc).zip(ms) {
-            let m = i32::from_le_bytes([m[0], m[1], m[2], m[3]]);
             *o = i16::from(quant::requantize(*a, m, rq.shift, rq.zero_point, rq.floor));
         }
     }

@@ -123,12 +123,23 @@ pub fn evaluate_agent_observing(
     let mut scratch = [0.0f32; MAX_OBS_DIM];
     evaluate(id, episodes, seed, |obs, act| {
         observe(obs);
-        let x = &mut scratch[..obs.len()];
-        x.copy_from_slice(obs);
-        if let Some(rms) = obs_rms {
-            rms.normalize(x);
-        }
-        agent.act(x, act);
+        agent_act(agent, obs_rms, obs, &mut scratch[..obs.len()], act);
         scale_action(act, spec.action_low, spec.action_high);
     })
+}
+
+/// The agent's `mu(s)` in `[-1, 1]` for a raw observation, which goes into `x` normalised
+/// with the run's statistics when it kept them (the input the agent's networks see).
+pub(crate) fn agent_act(
+    agent: &mut Agent,
+    obs_rms: Option<&RunningMeanStd>,
+    obs: &[f32],
+    x: &mut [f32],
+    act: &mut [f32],
+) {
+    x.copy_from_slice(obs);
+    if let Some(rms) = obs_rms {
+        rms.normalize(x);
+    }
+    agent.act(x, act);
 }

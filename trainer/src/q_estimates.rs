@@ -15,7 +15,7 @@
 //! ```
 
 use crate::agent::Agent;
-use crate::eval::{EvalResult, run_episodes, scale_action};
+use crate::eval::{EvalResult, agent_act, run_episodes, scale_action};
 use crate::obs_norm::RunningMeanStd;
 use envs::{EnvError, EnvId, MAX_OBS_DIM};
 use serde::Serialize;
@@ -119,11 +119,7 @@ pub fn q_vs_return(
         seed,
         |obs, act| {
             let x = &mut scratch[..obs.len()];
-            x.copy_from_slice(obs);
-            if let Some(rms) = obs_rms {
-                rms.normalize(x);
-            }
-            agent.act(x, act);
+            agent_act(agent, obs_rms, obs, x, act);
             q.push(f64::from(agent.q_value(x, act)));
             scale_action(act, spec.action_low, spec.action_high);
         },
