@@ -17,7 +17,7 @@
 //! assert!(decode(&buf[..n]).is_err());
 //! ```
 
-use envs::{EnvId, MAX_STATE_DIM};
+use envs::{EnvId, MAX_STATE_DIM, Model, Spec};
 use policy_core::format::{seal, unseal};
 use safety_filter::{Barrier, MAX_BARRIERS};
 use serde::{Deserialize, Serialize};
@@ -160,7 +160,18 @@ impl Deployment {
     /// assert!(config.check().unwrap_err().to_string().contains("safe action"));
     /// ```
     pub fn check(&self) -> Result<(), DeploymentError> {
-        let spec = self.env()?.spec();
+        self.check_for(self.env()?.spec())
+    }
+
+    /// [`Deployment::check`] against a plant given by its spec (one outside `envs`).
+    ///
+    /// ```
+    /// # let config = controller::testing::pendulum_deployment();
+    /// use envs::Plant;
+    /// assert!(config.check_for(envs::pendulum::Pendulum::SPEC).is_ok());
+    /// assert!(config.check_for(envs::reacher::Reacher::SPEC).is_err());
+    /// ```
+    pub fn check_for(&self, spec: &Spec) -> Result<(), DeploymentError> {
         require(
             positive(self.control_period_s) && positive(self.plant_dt_s),
             "control period and plant step must be positive and finite",
@@ -241,9 +252,40 @@ pub fn encode(config: &Deployment, out: &mut [u8]) -> Result<usize, DeploymentEr
     seal(out, 6 + n).ok_or(DeploymentError::BufferTooSmall)
 }
 
-/// Reads and checks a deployment config: magic, version, CRC, then every value
-/// ([`Deployment::check`]).
+/// Reads and checks a deployment config for one of `envs`' plants: magic, version, CRC, then
+/// every value ([`Deployment::check`]).
 pub fn decode(bytes: &[u8]) -> Result<Deployment, DeploymentError> {
+    decode_for::<envs::AnyEnv>(bytes)
+}
+
+/// [`decode`] for the plants of a [`Model`] type (a user's own plant): the config's plant
+/// must be one `M` knows.
+///
+/// ```
+/// use controller::deployment::{decode_for, encode};
+/// use envs::{Episode, cartpole_swingup::CartpoleSwingup, pendulum::Pendulum};
+/// # let config = controller::testing::pendulum_deployment();
+/// let mut buf = [0u8; 1024];
+/// let n = encode(&config, &mut buf).unwrap();
+/// assert!(decode_for::<Episode<Pendulum>>(&buf[..n]).is_ok());
+/// assert!(decode_for::<Episode<CartpoleSwingup>>(&buf[..n]).is_err());
+/// ```
+pub fn decode_for<M: Model>(bytes: &[u8]) -> Result<Deployment, DeploymentError> {
+    decode_with::<M>(bytes).map(|(config, _)| config)
+}
+
+/// [`decode_for`], also giving the plant's model (what a controller boots with).
+///
+/// ```
+/// use controller::deployment::{decode_with, encode};
+/// use envs::{Env, Episode, pendulum::Pendulum};
+/// # let config = controller::testing::pendulum_deployment();
+/// let mut buf = [0u8; 1024];
+/// let n = encode(&config, &mut buf).unwrap();
+/// let (_, model) = decode_with::<Episode<Pendulum>>(&buf[..n]).unwrap();
+/// assert_eq!(model.spec().name, "pendulum");
+/// ```
+pub fn decode_with<M: Model>(bytes: &[u8]) -> Result<(Deployment, M), DeploymentError> {
     let magic = bytes.get(..4).ok_or(if MAGIC.starts_with(bytes) {
         DeploymentError::Truncated
     } else {
@@ -268,6 +310,7 @@ pub fn decode(bytes: &[u8]) -> Result<Deployment, DeploymentError> {
     if !rest.is_empty() {
         return Err(DeploymentError::Malformed);
     }
-    config.check()?;
-    Ok(config)
+    let model = M::named(&config.plant).ok_or(DeploymentError::Invalid("unknown plant"))?;
+    config.check_for(model.spec())?;
+    Ok((config, model))
 }

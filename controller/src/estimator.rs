@@ -3,7 +3,7 @@
 //! the command applied since); a rejected channel is replaced by its prediction for up to
 //! `max_predicted_ticks` ticks in a row.
 
-use envs::{AnyEnv, Env, MAX_STATE_DIM};
+use envs::{AnyEnv, MAX_STATE_DIM, Model};
 
 use crate::Status;
 use crate::deployment::Deployment;
@@ -25,8 +25,8 @@ pub type State = [f64; MAX_STATE_DIM];
 /// Sample checking and one-period prediction with the plant's control-affine model.
 /// `QUEUE` is the capacity of the command history: the sensor latency plus one.
 #[derive(Clone, Debug)]
-pub struct Estimator<const QUEUE: usize> {
-    model: AnyEnv,
+pub struct Estimator<const QUEUE: usize, M = AnyEnv> {
+    model: M,
     n: usize,
     /// Commands applied between consecutive samples, oldest first (the sample lags by the
     /// sensor latency, so the one that moved the plant since the last sample is older).
@@ -35,9 +35,9 @@ pub struct Estimator<const QUEUE: usize> {
     predicted_run: u32,
 }
 
-impl<const QUEUE: usize> Estimator<QUEUE> {
+impl<const QUEUE: usize, M: Model> Estimator<QUEUE, M> {
     /// An estimator for a deployment (already checked, with `latency_ticks + 1 <= QUEUE`).
-    pub fn new(model: AnyEnv) -> Self {
+    pub fn new(model: M) -> Self {
         let n = model.spec().state_dim;
         Estimator {
             model,

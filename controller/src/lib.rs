@@ -38,7 +38,7 @@ pub mod link;
 pub mod testing;
 
 use deployment::{Deployment, DeploymentError};
-use envs::{AnyEnv, Env, EnvId, MAX_OBS_DIM, MAX_STATE_DIM};
+use envs::{AnyEnv, MAX_ACT_DIM, MAX_OBS_DIM, MAX_STATE_DIM, Model};
 use estimator::{Estimator, Source};
 use policy_core::{LoadError, Policy, Scratch};
 use safety_filter::{BarrierFilter, FilterError};
@@ -175,19 +175,27 @@ pub struct Tick {
 }
 
 /// The control task: a policy borrowed from its bytes, a deployment config, the estimator.
-pub struct Controller<'a, const LAYERS: usize, const WIDTH: usize, const QUEUE: usize> {
+/// `M` is the plant models it can boot with: every `envs` plant, or one plant of the user's
+/// (`envs::Episode<TheirPlant>`).
+pub struct Controller<
+    'a,
+    const LAYERS: usize,
+    const WIDTH: usize,
+    const QUEUE: usize,
+    M: Model = AnyEnv,
+> {
     policy: Policy<'a, LAYERS, WIDTH>,
     scratch: Scratch<WIDTH>,
     config: Deployment,
-    model: AnyEnv,
+    model: M,
     filter: Option<BarrierFilter>,
-    estimator: Estimator<QUEUE>,
+    estimator: Estimator<QUEUE, M>,
     last_command: f64,
     obs: [f32; MAX_OBS_DIM],
 }
 
-impl<const LAYERS: usize, const WIDTH: usize, const QUEUE: usize> core::fmt::Debug
-    for Controller<'_, LAYERS, WIDTH, QUEUE>
+impl<const LAYERS: usize, const WIDTH: usize, const QUEUE: usize, M: Model> core::fmt::Debug
+    for Controller<'_, LAYERS, WIDTH, QUEUE, M>
 {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.debug_struct("Controller")
@@ -198,8 +206,8 @@ impl<const LAYERS: usize, const WIDTH: usize, const QUEUE: usize> core::fmt::Deb
     }
 }
 
-impl<'a, const LAYERS: usize, const WIDTH: usize, const QUEUE: usize>
-    Controller<'a, LAYERS, WIDTH, QUEUE>
+impl<'a, const LAYERS: usize, const WIDTH: usize, const QUEUE: usize, M: Model>
+    Controller<'a, LAYERS, WIDTH, QUEUE, M>
 {
     /// Boots: checks the policy file and the deployment config completely, and that they
     /// belong together.
@@ -229,17 +237,21 @@ impl<'a, const LAYERS: usize, const WIDTH: usize, const QUEUE: usize>
         config: &[u8],
     ) -> Result<(), BootError> {
         let policy = Policy::<LAYERS, WIDTH>::load(policy).map_err(BootError::Policy)?;
-        let config = deployment::decode(config).map_err(BootError::Deployment)?;
-        let env: EnvId = config.env().map_err(BootError::Deployment)?;
-        if policy.env() != env.name() {
+        let (config, model) =
+            deployment::decode_with::<M>(config).map_err(BootError::Deployment)?;
+        let spec = model.spec();
+        if policy.env() != spec.name {
             return Err(BootError::WrongPlant {
                 policy: policy.header().env.clone(),
-                deployment: env.name(),
+                deployment: spec.name,
             });
         }
-        let spec = env.spec();
         let h = policy.header();
-        if usize::from(h.obs_dim) != spec.obs_dim || usize::from(h.act_dim) != spec.act_dim {
+        let fits = spec.obs_dim <= MAX_OBS_DIM
+            && spec.act_dim <= MAX_ACT_DIM
+            && spec.state_dim <= MAX_STATE_DIM;
+        if !fits || usize::from(h.obs_dim) != spec.obs_dim || usize::from(h.act_dim) != spec.act_dim
+        {
             return Err(BootError::Dimensions);
         }
         if config.latency_ticks as usize + 1 > QUEUE {
@@ -253,7 +265,6 @@ impl<'a, const LAYERS: usize, const WIDTH: usize, const QUEUE: usize>
             ),
             None => None,
         };
-        let model = env.make();
         let controller = slot.insert(Controller {
             policy,
             scratch: Scratch::new(),
@@ -280,7 +291,7 @@ impl<'a, const LAYERS: usize, const WIDTH: usize, const QUEUE: usize>
 
     /// The plant's model the controller estimates and filters with (built from the config's
     /// plant).
-    pub fn model(&self) -> &AnyEnv {
+    pub fn model(&self) -> &M {
         &self.model
     }
 

@@ -1,6 +1,7 @@
 //! Choosing an environment by name, without a heap: [`EnvId`] and the [`AnyEnv`] enum.
 
 use crate::cartpole_swingup::CartpoleSwingup;
+use crate::math::Math;
 use crate::mountain_car::MountainCar;
 use crate::pendulum::Pendulum;
 use crate::reacher::Reacher;
@@ -89,9 +90,28 @@ impl EnvId {
     /// assert_eq!(EnvId::Pendulum.make().spec().name, "pendulum");
     /// ```
     pub fn make(self) -> AnyEnv {
+        self.make_with(Math::Portable)
+    }
+
+    /// A fresh environment whose transcendental functions come from `math` where it reproduces a
+    /// Python reference's arithmetic (pendulum, mountain car); the others ignore it.
+    ///
+    /// ```
+    /// use envs::{EnvId, math::Math};
+    /// assert_eq!(EnvId::Reacher.make_with(Math::Portable).control_affine().is_some(), true);
+    /// ```
+    pub fn make_with(self, math: Math) -> AnyEnv {
         match self {
-            EnvId::Pendulum => AnyEnv::Pendulum(Episode::new(Pendulum::default())),
-            EnvId::MountainCar => AnyEnv::MountainCar(Episode::new(MountainCar::default())),
+            EnvId::Pendulum => {
+                let mut plant = Pendulum::default();
+                plant.math = math;
+                AnyEnv::Pendulum(Episode::new(plant))
+            }
+            EnvId::MountainCar => {
+                let mut plant = MountainCar::default();
+                plant.math = math;
+                AnyEnv::MountainCar(Episode::new(plant))
+            }
             EnvId::CartpoleSwingup => {
                 AnyEnv::CartpoleSwingup(Episode::new(CartpoleSwingup::default()))
             }
@@ -185,6 +205,20 @@ impl AnyEnv {
             AnyEnv::CartpoleSwingup(_) => EnvId::CartpoleSwingup,
             AnyEnv::Reacher(_) => EnvId::Reacher,
         }
+    }
+}
+
+impl crate::Model for AnyEnv {
+    fn named(name: &str) -> Option<Self> {
+        name.parse::<EnvId>().ok().map(EnvId::make)
+    }
+
+    fn control_affine(&self) -> Option<&dyn ControlAffine> {
+        AnyEnv::control_affine(self)
+    }
+
+    fn step_reward(&self, before: &[f64], action: &[f32], after: &[f64]) -> Option<f64> {
+        AnyEnv::step_reward(self, before, action, after)
     }
 }
 

@@ -28,9 +28,13 @@
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
+#[cfg(feature = "std")]
+extern crate std;
+
 mod any;
 pub mod bounded;
 pub mod cartpole_swingup;
+pub mod math;
 pub mod mountain_car;
 pub mod pendulum;
 pub mod reacher;
@@ -243,6 +247,46 @@ pub trait Env {
     fn observe(&self, obs: &mut [f32]) -> Result<(), EnvError>;
     /// Steps taken since the last reset.
     fn elapsed_steps(&self) -> u32;
+}
+
+/// A plant model chosen by name when a controller boots: what the controller predicts and
+/// filters with, and what `firmware-sim` simulates. [`AnyEnv`] is every plant of this crate;
+/// an [`Episode`] of one plant, a user's own among them, is that plant alone.
+///
+/// ```
+/// use envs::{AnyEnv, Env, Episode, Model, pendulum::Pendulum};
+/// let any = AnyEnv::named("reacher").unwrap();
+/// assert!(any.control_affine().is_some());
+/// let one = Episode::<Pendulum>::named("pendulum").unwrap();
+/// assert_eq!(one.spec().state_dim, 2);
+/// assert!(Episode::<Pendulum>::named("reacher").is_none());
+/// ```
+pub trait Model: Env + Clone {
+    /// The model of the plant named `name` (a deployment config's `plant`), if this type
+    /// has it.
+    fn named(name: &str) -> Option<Self>;
+    /// The plant's control-affine dynamics, if it has them.
+    fn control_affine(&self) -> Option<&dyn ControlAffine>;
+    /// The plant's reward for a step from `before` to `after` under `action`, if its reward
+    /// is a function of those ([`StepReward`]).
+    fn step_reward(&self, before: &[f64], action: &[f32], after: &[f64]) -> Option<f64>;
+}
+
+impl<P> Model for Episode<P>
+where
+    P: Plant + ControlAffine + StepReward + Default + Clone,
+{
+    fn named(name: &str) -> Option<Self> {
+        (name == P::SPEC.name).then(|| Episode::new(P::default()))
+    }
+
+    fn control_affine(&self) -> Option<&dyn ControlAffine> {
+        Some(&self.plant)
+    }
+
+    fn step_reward(&self, before: &[f64], action: &[f32], after: &[f64]) -> Option<f64> {
+        Some(self.plant.step_reward(before, action, after))
+    }
 }
 
 /// A plant inside an episode: seeding, time limit and input checks, like Gymnasium's

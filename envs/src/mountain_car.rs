@@ -25,6 +25,7 @@
 //! assert!(terminated && reward == 100.0);
 //! ```
 
+use crate::math::Math;
 use crate::rng::NumpyRng;
 use crate::{Plant, Spec};
 
@@ -122,6 +123,9 @@ impl Np {
 #[derive(Clone, Debug, Default, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct MountainCar {
+    /// The step's `cos` and the reward's square ([`Math::Host`] for Gymnasium's bits on this
+    /// machine).
+    pub math: Math,
     state: [f64; 2],
     stored_as_f32: bool,
 }
@@ -182,7 +186,7 @@ impl Plant for MountainCar {
         let force = if lower.gt(a) { lower } else { a };
         let force = if upper.lt(force) { upper } else { force };
 
-        let slope = Np::Py(0.0025 * libm::cos(Np::Py(3.0).mul(position).value()));
+        let slope = Np::Py(0.0025 * self.math.cos(Np::Py(3.0).mul(position).value()));
         velocity = velocity.add(force.mul(Np::Py(POWER)).sub(slope));
         if velocity.gt(Np::Py(MAX_SPEED)) {
             velocity = Np::Py(MAX_SPEED);
@@ -203,7 +207,8 @@ impl Plant for MountainCar {
         let terminated = position.ge(Np::Py(GOAL_POSITION)) && velocity.ge(Np::Py(GOAL_VELOCITY));
         let goal_reward = if terminated { 100.0 } else { 0.0 };
         let a = f64::from(action[0]);
-        let reward = goal_reward - (a * a) * 0.1;
+        // `math.pow(action[0], 2) * 0.1`.
+        let reward = goal_reward - self.math.square(a) * 0.1;
 
         // self.state = np.array([position, velocity], dtype=np.float32)
         self.state = [

@@ -26,6 +26,7 @@
 //! ```
 
 use crate::bounded::Bounded;
+use crate::math::Math;
 use crate::real::Real;
 use crate::rng::NumpyRng;
 use crate::{ControlAffine, Plant, Spec, StepReward};
@@ -53,6 +54,9 @@ pub struct Pendulum {
     pub m: f64,
     /// Length, m.
     pub l: f64,
+    /// The step's and the observation's `sin` and `cos`, the reward's squares ([`Math::Host`]
+    /// for Gymnasium's bits on this machine; the control-affine model always uses `libm`).
+    pub math: Math,
     state: [f64; 2],
 }
 
@@ -62,6 +66,7 @@ impl Default for Pendulum {
             g: 10.0,
             m: 1.0,
             l: 1.0,
+            math: Math::Portable,
             state: [0.0; 2],
         }
     }
@@ -165,8 +170,8 @@ impl Plant for Pendulum {
 
     fn observe(&self, obs: &mut [f32]) {
         let [th, thdot] = self.state;
-        obs[0] = libm::cos(th) as f32;
-        obs[1] = libm::sin(th) as f32;
+        obs[0] = self.math.cos(th) as f32;
+        obs[1] = self.math.sin(th) as f32;
         obs[2] = thdot as f32;
     }
 
@@ -176,7 +181,8 @@ impl Plant for Pendulum {
         let reward = self.step_reward(&self.state, action, &self.state);
         // float32: `3.0 / (m * l**2) * u`.
         let torque_term = self.torque_gain() as f32 * u;
-        let newthdot = thdot + (self.gravity_gain() * libm::sin(th) + f64::from(torque_term)) * DT;
+        let newthdot =
+            thdot + (self.gravity_gain() * self.math.sin(th) + f64::from(torque_term)) * DT;
         let newthdot = newthdot.clamp(-MAX_SPEED, MAX_SPEED);
         let newth = th + newthdot * DT;
         self.state = [newth, newthdot];
@@ -190,9 +196,10 @@ impl StepReward for Pendulum {
         let (th, thdot) = (before[0], before[1]);
         let u = action[0].clamp(-MAX_TORQUE, MAX_TORQUE);
         let an = angle_normalize(th);
+        let m = self.math;
         // float32: `0.001 * (u**2)`.
-        let control_cost = 0.001_f32 * (u * u);
-        -(an * an + 0.1 * (thdot * thdot) + f64::from(control_cost))
+        let control_cost = 0.001_f32 * m.square_f32(u);
+        -(m.square(an) + 0.1 * m.square(thdot) + f64::from(control_cost))
     }
 }
 

@@ -4,6 +4,7 @@
 //! the same CBF-QP on every tick as the reference that checks the embedded filter's answer.
 
 use controller::{Controller, Status, mcu};
+use envs::{AnyEnv, Model};
 use policy_core::Policy;
 
 use crate::qp::{QpError, QpFilter, QpSolve};
@@ -70,16 +71,17 @@ pub struct TickOutput {
     pub predicted: bool,
 }
 
-/// The MCU's controller.
-pub type McuController<'a> = Controller<'a, { mcu::LAYERS }, { mcu::WIDTH }, { mcu::QUEUE }>;
+/// The MCU's controller, for the plants of `M`.
+pub type McuController<'a, M = AnyEnv> =
+    Controller<'a, { mcu::LAYERS }, { mcu::WIDTH }, { mcu::QUEUE }, M>;
 
 /// The control task, with clarabel beside it as the filter's reference.
-pub struct Firmware<'a> {
-    controller: McuController<'a>,
+pub struct Firmware<'a, M: Model = AnyEnv> {
+    controller: McuController<'a, M>,
     qp: Option<QpFilter>,
 }
 
-impl<'a> Firmware<'a> {
+impl<'a, M: Model> Firmware<'a, M> {
     /// Boots from the policy file's bytes and the deployment config's, as the MCU does.
     pub fn boot(policy: &'a [u8], config: &[u8], kind: FilterKind) -> Result<Self, BootError> {
         let controller = McuController::boot(policy, config).map_err(BootError::Controller)?;

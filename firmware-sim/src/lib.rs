@@ -18,7 +18,7 @@
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
-pub mod estimator;
+pub mod cli;
 pub mod firmware;
 pub mod pil;
 pub mod qp;

@@ -8,6 +8,7 @@ use serde::Serialize;
 use crate::firmware::FilterKind;
 use crate::scenario::{Fault, Resolved};
 use crate::timing::TickCost;
+use envs::Model;
 
 /// Writing the report failed.
 #[derive(Debug, thiserror::Error)]
@@ -364,11 +365,16 @@ pub struct Report {
 
 impl Report {
     /// An empty report for a run of `episodes` with `filter`, seeded with `seed`.
-    pub fn new(scenario: &Resolved, filter: FilterKind, episodes: u32, seed: u64) -> Self {
+    pub fn new<M: Model>(
+        scenario: &Resolved<M>,
+        filter: FilterKind,
+        episodes: u32,
+        seed: u64,
+    ) -> Self {
         let sc = &scenario.scenario;
         Report {
             scenario: sc.name.clone(),
-            plant: scenario.env.name().to_string(),
+            plant: scenario.env.spec().name.to_string(),
             policy_env: String::new(),
             filter,
             episodes,

@@ -3,7 +3,7 @@
 //! Every field is checked when the file is read; an error names the field.
 
 use controller::deployment::{Deployment, FilterSettings};
-use envs::{EnvId, Spec};
+use envs::{AnyEnv, Model, Spec};
 use safety_filter::{Barrier, LinearBarrier};
 use serde::Deserialize;
 
@@ -340,13 +340,14 @@ pub const MAX_TICKS: u32 = 10_000_000;
 /// The most ticks of sensor latency: the controller's command history holds one more.
 pub const MAX_LATENCY_TICKS: u32 = controller::mcu::QUEUE as u32 - 1;
 
-/// A checked scenario with names resolved to indices.
+/// A checked scenario with names resolved to indices, for the plants of `M` (every `envs`
+/// plant, or a user's own: `envs::Episode<TheirPlant>`).
 #[derive(Clone, Debug)]
-pub struct Resolved {
+pub struct Resolved<M = AnyEnv> {
     /// The scenario as written.
     pub scenario: Scenario,
-    /// The plant.
-    pub env: EnvId,
+    /// The plant, fresh: each episode's world starts from a copy.
+    pub env: M,
     /// Plant steps per control tick.
     pub substeps: u32,
     /// Per state component: its channel.
@@ -382,7 +383,7 @@ pub struct ResolvedBound {
     pub swing: Option<(usize, f64)>,
 }
 
-impl Resolved {
+impl<M: Model> Resolved<M> {
     /// The filter's barriers, on each bound tightened by the margin: two per rate or position
     /// bound, one (the energy form) per swing-rate bound.
     pub fn barriers(&self) -> Vec<Barrier> {
@@ -442,7 +443,7 @@ impl Resolved {
             barriers: self.barriers().into_iter().collect(),
         });
         Deployment {
-            plant: heapless::String::try_from(self.env.name()).unwrap_or_default(),
+            plant: heapless::String::try_from(self.env.spec().name).unwrap_or_default(),
             control_period_s: sc.control_period_s,
             plant_dt_s: sc.plant_dt_s,
             substeps: self.substeps,
@@ -485,14 +486,14 @@ fn non_negative(name: &str, v: f64) -> Result<(), ScenarioError> {
     }
 }
 
-fn index_of(env: EnvId, name: &str, what: &str) -> Result<usize, ScenarioError> {
-    let names = env.spec().state_names;
+fn index_of(spec: &Spec, name: &str, what: &str) -> Result<usize, ScenarioError> {
+    let names = spec.state_names;
     names.iter().position(|n| *n == name).ok_or_else(|| {
         field(
             what,
             format!(
                 "`{name}` is not a state of {} (states: {})",
-                env.name(),
+                spec.name,
                 names.join(", ")
             ),
         )
@@ -556,10 +557,22 @@ impl Scenario {
     /// assert!(err.contains("control_period_s"), "{err}");
     /// ```
     pub fn resolve(self) -> Result<Resolved, ScenarioError> {
-        let env: EnvId = self
-            .plant
-            .parse()
-            .map_err(|_| field("plant", format!("unknown plant `{}`", self.plant)))?;
+        self.resolve_for()
+    }
+
+    /// [`Scenario::resolve`] for the plants of `M`: a user's own plant's scenario resolves
+    /// with `M = envs::Episode<TheirPlant>`.
+    ///
+    /// ```
+    /// use envs::{Episode, cartpole_swingup::CartpoleSwingup, pendulum::Pendulum};
+    /// use firmware_sim::scenario::Scenario;
+    /// let s = Scenario::load("pendulum").unwrap();
+    /// assert!(s.clone().resolve_for::<Episode<Pendulum>>().is_ok());
+    /// assert!(s.resolve_for::<Episode<CartpoleSwingup>>().is_err());
+    /// ```
+    pub fn resolve_for<M: Model>(self) -> Result<Resolved<M>, ScenarioError> {
+        let env = M::named(&self.plant)
+            .ok_or_else(|| field("plant", format!("unknown plant `{}`", self.plant)))?;
         let spec = env.spec();
         positive("control_period_s", self.control_period_s)?;
         positive("plant_dt_s", self.plant_dt_s)?;
@@ -610,7 +623,7 @@ impl Scenario {
         let mut channels: Vec<Option<Channel>> = vec![None; spec.state_dim];
         for (i, c) in self.sensor.channels.iter().enumerate() {
             let what = format!("sensor.channels[{i}]");
-            let k = index_of(env, &c.state, &format!("{what}.state"))?;
+            let k = index_of(spec, &c.state, &format!("{what}.state"))?;
             if channels[k].is_some() {
                 return Err(field(
                     format!("{what}.state"),
@@ -702,7 +715,7 @@ impl Scenario {
         let mut bounds = Vec::new();
         for (i, b) in s.bounds.iter().enumerate() {
             let what = format!("safety.bounds[{i}]");
-            let index = index_of(env, &b.state, &format!("{what}.state"))?;
+            let index = index_of(spec, &b.state, &format!("{what}.state"))?;
             if !(b.low.is_finite() && b.high.is_finite() && b.low < b.high) {
                 return Err(field(format!("{what}.low"), "needs finite low < high"));
             }
@@ -713,7 +726,7 @@ impl Scenario {
                 ));
             }
             let rate = match &b.rate {
-                Some(r) => Some(index_of(env, r, &format!("{what}.rate"))?),
+                Some(r) => Some(index_of(spec, r, &format!("{what}.rate"))?),
                 None => None,
             };
             let position_gain = match (rate, b.position_gain) {
@@ -741,7 +754,7 @@ impl Scenario {
                             "a swing-rate bound must be symmetric",
                         ));
                     }
-                    Some((index_of(env, a, &format!("{what}.angle"))?, g))
+                    Some((index_of(spec, a, &format!("{what}.angle"))?, g))
                 }
                 (Some(_), None) => {
                     return Err(field(format!("{what}.gravity_gain"), "needed with `angle`"));
@@ -801,7 +814,7 @@ impl Scenario {
                 Fault::NonFiniteSensor { state, start, end }
                 | Fault::StuckSensor { state, start, end } => {
                     window(*start, *end)?;
-                    Some(index_of(env, state, &format!("{what}.state"))?)
+                    Some(index_of(spec, state, &format!("{what}.state"))?)
                 }
                 Fault::DroppedSamples { start, end } => {
                     window(*start, *end)?;

@@ -4,7 +4,7 @@
 
 use std::collections::VecDeque;
 
-use envs::{AnyEnv, Env};
+use envs::{AnyEnv, Model};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -66,14 +66,14 @@ pub enum RunError {
 
 /// The continuous plant: the `envs` model's `x_dot = f(x) + g(x) u`, integrated with RK4 at
 /// `dt`; after each step the plant's own limits (cartpole's rail stop) are applied.
-pub struct ContinuousPlant {
-    env: AnyEnv,
+pub struct ContinuousPlant<M = AnyEnv> {
+    env: M,
     obs: Vec<f32>,
 }
 
-impl ContinuousPlant {
+impl<M: Model> ContinuousPlant<M> {
     /// A plant in the given initial state.
-    pub fn new(env: AnyEnv, state: &[f64]) -> Result<Self, RunError> {
+    pub fn new(env: M, state: &[f64]) -> Result<Self, RunError> {
         let spec = env.spec();
         let mut plant = ContinuousPlant {
             env,
@@ -125,8 +125,8 @@ pub fn adc(v: f64, bits: u32, low: f64, high: f64) -> f64 {
 }
 
 /// Runs the scenario's episodes with the policy file's bytes and gathers the report.
-pub fn run(
-    scenario: &Resolved,
+pub fn run<M: Model>(
+    scenario: &Resolved<M>,
     policy_bytes: &[u8],
     options: &RunOptions,
 ) -> Result<Report, RunError> {
@@ -144,7 +144,7 @@ pub fn run(
     }
     let mut report = Report::new(scenario, options.filter, options.episodes, options.seed);
     let config = scenario.deployment_bytes(options.filter != FilterKind::None);
-    let local = Firmware::boot(&bytes, &config, options.filter);
+    let local = Firmware::<M>::boot(&bytes, &config, options.filter);
     let mut pil = match &options.target {
         Some(t) => match (Pil::start(t, &bytes, &config), &local) {
             (Ok(p), Ok(_)) => Some((p, t)),
@@ -221,7 +221,7 @@ pub fn run(
                 }
             })
             .collect();
-        let mut plant = ContinuousPlant::new(scenario.env.make(), &x0)?;
+        let mut plant = ContinuousPlant::new(scenario.env.clone(), &x0)?;
         firmware.reset();
         if let Some((p, _)) = pil.as_mut() {
             p.reset()?;

@@ -47,6 +47,45 @@ pub fn require_qemu() {
     );
 }
 
+/// The Python whose Gymnasium the `gym` tests use: `GYM_PYTHON`, else `.venv/bin/python` at
+/// the repository's root (README: the Gymnasium setup; `.ci/run` makes it).
+pub fn gym_python() -> PathBuf {
+    std::env::var_os("GYM_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| repo_root().join(".venv/bin/python"))
+}
+
+/// Builds the trainer with the `gym` feature against [`gym_python`] (once per test process,
+/// in `target/gym` so the workspace's own build is untouched) and returns the binary.
+pub fn gym_trainer() -> PathBuf {
+    static BUILT: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    BUILT
+        .get_or_init(|| {
+            let python = gym_python();
+            let ok = Command::new(&python)
+                .args(["-c", "import gymnasium, mujoco"])
+                .output()
+                .is_ok_and(|o| o.status.success());
+            assert!(
+                ok,
+                "{}: no Python with gymnasium and mujoco; make it with `python3 -m venv .venv && .venv/bin/pip install -r trainer/gym-requirements.txt` (as .ci/run does)",
+                python.display()
+            );
+            let target = repo_root().join("target/gym");
+            let status = Command::new(env!("CARGO"))
+                .current_dir(repo_root())
+                .args(["build", "--release", "--quiet", "-p", "trainer", "--features", "gym"])
+                .arg("--target-dir")
+                .arg(&target)
+                .env("PYO3_PYTHON", &python)
+                .status()
+                .expect("cargo runs");
+            assert!(status.success(), "building the trainer with --features gym failed");
+            target.join("release/trainer")
+        })
+        .clone()
+}
+
 /// Builds `firmware/` (every binary) for the target with this QEMU machine name (once per
 /// test process) and returns the folder of the ELFs.
 pub fn build_firmware(machine: &str) -> PathBuf {

@@ -17,7 +17,7 @@ fn trained_policy_runs_filtered_in_the_firmware_simulator() {
         None,
         &Overrides {
             preset: Some(trainer::config::Preset::Tiny),
-            env: Some(envs::EnvId::Pendulum),
+            env: Some(trainer::environment::EnvName::Native(envs::EnvId::Pendulum)),
             algo: Some(trainer::config::Algo::Td3),
             steps: Some(10_000),
             eval_episodes: Some(3),

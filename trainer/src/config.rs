@@ -6,6 +6,7 @@
 //! | `paper` | Lillicrap et al. 2015, supplement 7 | 400-300, batch norm | 64 | OU 0.15 / 0.2 | 1e-4 / 1e-3, L2 1e-2 | 0.001 | 0.99 |
 //! | `zoo` | RL-Zoo `Pendulum-v1` DDPG | 400-300 | 256 | Gaussian 0.1 | 1e-3 / 1e-3 | 0.005 | 0.98 |
 //! | `tiny` | MCU-sized actors (RLtools' Pendulum setting; action at the critic's input) | 64-64 | 100 | Gaussian 0.1 | 1e-3 / 1e-3 | 0.005 | 0.99 |
+//! | `fujimoto` | Fujimoto et al. 2018 (TD3), section 6.1: "our DDPG", and with `--algo td3` TD3 itself; 10k random start steps, action at the critic's input | 400-300 | 100 | Gaussian 0.1 | 1e-3 / 1e-3 | 0.005 | 0.99 |
 //!
 //! Each field is declared once, in [`config_fields!`]'s list: the same doc comment is its TOML
 //! documentation and its `--help` line, and the macro makes both [`Config`] (every field)
@@ -18,8 +19,8 @@
 //! assert_eq!((cfg.batch_size, cfg.steps, cfg.actor_hidden.as_slice()), (100, 500, &[64, 64][..]));
 //! ```
 
-use clap::builder::{PossibleValuesParser, TypedValueParser};
-use envs::EnvId;
+use crate::environment::EnvName;
+use envs::{EnvId, Spec};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -33,6 +34,8 @@ pub enum Preset {
     Zoo,
     /// 64-64 actors small enough for the MCU (RLtools' Pendulum setting).
     Tiny,
+    /// The TD3 paper's settings for its MuJoCo tasks: "our DDPG", or TD3 with `--algo td3`.
+    Fujimoto,
 }
 
 impl Preset {
@@ -46,14 +49,15 @@ impl Preset {
             Preset::Paper => "paper",
             Preset::Zoo => "zoo",
             Preset::Tiny => "tiny",
+            Preset::Fujimoto => "fujimoto",
         }
     }
 }
 
-/// Parses `--env` against [`EnvId::ALL`], so `--help` lists the names.
-fn env_parser() -> impl TypedValueParser<Value = EnvId> {
-    PossibleValuesParser::new(EnvId::ALL.map(EnvId::name))
-        .try_map(|name| name.parse::<EnvId>().map_err(|e| e.to_string()))
+/// Parses `--env`: a plant's name or `gym:<id>`.
+fn parse_env(text: &str) -> Result<EnvName, String> {
+    text.parse()
+        .map_err(|e: crate::environment::EnvFailure| e.to_string())
 }
 
 /// The learning algorithm: DDPG, or TD3 (DDPG with its three fixes switched on).
@@ -113,11 +117,14 @@ macro_rules! config_fields {
 }
 
 config_fields! {
-    /// Environment to train on.
-    #[arg(value_parser = env_parser())]
-    env: EnvId,
+    /// Environment to train on: pendulum, mountain-car, cartpole-swingup, reacher, a plant
+    /// the program registered, or gym:<id> for a Gymnasium environment (e.g.
+    /// gym:HalfCheetah-v5; needs the trainer built with the gym feature).
+    #[arg(value_parser = parse_env)]
+    env: EnvName,
     /// Preset the settings start from: paper (Lillicrap et al. 2015), zoo (RL-Zoo's
-    /// Pendulum-v1 DDPG, the default), tiny (64-64 actors for the MCU).
+    /// Pendulum-v1 DDPG, the default), tiny (64-64 actors for the MCU), fujimoto (the TD3
+    /// paper's MuJoCo settings: its "our DDPG", and TD3 with --algo td3).
     #[arg(value_enum)]
     preset: Preset,
     /// Algorithm: ddpg, or td3 (switches on twin critics, policy delay 2 and target smoothing,
@@ -158,6 +165,9 @@ config_fields! {
     tau: f64,
     /// Discount factor.
     gamma: f64,
+    /// Factor on each reward before it is stored for learning (rllab's `scale_reward`, tuned
+    /// per task for DDPG by Duan et al. 2016); returns are logged and evaluated unscaled.
+    reward_scale: f64,
     /// Minibatch size.
     batch_size: usize,
     /// Replay buffer capacity, transitions.
@@ -254,7 +264,7 @@ impl Config {
     /// ```
     pub fn preset(preset: Preset) -> Config {
         let zoo = Config {
-            env: EnvId::Pendulum,
+            env: EnvName::Native(EnvId::Pendulum),
             preset: Preset::Zoo,
             algo: Algo::Ddpg,
             seed: 0,
@@ -271,6 +281,7 @@ impl Config {
             critic_l2_output: true,
             tau: 0.005,
             gamma: 0.98,
+            reward_scale: 1.0,
             batch_size: 256,
             buffer_size: 200_000,
             learning_starts: 10_000,
@@ -324,6 +335,19 @@ impl Config {
                 batch_size: 100,
                 buffer_size: 500_000,
                 learning_starts: 100,
+                ..zoo
+            },
+            // Section 6.1 and Fujimoto's reference code: the state and action enter the
+            // critic together; the paper's 10k random start steps are HalfCheetah's and
+            // Ant's (1k for its other tasks: `--learning-starts 1000`).
+            Preset::Fujimoto => Config {
+                preset,
+                steps: 1_000_000,
+                critic_action_layer: 0,
+                gamma: 0.99,
+                batch_size: 100,
+                buffer_size: 1_000_000,
+                learning_starts: 10_000,
                 ..zoo
             },
         }
@@ -424,6 +448,12 @@ impl Config {
                 );
             }
         }
+        if !(self.reward_scale.is_finite() && self.reward_scale > 0.0) {
+            return bad(
+                "reward_scale",
+                format!("must be positive and finite, got {}", self.reward_scale),
+            );
+        }
         if !(self.tau > 0.0 && self.tau <= 1.0) {
             return bad("tau", format!("must be in (0, 1], got {}", self.tau));
         }
@@ -458,20 +488,12 @@ impl Config {
                 ),
             );
         }
-        let spec = self.env.spec();
-        let replay_bytes = (self.buffer_size as u64)
-            .saturating_mul((2 * spec.obs_dim + spec.act_dim + 2) as u64 * 4);
-        if replay_bytes > MAX_REPLAY_BYTES {
-            return bad(
-                "buffer_size",
-                format!(
-                    "{} transitions of {} would need {:.1} GiB; the replay buffer may take at most {} GiB",
-                    self.buffer_size,
-                    spec.name,
-                    replay_bytes as f64 / f64::from(1u32 << 30),
-                    MAX_REPLAY_BYTES >> 30
-                ),
-            );
+        // A Gymnasium environment's dimensions are known once it is made: `Run::create`
+        // checks its replay memory then.
+        if !matches!(self.env, EnvName::Gym(_))
+            && let Ok(spec) = self.env.spec()
+        {
+            self.check_replay_memory(spec)?;
         }
         for (field, hidden, min_layers) in [
             ("actor_hidden", &self.actor_hidden, 1),
@@ -512,9 +534,24 @@ impl Config {
         Ok(())
     }
 
-    /// The environment.
-    pub fn env_id(&self) -> EnvId {
-        self.env
+    /// Checks that the replay buffer of this environment's transitions fits in
+    /// [`MAX_REPLAY_BYTES`].
+    pub fn check_replay_memory(&self, spec: &Spec) -> Result<(), ConfigError> {
+        let replay_bytes = (self.buffer_size as u64)
+            .saturating_mul((2 * spec.obs_dim + spec.act_dim + 2) as u64 * 4);
+        if replay_bytes > MAX_REPLAY_BYTES {
+            return Err(ConfigError::Invalid {
+                field: "buffer_size",
+                reason: format!(
+                    "{} transitions of {} would need {:.1} GiB; the replay buffer may take at most {} GiB",
+                    self.buffer_size,
+                    spec.name,
+                    replay_bytes as f64 / f64::from(1u32 << 30),
+                    MAX_REPLAY_BYTES >> 30
+                ),
+            });
+        }
+        Ok(())
     }
 
     /// The configuration as TOML, as saved in a run's `config.toml`.

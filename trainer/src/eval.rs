@@ -2,8 +2,9 @@
 //! as Stable-Baselines3's `evaluate_policy` does (10 episodes by default, no noise).
 
 use crate::agent::Agent;
+use crate::environment::{EnvFailure, EnvName};
 use crate::obs_norm::RunningMeanStd;
-use envs::{Env, EnvError, EnvId, MAX_ACT_DIM, MAX_OBS_DIM, Step};
+use envs::Step;
 use serde::Serialize;
 
 /// Evaluation episode `i` starts from `reset(seed = EVAL_SEED_BASE + i)` unless a seed is
@@ -43,33 +44,31 @@ pub fn scale_action(action: &mut [f32], low: &[f32], high: &[f32]) {
 ///
 /// ```
 /// use trainer::eval::evaluate;
-/// let r = evaluate("pendulum".parse().unwrap(), 2, 7, |_obs, a| a.fill(0.0)).unwrap();
+/// let r = evaluate(&"pendulum".parse().unwrap(), 2, 7, |_obs, a| a.fill(0.0)).unwrap();
 /// assert_eq!(r.episodes, 2);
 /// assert!(r.eval_return_mean < 0.0);
 /// ```
 pub fn evaluate(
-    id: EnvId,
+    name: &EnvName,
     episodes: usize,
     seed: u64,
     policy: impl FnMut(&[f32], &mut [f32]),
-) -> Result<EvalResult, EnvError> {
-    run_episodes(id, episodes, seed, policy, |_| {})
+) -> Result<EvalResult, EnvFailure> {
+    run_episodes(name, episodes, seed, policy, |_| {})
 }
 
 /// [`evaluate`], showing `on_step` what every step returned.
 pub fn run_episodes(
-    id: EnvId,
+    name: &EnvName,
     episodes: usize,
     seed: u64,
     mut policy: impl FnMut(&[f32], &mut [f32]),
     mut on_step: impl FnMut(&Step),
-) -> Result<EvalResult, EnvError> {
-    let mut env = id.make();
+) -> Result<EvalResult, EnvFailure> {
+    let mut env = name.make()?;
     let spec = env.spec();
-    let mut obs_buf = [0.0f32; MAX_OBS_DIM];
-    let mut act_buf = [0.0f32; MAX_ACT_DIM];
-    let obs = &mut obs_buf[..spec.obs_dim];
-    let act = &mut act_buf[..spec.act_dim];
+    let obs = &mut vec![0.0f32; spec.obs_dim][..];
+    let act = &mut vec![0.0f32; spec.act_dim][..];
     let mut returns = Vec::with_capacity(episodes);
     for i in 0..episodes as u64 {
         env.reset(Some(seed + i), obs)?;
@@ -101,29 +100,29 @@ pub fn run_episodes(
 /// run's statistics when it kept them: what the training loop's evaluations and
 /// `trainer eval --run` both do.
 pub fn evaluate_agent(
-    id: EnvId,
+    name: &EnvName,
     agent: &mut Agent,
     obs_rms: Option<&RunningMeanStd>,
     episodes: usize,
     seed: u64,
-) -> Result<EvalResult, EnvError> {
-    evaluate_agent_observing(id, agent, obs_rms, episodes, seed, |_| {})
+) -> Result<EvalResult, EnvFailure> {
+    evaluate_agent_observing(name, agent, obs_rms, episodes, seed, |_| {})
 }
 
 /// [`evaluate_agent`], showing `observe` every raw observation the policy acts on.
 pub fn evaluate_agent_observing(
-    id: EnvId,
+    name: &EnvName,
     agent: &mut Agent,
     obs_rms: Option<&RunningMeanStd>,
     episodes: usize,
     seed: u64,
     mut observe: impl FnMut(&[f32]),
-) -> Result<EvalResult, EnvError> {
-    let spec = id.spec();
-    let mut scratch = [0.0f32; MAX_OBS_DIM];
-    evaluate(id, episodes, seed, |obs, act| {
+) -> Result<EvalResult, EnvFailure> {
+    let spec = name.spec()?;
+    let mut scratch = vec![0.0f32; spec.obs_dim];
+    evaluate(name, episodes, seed, |obs, act| {
         observe(obs);
-        agent_act(agent, obs_rms, obs, &mut scratch[..obs.len()], act);
+        agent_act(agent, obs_rms, obs, &mut scratch, act);
         scale_action(act, spec.action_low, spec.action_high);
     })
 }

@@ -4,7 +4,8 @@
 //! Not here: anything that runs on the microcontroller (`policy-core`, `firmware`), or the
 //! firmware simulator (`firmware-sim`).
 //!
-//! The pieces, in the order a run uses them: [`config`] (presets, TOML, flags), [`train`]
+//! The pieces, in the order a run uses them: [`config`] (presets, TOML, flags),
+//! [`environment`] (what a run steps: `envs` plants, Gymnasium, registered plants), [`train`]
 //! (the loop, run folder, checkpoints), [`agent`] (the update, Algorithm 1), [`nn`] (layers
 //! with explicit backward passes, Adam, soft updates), [`threads`] (how an update uses two
 //! cores), [`replay`], [`noise`], [`obs_norm`],
@@ -23,7 +24,9 @@
 //! ```
 
 pub mod agent;
+pub mod cli;
 pub mod config;
+pub mod environment;
 pub mod eval;
 pub mod export;
 pub mod nn;

@@ -15,9 +15,9 @@
 //! ```
 
 use crate::agent::Agent;
+use crate::environment::{EnvFailure, EnvName};
 use crate::eval::{EvalResult, agent_act, run_episodes, scale_action};
 use crate::obs_norm::RunningMeanStd;
-use envs::{EnvError, EnvId, MAX_OBS_DIM};
 use serde::Serialize;
 
 /// One state of an evaluation episode.
@@ -102,25 +102,24 @@ fn agreement<'p>(points: impl Iterator<Item = &'p QPoint>) -> Agreement {
 /// [`crate::eval::evaluate_agent`] does) and gives its evaluation with every state's
 /// estimate and observed return, discounted by `gamma`.
 pub fn q_vs_return(
-    id: EnvId,
+    name: &EnvName,
     agent: &mut Agent,
     obs_rms: Option<&RunningMeanStd>,
     episodes: usize,
     seed: u64,
     gamma: f64,
-) -> Result<(EvalResult, QVsReturn), EnvError> {
-    let spec = id.spec();
+) -> Result<(EvalResult, QVsReturn), EnvFailure> {
+    let spec = name.spec()?;
     let horizon = (1.0 / (1.0 - gamma)).ceil() as usize;
-    let mut scratch = [0.0f32; MAX_OBS_DIM];
+    let mut scratch = vec![0.0f32; spec.obs_dim];
     let (mut q, mut steps) = (Vec::new(), Vec::new());
     let result = run_episodes(
-        id,
+        name,
         episodes,
         seed,
         |obs, act| {
-            let x = &mut scratch[..obs.len()];
-            agent_act(agent, obs_rms, obs, x, act);
-            q.push(f64::from(agent.q_value(x, act)));
+            agent_act(agent, obs_rms, obs, &mut scratch, act);
+            q.push(f64::from(agent.q_value(&scratch, act)));
             scale_action(act, spec.action_low, spec.action_high);
         },
         |step| steps.push(*step),

@@ -9,11 +9,11 @@
 //! use trainer::rollout::{Reset, parse_actions, rollout};
 //! let actions = parse_actions("2.0\n-2.0\n", 1).unwrap();
 //! let mut csv = Vec::new();
-//! rollout("pendulum".parse().unwrap(), Reset::State(vec![0.1, 0.0]), &actions, &mut csv).unwrap();
+//! rollout(&"pendulum".parse().unwrap(), Reset::State(vec![0.1, 0.0]), &actions, &mut csv).unwrap();
 //! assert_eq!(String::from_utf8(csv).unwrap().lines().count(), 1 + 1 + 2);
 //! ```
 
-use envs::{Env, EnvError, EnvId, MAX_OBS_DIM};
+use crate::environment::{EnvFailure, EnvName};
 use std::io::{self, Write};
 
 /// How the episode starts.
@@ -24,7 +24,7 @@ use std::io::{self, Write};
 /// // Gymnasium's reset(seed=7), or an explicit (theta, thetadot).
 /// for reset in [Reset::Seed(7), Reset::State(vec![3.0, 0.0])] {
 ///     let mut csv = Vec::new();
-///     rollout("pendulum".parse().unwrap(), reset, &actions, &mut csv).unwrap();
+///     rollout(&"pendulum".parse().unwrap(), reset, &actions, &mut csv).unwrap();
 ///     assert_eq!(String::from_utf8(csv).unwrap().lines().count(), 3);
 /// }
 /// ```
@@ -49,14 +49,14 @@ pub enum RolloutError {
     },
     /// The initial state was refused.
     #[error("initial state: {0}")]
-    InitialState(EnvError),
+    InitialState(EnvFailure),
     /// An action was refused by the environment.
     #[error("actions line {line}: {source}")]
     Step {
         /// 1-based line number of the action.
         line: usize,
         /// The environment's reason.
-        source: EnvError,
+        source: EnvFailure,
     },
     /// Writing the CSV failed.
     #[error("writing the trajectory: {0}")]
@@ -145,19 +145,18 @@ fn write_row(
 /// ```
 /// use trainer::rollout::{Reset, rollout};
 /// let mut csv = Vec::new();
-/// let steps = rollout("mountain-car".parse().unwrap(), Reset::Seed(1), &vec![vec![1.0]; 5], &mut csv).unwrap();
+/// let steps = rollout(&"mountain-car".parse().unwrap(), Reset::Seed(1), &vec![vec![1.0]; 5], &mut csv).unwrap();
 /// assert_eq!(steps, 5);
 /// ```
 pub fn rollout(
-    id: EnvId,
+    name: &EnvName,
     reset: Reset,
     actions: &[Vec<f32>],
     out: &mut impl Write,
 ) -> Result<usize, RolloutError> {
-    let mut env = id.make();
+    let mut env = name.make().map_err(RolloutError::InitialState)?;
     let spec = env.spec();
-    let mut obs_buf = [0.0f32; MAX_OBS_DIM];
-    let obs = &mut obs_buf[..spec.obs_dim];
+    let obs = &mut vec![0.0f32; spec.obs_dim][..];
     match reset {
         Reset::Seed(seed) => env.reset(Some(seed), obs),
         Reset::State(state) => env.reset_to_state(&state, obs),

@@ -24,12 +24,13 @@
 
 use crate::agent::{Agent, AgentState};
 use crate::config::{Config, ConfigError};
+use crate::environment::{EnvFailure, TrainEnv};
 use crate::eval::{EVAL_SEED_BASE, EvalResult, evaluate_agent, scale_action};
 use crate::noise::ExplorationNoise;
 use crate::obs_norm::RunningMeanStd;
 use crate::plot::{EpisodePoint, EvalPoint, learning_curve};
 use crate::replay::{Batch, ReplayBuffer};
-use envs::{AnyEnv, Env, EnvError};
+use envs::EnvError;
 use policy_core::format::{CRC_LEN, seal, unseal};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -93,9 +94,10 @@ pub enum TrainError {
         /// The step of the last checkpoint.
         checkpoint_step: u64,
     },
-    /// An environment refused an input (a bug if it ever happens during training).
+    /// The environment could not be made or restored, refused an input, or (a Gymnasium
+    /// environment) raised.
     #[error("environment: {0}")]
-    Env(#[from] EnvError),
+    Env(#[from] EnvFailure),
     /// Drawing the learning curve failed.
     #[error("learning_curve.png: {0}")]
     Plot(String),
@@ -124,8 +126,9 @@ pub struct TrainState {
     pub noise: ExplorationNoise,
     /// Observation normalisation statistics, if enabled.
     pub obs_rms: Option<RunningMeanStd>,
-    /// The training environment mid-episode.
-    pub env: AnyEnv,
+    /// The training environment mid-episode ([`TrainEnv::snapshot`], taken at each
+    /// checkpoint).
+    pub env: Vec<u8>,
     /// The stream for random actions, noise and replay sampling.
     pub rng: ChaCha8Rng,
     /// The current raw observation.
@@ -158,8 +161,9 @@ pub struct TrainState {
     pub stopped_early: bool,
 }
 
-/// Version 2: a CRC-32 trailer over the postcard bytes.
-const CHECKPOINT_VERSION: u32 = 2;
+/// Version 3: the environment as its [`TrainEnv::snapshot`] (version 2 added a CRC-32
+/// trailer over the postcard bytes).
+const CHECKPOINT_VERSION: u32 = 3;
 /// The largest checkpoint read: the replay buffer's limit and room for the largest networks.
 const MAX_CHECKPOINT_BYTES: u64 = crate::config::MAX_REPLAY_BYTES + (8 << 30);
 
@@ -246,6 +250,8 @@ pub struct Run {
     session_start: (f64, f64),
     state: TrainState,
     agent: Agent,
+    /// The live environment; `state.env` holds its snapshot as of the last checkpoint.
+    env: Box<dyn TrainEnv>,
     batch: Batch,
 }
 
@@ -325,9 +331,9 @@ impl Run {
                 _ => {}
             }
         }
-        let id = config.env_id();
-        let spec = id.spec();
-        let mut env = id.make();
+        let mut env = config.env.make()?;
+        let spec = env.spec();
+        config.check_replay_memory(spec)?;
         let mut obs = vec![0.0; spec.obs_dim];
         env.reset(Some(config.seed), &mut obs)?;
         let mut obs_rms = config.obs_norm.then(|| RunningMeanStd::new(spec.obs_dim));
@@ -347,7 +353,7 @@ impl Run {
                 config.ou_dt,
             ),
             obs_rms,
-            env,
+            env: env.snapshot(),
             rng: ChaCha8Rng::seed_from_u64(config.seed),
             obs,
             env_steps: 0,
@@ -371,7 +377,7 @@ impl Run {
         let metrics = dir.join("metrics.csv");
         artifacts::write_atomic(&metrics, format!("{METRICS_HEADER}\n").as_bytes())
             .map_err(io_err(&metrics))?;
-        let mut run = Run::from_state(dir, state, lock)?;
+        let mut run = Run::from_state(dir, state, lock, env)?;
         // Step 0's checkpoint: from here on the folder always resumes.
         run.checkpoint(Instant::now(), cpu_seconds())?;
         Ok(run)
@@ -401,16 +407,18 @@ impl Run {
         }
         f.set_len(state.metrics_len).map_err(io_err(&metrics))?;
         f.sync_all().map_err(io_err(&metrics))?;
-        Run::from_state(dir, state, lock)
+        let env = state.config.env.restore(&state.env)?;
+        Run::from_state(dir, state, lock, env)
     }
 
     fn from_state(
         dir: &Path,
         mut state: TrainState,
         lock: std::fs::File,
+        env: Box<dyn TrainEnv>,
     ) -> Result<Run, TrainError> {
         state.replay.reserve_capacity();
-        let spec = state.config.env_id().spec();
+        let spec = env.spec();
         let agent = Agent::from_state(state.agent.clone(), state.config.batch_size);
         let path = dir.join("metrics.csv");
         let metrics = std::fs::OpenOptions::new()
@@ -424,6 +432,7 @@ impl Run {
             session_start: (state.wall_s, state.cpu_s),
             batch: Batch::new(state.config.batch_size, spec.obs_dim, spec.act_dim),
             agent,
+            env,
             state,
         })
     }
@@ -447,9 +456,8 @@ impl Run {
 
     /// Evaluates the current deterministic policy.
     pub fn evaluate(&mut self, episodes: usize, seed: u64) -> Result<EvalResult, TrainError> {
-        let id = self.state.config.env_id();
         Ok(evaluate_agent(
-            id,
+            &self.state.config.env,
             &mut self.agent,
             self.state.obs_rms.as_ref(),
             episodes,
@@ -493,7 +501,7 @@ impl Run {
     fn train_loop(mut self, options: &RunOptions) -> Result<Summary, TrainError> {
         let _ftz = crate::nn::flush_denormals();
         let cfg = self.state.config.clone();
-        let spec = cfg.env_id().spec();
+        let spec = self.env.spec();
         let (act_dim, obs_dim) = (spec.act_dim, spec.obs_dim);
         let wall_start = Instant::now();
         let cpu_start = cpu_seconds();
@@ -523,8 +531,8 @@ impl Run {
             }
             env_action.copy_from_slice(&action);
             scale_action(&mut env_action, spec.action_low, spec.action_high);
-            let step = match self.state.env.step(&env_action, &mut next_obs) {
-                Err(EnvError::NonFiniteAction) => {
+            let step = match self.env.step(&env_action, &mut next_obs) {
+                Err(EnvFailure::Refused(EnvError::NonFiniteAction)) => {
                     return Err(self.diverged("the actor's action is not finite"));
                 }
                 r => r?,
@@ -535,7 +543,7 @@ impl Run {
             self.state.replay.push(
                 &self.state.obs,
                 &action,
-                step.reward,
+                step.reward * cfg.reward_scale,
                 &next_obs,
                 step.terminated,
             );
@@ -547,7 +555,7 @@ impl Run {
             if step.done() {
                 self.finish_episode(wall_start, steps_at_start)?;
                 progress.episode(t, self.state.episodes, self.state.last_return);
-                self.state.env.reset(None, &mut next_obs)?;
+                self.env.reset(None, &mut next_obs)?;
                 if let Some(rms) = self.state.obs_rms.as_mut() {
                     rms.update(&next_obs);
                 }
@@ -610,7 +618,7 @@ impl Run {
             steps_per_s: s.env_steps as f64 / s.wall_s.max(1e-9),
             seed: cfg.seed,
             preset: cfg.preset.name().to_string(),
-            env: cfg.env.name().to_string(),
+            env: cfg.env.to_string(),
             algo: format!("{:?}", cfg.algo).to_lowercase(),
             stopped_early: s.stopped_early,
         };
@@ -726,6 +734,7 @@ impl Run {
         // the state is serialised in place (no copy of the replay buffer).
         let state = &mut self.state;
         state.agent = self.agent.state().clone();
+        state.env = self.env.snapshot();
         state.metrics_len = len;
         state.checkpoint_step = state.env_steps;
         state.wall_s = self.session_start.0 + wall_start.elapsed().as_secs_f64();

@@ -130,10 +130,15 @@ fn bad_input_is_one_line_on_stderr_and_exit_code_2() {
         bad_line.to_str().unwrap(),
         nan_line.to_str().unwrap(),
     );
-    let cases: [(&[&str], &str); 8] = [
+    let cases: [(&[&str], &str); 9] = [
         (
             &["rollout", "--env", "walker", "--actions", good],
-            "invalid value 'walker' for '--env <ENV>'",
+            "unknown environment \"walker\"; expected one of pendulum",
+        ),
+        // The workspace's trainer is built without the `gym` feature.
+        (
+            &["rollout", "--env", "gym:Pendulum-v1", "--actions", good],
+            "built without Gymnasium support; build it with `--features gym`",
         ),
         (
             &[

@@ -262,6 +262,10 @@ fn bad_input_is_refused_with_exit_code_2_and_the_field_named() {
             "'walker' for '--env",
         ),
         (
+            vec!["train", "--out", d, "--env", "gym:Pendulum-v1"],
+            "built without Gymnasium support",
+        ),
+        (
             vec![
                 "train",
                 "--out",

@@ -2,6 +2,7 @@
 //! deployed policy visits, which set the activation ranges and the bias correction.
 
 use crate::agent::Agent;
+use crate::environment::{EnvFailure, EnvName};
 use crate::eval::evaluate_agent_observing;
 use crate::obs_norm::RunningMeanStd;
 
@@ -12,17 +13,22 @@ pub const CALIBRATION_SEED_BASE: u64 = 3_000_000_000;
 /// At least `count` observations from whole episodes of the deterministic actor, seeded from
 /// [`CALIBRATION_SEED_BASE`], truncated to `count`.
 pub fn rollout_states(
-    id: envs::EnvId,
+    name: &EnvName,
     agent: &mut Agent,
     obs_rms: Option<&RunningMeanStd>,
     count: usize,
-) -> Result<Vec<Vec<f32>>, envs::EnvError> {
+) -> Result<Vec<Vec<f32>>, EnvFailure> {
     let mut states: Vec<Vec<f32>> = Vec::with_capacity(count);
-    let per_episode = id.spec().max_episode_steps.max(1) as usize;
+    let per_episode = name.spec()?.max_episode_steps.max(1) as usize;
     let episodes = count.div_ceil(per_episode).max(1);
-    evaluate_agent_observing(id, agent, obs_rms, episodes, CALIBRATION_SEED_BASE, |obs| {
-        states.push(obs.to_vec())
-    })?;
+    evaluate_agent_observing(
+        name,
+        agent,
+        obs_rms,
+        episodes,
+        CALIBRATION_SEED_BASE,
+        |obs| states.push(obs.to_vec()),
+    )?;
     states.truncate(count);
     Ok(states)
 }

@@ -43,6 +43,7 @@ use crate::agent::Agent;
 use crate::eval::{EVAL_SEED_BASE, evaluate_agent};
 use crate::train::{TrainError, load_checkpoint};
 use calibrate::rollout_states;
+use policy_core::format::MAX_ENV_NAME;
 use policy_core::{LoadError, Policy};
 use std::path::{Path, PathBuf};
 
@@ -73,12 +74,15 @@ pub enum ExportError {
         /// Why.
         source: LoadError,
     },
+    /// The environment's name does not fit a policy file.
+    #[error("the environment's name {0:?} is longer than a policy file's {MAX_ENV_NAME} bytes")]
+    EnvNameTooLong(String),
     /// A policy file names an environment this trainer does not have.
     #[error("the policy was trained on `{0}`, which is not an environment here")]
     UnknownEnv(String),
     /// An environment refused an input during calibration or evaluation.
     #[error("environment: {0}")]
-    Env(#[from] envs::EnvError),
+    Env(#[from] crate::environment::EnvFailure),
     /// Writing an output file failed.
     #[error("{path}: {source}")]
     Io {
@@ -169,15 +173,18 @@ pub fn export_run(
         check_not_run_file(run, &path)?;
     }
     let state = load_checkpoint(run)?;
-    let id = state.config.env_id();
-    let spec = id.spec();
+    let name = &state.config.env;
+    if name.to_string().len() > MAX_ENV_NAME {
+        return Err(ExportError::EnvNameTooLong(name.to_string()));
+    }
+    let spec = name.spec()?;
     let mut actor = FoldedActor::from_agent(&state.agent, state.obs_rms.as_ref());
     // Calibration states: rollouts of the deterministic float actor, the states the deployed
     // policy visits. Held-out states: the newest in the replay buffer (the final policy with
     // exploration noise), for the action-error figures.
     let mut agent = Agent::from_state(state.agent.clone(), 1);
     let rms = state.obs_rms.clone();
-    let calibration = rollout_states(id, &mut agent, rms.as_ref(), options.calibration_states)?;
+    let calibration = rollout_states(name, &mut agent, rms.as_ref(), options.calibration_states)?;
     let held_out: Vec<Vec<f32>> = state
         .replay
         .recent(options.calibration_states)
@@ -199,7 +206,7 @@ pub fn export_run(
     let bytes = quantize(
         &actor,
         &calibration,
-        id.name(),
+        &name.to_string(),
         spec.action_low,
         spec.action_high,
         !options.int8_only,
@@ -219,7 +226,7 @@ pub fn export_run(
         crate::eval::scale_action(action, spec.action_low, spec.action_high);
     });
     let float_actor = evaluate_agent(
-        id,
+        name,
         &mut agent,
         rms.as_ref(),
         options.episodes,
@@ -243,7 +250,7 @@ pub fn export_run(
         .map(|l| l.macs() + 9 * usize::from(l.outputs))
         .sum();
     let report = ParityReport {
-        env: id.name().to_string(),
+        env: name.to_string(),
         widths: std::iter::once(spec.obs_dim)
             .chain(actor.layers.iter().map(|l| l.outputs))
             .collect(),

@@ -149,14 +149,14 @@ pub fn evaluate_policy(
     seed: u64,
     f32_path: bool,
 ) -> Result<EvalResult, ExportError> {
-    let id: envs::EnvId = policy
+    let name: crate::environment::EnvName = policy
         .env()
         .parse()
         .map_err(|_| ExportError::UnknownEnv(policy.env().to_string()))?;
-    let spec = id.spec();
+    let spec = name.spec()?;
     let mut scratch = Box::new(Scratch::<HOST_WIDTH>::new());
     let mut scratch_f32 = Box::new(ScratchF32::<HOST_WIDTH>::new());
-    Ok(evaluate(id, episodes, seed, |obs, act| {
+    Ok(evaluate(&name, episodes, seed, |obs, act| {
         // The policy writes the environment's units, which go to the plant unchanged.
         let r = if f32_path {
             policy.act_f32(obs, &mut scratch_f32, act)

@@ -1,0 +1,329 @@
+//! The `firmware-sim` command line, as a library: the `firmware-sim` binary is
+//! `main::<envs::AnyEnv>` (every `envs` plant), and a program with its own plant calls
+//! `main::<envs::Episode<TheirPlant>>` to run that plant's scenario files.
+//!
+//! ```no_run
+//! fn main() -> std::process::ExitCode {
+//!     firmware_sim::cli::main::<envs::AnyEnv>()
+//! }
+//! ```
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use crate::firmware::FilterKind;
+use crate::scenario::Scenario;
+use crate::sim::{RunOptions, run};
+use clap::{Parser, Subcommand};
+
+use artifacts::exit;
+use envs::Model;
+
+/// The largest policy file the firmware could hold: 1 MiB, beyond any MCU's flash.
+const MAX_POLICY_BYTES: u64 = 1 << 20;
+
+#[derive(Parser)]
+#[command(
+    name = "firmware-sim",
+    version,
+    about = "Run a policy through the simulated MCU firmware: sensors, actuator, safety filter, timing",
+    long_about = "Run a policy through the simulated MCU firmware.\n\n\
+        The firmware loads the policy file's bytes as the MCU would (checking its CRC), samples \
+        noisy, quantised, delayed sensors, runs policy-core's int8 path, filters the action with \
+        a control-barrier-function QP, and drives a rate-limited actuator; the plant is \
+        integrated between ticks at a finer step and its true state is checked against the \
+        scenario's bounds.\n\n\
+        Exit status: 0 every check held; 1 the run failed a check (a bound violated, a deadline \
+        missed, a corrupted policy booted, or the policy never commanded a tick); 2 bad input \
+        (arguments, scenario, policy file) or an I/O error."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run episodes and write OUT/report.json and OUT/trajectory.png.
+    ///
+    /// Examples:
+    ///
+    ///   firmware-sim run --policy runs/pendulum.policy --scenario pendulum --report out/
+    ///
+    ///   firmware-sim run --policy cp.policy --scenario cartpole-swingup --filter none --report out-none/
+    ///
+    ///   firmware-sim run --policy p.policy --scenario my-scenario.toml --episodes 10 --report out/
+    Run {
+        /// Policy file written by `trainer export`.
+        #[arg(long)]
+        policy: PathBuf,
+        /// Built-in scenario (pendulum, cartpole-swingup, pendulum-faults,
+        /// pendulum-corrupt-policy) or a TOML file.
+        #[arg(long)]
+        scenario: String,
+        /// Episodes (default: the scenario's).
+        #[arg(long)]
+        episodes: Option<u32>,
+        /// Safety filter: cbf-qp (clarabel), embedded (the MCU's closed form) or none.
+        #[arg(long, value_enum, default_value = "cbf-qp")]
+        filter: FilterKind,
+        /// Seed of initial states and sensor noise.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Folder for report.json and trajectory.png.
+        #[arg(long)]
+        report: PathBuf,
+        /// Print the report's JSON instead of a summary.
+        #[arg(long)]
+        json: bool,
+        /// Also run the control task in the loop on this target, `qemu:<machine>`: microbit
+        /// (Cortex-M0), mps2-an385 (M3), netduinoplus2 (M4F), mps2-an500 (M7), mps2-an505
+        /// (M33) or mps3-an547 (M55). Every tick the sample goes to the target, and its
+        /// command, status and instructions come back; any bit of difference from the
+        /// simulated firmware fails the run.
+        #[arg(long)]
+        target: Option<String>,
+        /// The PIL firmware the target runs (default: where `firmware-sim build-firmware`
+        /// puts it for the target, firmware/target/<machine>/<triple>/release/pil).
+        #[arg(long)]
+        firmware: Option<PathBuf>,
+    },
+    /// Build the firmware (the golden-vector and closed-loop binary `firmware`, and the
+    /// processor-in-the-loop binary `pil`) for one target, with its board feature, Rust target
+    /// and CPU; prints the folder of the ELFs.
+    ///
+    /// Examples:
+    ///
+    ///   firmware-sim build-firmware --target qemu:mps2-an500
+    ///
+    ///   firmware-sim run --policy p.policy --scenario pendulum --target qemu:mps2-an500 --report out/
+    BuildFirmware {
+        /// `qemu:<machine>`, as for `run --target`.
+        #[arg(long)]
+        target: String,
+        /// The firmware's folder.
+        #[arg(long, default_value = "firmware")]
+        firmware_dir: PathBuf,
+    },
+    /// Write a scenario's deployment config: the controller's part of it (sensor channels,
+    /// latency, prediction horizon, actuator range and slew, safe action, barriers and filter
+    /// gains, tick period) as postcard under a CRC-32, for the firmware to embed next to the
+    /// policy file.
+    ///
+    /// Examples:
+    ///
+    ///   firmware-sim bundle --scenario pendulum --out pendulum.config
+    ///
+    ///   FIRMWARE_CONFIG=$PWD/pendulum.config cargo run --release   # in firmware/
+    Bundle {
+        /// Built-in scenario or a TOML file.
+        #[arg(long)]
+        scenario: String,
+        /// Leave the safety filter out (as `run --filter none`).
+        #[arg(long)]
+        no_filter: bool,
+        /// The file to write (atomically).
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+/// Parses the process's arguments, runs the command for the plants of `M` and gives its exit
+/// status (0 every check held, 1 a check failed, 2 bad input or I/O), a one-line message on
+/// stderr for any failure.
+pub fn main<M: Model>() -> ExitCode {
+    let cli: Cli = artifacts::parse_args("firmware-sim");
+    match execute::<M>(cli) {
+        Ok(code) => ExitCode::from(code),
+        Err(e) => {
+            eprintln!("firmware-sim: {e}");
+            ExitCode::from(exit::BAD_INPUT)
+        }
+    }
+}
+
+fn execute<M: Model>(cli: Cli) -> Result<u8, String> {
+    let (policy, scenario, episodes, filter, seed, report, json, target, firmware) = match cli
+        .command
+    {
+        Command::Run {
+            policy,
+            scenario,
+            episodes,
+            filter,
+            seed,
+            report,
+            json,
+            target,
+            firmware,
+        } => (
+            policy, scenario, episodes, filter, seed, report, json, target, firmware,
+        ),
+        Command::BuildFirmware {
+            target,
+            firmware_dir,
+        } => {
+            let spec = crate::pil::machine(&target).map_err(|e| e.to_string())?;
+            let dir = spec.build_firmware(&firmware_dir)?;
+            println!("{}", dir.display());
+            return Ok(exit::OK);
+        }
+        Command::Bundle {
+            scenario,
+            no_filter,
+            out,
+        } => {
+            let scenario = Scenario::load(&scenario)
+                .and_then(Scenario::resolve_for::<M>)
+                .map_err(|e| e.to_string())?;
+            let bytes = scenario.deployment_bytes(!no_filter);
+            artifacts::write_atomic(&out, &bytes).map_err(|e| format!("{}: {e}", out.display()))?;
+            println!("{}: {} bytes", out.display(), bytes.len());
+            return Ok(exit::OK);
+        }
+    };
+    let scenario = Scenario::load(&scenario)
+        .and_then(Scenario::resolve_for::<M>)
+        .map_err(|e| e.to_string())?;
+    let bytes = artifacts::read_bounded(&policy, MAX_POLICY_BYTES).map_err(|e| e.to_string())?;
+    // A long run must not end in a folder it cannot write: find out first.
+    std::fs::create_dir_all(&report)
+        .and_then(|()| tempfile::tempfile_in(&report).map(drop))
+        .map_err(|e| format!("{}: {e}", report.display()))?;
+    let options = RunOptions {
+        episodes: episodes.unwrap_or(scenario.scenario.episodes),
+        filter,
+        seed,
+        progress: !json,
+        target: target
+            .map(|t| {
+                let elf = firmware.clone().unwrap_or_else(|| {
+                    crate::pil::machine(&t).map_or_else(
+                        |_| PathBuf::new(),
+                        |m| PathBuf::from("firmware").join(m.elf_dir()).join("pil"),
+                    )
+                });
+                crate::pil::Target::parse(&t, &elf)
+            })
+            .transpose()
+            .map_err(|e| e.to_string())?,
+    };
+    let result = run(&scenario, &bytes, &options).map_err(|e| e.to_string())?;
+    let text = if json {
+        serde_json::to_string_pretty(&result).expect("the report serialises") + "\n"
+    } else {
+        summary(&result, &report)
+    };
+    // The figures reach stdout even if the report cannot be written. A closed pipe
+    // (`| head`) is not an error of the run.
+    let _ = std::io::Write::write_all(&mut std::io::stdout().lock(), text.as_bytes());
+    result.write(&report).map_err(|e| e.to_string())?;
+    Ok(if result.passed {
+        exit::OK
+    } else {
+        exit::CHECK_FAILED
+    })
+}
+
+fn summary(r: &crate::report::Report, dir: &std::path::Path) -> String {
+    use std::fmt::Write;
+    let mut out = String::new();
+    if !r.boot.ok {
+        let _ = writeln!(
+            out,
+            "boot refused: {} (the firmware never drove the actuator)",
+            r.boot.error.as_deref().unwrap_or("")
+        );
+    } else {
+        let _ = writeln!(
+            out,
+            "{} episodes x {} ticks of {} ({} filter): {} violating ticks in {} episodes (worst {:.4}), {} interventions (largest {:.4}), {} infeasible, {} policy ticks, {} safe-action ticks",
+            r.episodes,
+            r.ticks_per_episode,
+            r.scenario,
+            serde_json::to_string(&r.filter)
+                .unwrap_or_default()
+                .trim_matches('"'),
+            r.violations,
+            r.violation_episodes,
+            r.worst_violation,
+            r.interventions,
+            r.largest_correction,
+            r.infeasible_ticks,
+            r.policy_ticks,
+            r.fallback_ticks,
+        );
+        if let Some(t) = &r.task_return {
+            let _ = writeln!(
+                out,
+                "task return {:.2} ± {:.2} per episode (worst {:.2})",
+                t.mean, t.std, t.min
+            );
+        }
+        if let Some(t) = &r.timing {
+            let _ = writeln!(
+                out,
+                "tick on {}: {} MACs, {:.1} us of a {:.0} us budget ({:.1}%), {} deadline misses",
+                r.plant,
+                t.ops.macs,
+                t.tick_us,
+                t.budget_us,
+                100.0 * t.budget_used,
+                r.deadline_misses
+            );
+        }
+        if let Some(q) = &r.qp {
+            let _ = writeln!(
+                out,
+                "clarabel: {} solves, median {:.1} us, p99 {:.1} us, {} iterations median; embedded f32 filter within {:.2e} of it (its rounding bound at most {:.2e}; beyond it on {} ticks)",
+                q.solves,
+                q.median_us,
+                q.p99_us,
+                q.iterations_median,
+                r.embedded_max_diff,
+                r.embedded_max_bound,
+                r.embedded_beyond_bound
+            );
+        }
+        if let Some(p) = &r.pil {
+            let i = p
+                .instructions
+                .map(|i| {
+                    format!(
+                        "instructions per tick min {} median {} p99 {} max {} (timing model: {:.0} cycles)",
+                        i.min, i.median, i.p99, i.max, p.model_tick_cycles
+                    )
+                })
+                .unwrap_or_default();
+            let _ = writeln!(
+                out,
+                "in the loop on {}: {} of {} ticks bit-identical to the simulated firmware in {:.1} s; {i}",
+                p.target,
+                p.ticks - p.mismatched_ticks,
+                p.ticks,
+                p.wall_s
+            );
+        }
+        for f in &r.faults {
+            let _ = writeln!(
+                out,
+                "fault {}: active {} ticks, acted on predicted state on {}, safe action on {}, violations {}",
+                f.fault.kind(),
+                f.active_ticks,
+                f.predicted_ticks,
+                f.safe_action_ticks,
+                f.violations
+            );
+        }
+    }
+    for f in &r.failures {
+        let _ = writeln!(out, "FAILED: {f}");
+    }
+    let _ = writeln!(
+        out,
+        "{} -> {}",
+        if r.passed { "passed" } else { "failed" },
+        dir.display()
+    );
+    out
+}

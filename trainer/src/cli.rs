@@ -1,0 +1,439 @@
+//! The `trainer` command line, as a library: the `trainer` binary is `cli::main`, and a
+//! program that [registers](crate::environment::register) its own plant calls it to give
+//! that plant the whole command (`train`, `eval`, `export`, `rollout`).
+//!
+//! ```no_run
+//! // A user's own trainer binary registers their plant first (examples/dc-motor):
+//! // trainer::environment::register::<dc_motor::DcMotor>().unwrap();
+//! fn main() -> std::process::ExitCode {
+//!     trainer::cli::main()
+//! }
+//! ```
+
+use crate::agent::Agent;
+use crate::config::{Config, ConfigError, Overrides};
+use crate::environment::EnvName;
+use crate::eval::{EVAL_SEED_BASE, evaluate_agent};
+use crate::export::{ExportError, ExportOptions, HostPolicy, evaluate_policy, export_run};
+use crate::rollout::{Reset, RolloutError, parse_actions, parse_state, rollout};
+use crate::train::{Run, RunOptions, TrainError, load_checkpoint};
+use crate::{plot, q_estimates};
+use artifacts::exit;
+use clap::{Parser, Subcommand};
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Train, evaluate, export and replay continuous-control policies.
+///
+/// Exit status, the same for every subcommand and for firmware-sim: 0 ok; 1 the work ran and
+/// a check failed (training diverged); 2 bad input (arguments, files, values) or an I/O error.
+#[derive(Parser)]
+#[command(version, about, long_about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+// Parsed once at start-up: the size of the `train` variant's flags costs nothing.
+#[allow(clippy::large_enum_variant)]
+#[derive(Subcommand)]
+enum Command {
+    /// Train a policy with DDPG or TD3 and write a run folder.
+    ///
+    /// Every setting has a default from the preset (--preset, or `preset` in the --config
+    /// file; zoo if neither), which the TOML file (--config) overrides, which flags override;
+    /// `--print-config` prints the result and exits. The resolved configuration is saved as
+    /// OUT/config.toml. The run folder also gets metrics.csv, checkpoint.bin (atomic, at step
+    /// 0 and every --checkpoint-freq steps), summary.json and learning_curve.png. A folder is
+    /// locked while a run trains in it. Examples:
+    ///
+    ///   trainer train --env pendulum --preset zoo --steps 20000 --seed 0 --out runs/pendulum
+    ///   trainer train --preset tiny --algo td3 --out runs/td3-tiny
+    ///   trainer train --preset paper --env cartpole-swingup --print-config
+    ///   trainer train --resume runs/pendulum      # continue after a crash or kill -9
+    #[command(verbatim_doc_comment, allow_negative_numbers = true)]
+    Train {
+        /// TOML file with any configuration fields (applied over the preset).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Run folder to create.
+        #[arg(long, required_unless_present_any = ["resume", "print_config"])]
+        out: Option<PathBuf>,
+        /// Print the resolved configuration (preset, then --config, then flags) as TOML and
+        /// exit.
+        #[arg(long, conflicts_with = "resume")]
+        print_config: bool,
+        /// Continue the run in this folder from its last checkpoint (other settings are the run's).
+        #[arg(long, conflicts_with_all = ["out", "config"])]
+        resume: Option<PathBuf>,
+        /// No progress bar or log lines.
+        #[arg(long)]
+        quiet: bool,
+        /// Threads for the update step. 2 splits each minibatch between two threads (with
+        /// batch norm: runs independent products side by side), worth it for 400-300 nets at
+        /// batch 256, not for 64-64 or the paper's batch of 64. Results are deterministic for a given count; with batch norm they
+        /// are bit-identical for any count, without it equal up to rounding.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=2))]
+        threads: u16,
+        #[command(flatten)]
+        overrides: Overrides,
+    },
+    /// Evaluate a deterministic policy (no exploration noise): a run's float actor, or a
+    /// policy file through policy-core exactly as the firmware runs it.
+    ///
+    /// Episodes start from reset(seed), reset(seed+1), ...; the default seed keeps them apart
+    /// from every training seed. Examples:
+    ///
+    ///   trainer eval --run runs/pendulum --episodes 10 --json
+    ///   trainer eval --policy pendulum.policy --episodes 10
+    #[command(verbatim_doc_comment)]
+    Eval {
+        /// The run folder (its checkpoint's float actor).
+        #[arg(long, required_unless_present = "policy", conflicts_with = "policy")]
+        run: Option<PathBuf>,
+        /// A policy file from `trainer export` (its environment is recorded in the file).
+        #[arg(long)]
+        policy: Option<PathBuf>,
+        /// With --policy: use the f32 reference path instead of int8.
+        #[arg(long)]
+        f32: bool,
+        /// Episodes to run.
+        #[arg(long, default_value_t = 10)]
+        episodes: usize,
+        /// Seed of the first episode.
+        #[arg(long, default_value_t = EVAL_SEED_BASE)]
+        seed: u64,
+        /// Print one JSON object (eval_return_mean, eval_return_std, episodes, returns, seed;
+        /// with --q-vs-return also q_vs_return: gamma, and for all states and for those with
+        /// a full horizon, states, correlation and mean_bias).
+        #[arg(long)]
+        json: bool,
+        /// With --run: also plot the critic's estimate Q(s, mu(s)) against the discounted
+        /// return observed from each state of the episodes (the paper's Figure 3) into this
+        /// PNG, and report their correlation and mean bias (estimate minus return), over all
+        /// states and over those whose observed return is complete (the episode terminated,
+        /// or 1/(1-gamma) steps followed).
+        #[arg(long, value_name = "PNG")]
+        q_vs_return: Option<PathBuf>,
+    },
+    /// Export a run's actor as a policy-core int8 policy file.
+    ///
+    /// Folds batch norm and observation normalisation into the layers, calibrates activation
+    /// ranges on rollouts of the float actor, quantises per output channel, and writes OUT
+    /// (atomically), OUT.golden (observations and exact int8 actions, for bit-exactness checks
+    /// on the target) and OUT.parity.json (int8 against float: action errors, and the mean
+    /// return's change (int8 - float) / |float|, "better" or "worse"), whose figures it also
+    /// prints. OUT may not be one of the run's own files. Example:
+    ///
+    ///   trainer export --run runs/pendulum --out pendulum.policy
+    #[command(verbatim_doc_comment)]
+    Export {
+        /// The run folder.
+        #[arg(long)]
+        run: PathBuf,
+        /// The policy file to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Leave out the f32 weights of the reference path (a smaller file).
+        #[arg(long)]
+        int8_only: bool,
+        /// Evaluation episodes for the parity report.
+        #[arg(long, default_value_t = 10)]
+        episodes: usize,
+    },
+    /// Replay an action sequence through an environment and print the trajectory as CSV.
+    ///
+    /// Prints `t,action0..,obs0..,reward,terminated,truncated`: a first row `t=-1` with the
+    /// reset observation, then one row per action until the episode terminates or is
+    /// truncated. Floats round-trip exactly. Example:
+    ///
+    ///   trainer rollout --env pendulum --init-state 0.86,-0.46 --actions actions.csv
+    #[command(verbatim_doc_comment)]
+    Rollout {
+        /// Environment: pendulum, mountain-car, cartpole-swingup, reacher, or gym:<id>.
+        #[arg(long)]
+        env: String,
+        /// Initial physical state, comma-separated, each within ±1e6 (pendulum: theta,thetadot;
+        /// mountain car: position,velocity; cartpole-swingup: x,theta,xdot,thetadot;
+        /// reacher: q1,q2,q1dot,q2dot,target_x,target_y).
+        #[arg(long, allow_hyphen_values = true, conflicts_with = "seed")]
+        init_state: Option<String>,
+        /// Seed of the reset distribution (NumPy's stream, so Gymnasium's initial state).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// File with one action per line, components separated by commas.
+        #[arg(long)]
+        actions: PathBuf,
+    },
+}
+
+/// Every way a command can fail, mapped to its exit status in one place.
+#[derive(Debug, thiserror::Error)]
+enum Failure {
+    #[error(transparent)]
+    Train(#[from] TrainError),
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error(transparent)]
+    Export(#[from] ExportError),
+    #[error(transparent)]
+    Read(#[from] artifacts::ReadError),
+    #[error("{0}")]
+    Rollout(String),
+    #[error("{0}")]
+    Usage(String),
+}
+
+impl Failure {
+    /// 1 when the work ran and a check failed (a training that diverged), 2 for bad input or
+    /// I/O: the same meanings as firmware-sim's.
+    fn exit_code(&self) -> u8 {
+        match self {
+            Failure::Train(TrainError::Diverged { .. }) => exit::CHECK_FAILED,
+            _ => exit::BAD_INPUT,
+        }
+    }
+}
+
+/// Parses the process's arguments, runs the command and gives its exit status (0 ok, 1 a
+/// check failed, 2 bad input or I/O), a one-line message on stderr for any failure.
+pub fn main() -> ExitCode {
+    let cli: Cli = artifacts::parse_args("trainer");
+    match run(cli) {
+        Ok(()) => ExitCode::from(exit::OK),
+        Err(failure) => {
+            eprintln!("trainer: {failure}");
+            ExitCode::from(failure.exit_code())
+        }
+    }
+}
+
+/// The largest policy file read: 16 MiB holds a 1024-wide, 8-layer actor with f32 weights.
+const MAX_POLICY_BYTES: u64 = 16 << 20;
+/// The largest actions file read.
+const MAX_ACTIONS_BYTES: u64 = 64 << 20;
+
+fn run(cli: Cli) -> Result<(), Failure> {
+    let bad = Failure::Usage;
+    match cli.command {
+        Command::Train {
+            config,
+            out,
+            print_config,
+            resume,
+            quiet,
+            threads,
+            overrides,
+        } => {
+            if print_config {
+                print!(
+                    "{}",
+                    Config::resolve(config.as_deref(), &overrides)?.to_toml()
+                );
+                return Ok(());
+            }
+            let options = RunOptions {
+                quiet,
+                threads: usize::from(threads),
+            };
+            let run = match (resume, out) {
+                (Some(dir), _) => {
+                    let given = overrides.given();
+                    if !given.is_empty() {
+                        return Err(bad(format!(
+                            "--resume continues a run with its saved settings; drop --{}",
+                            given.join(" --").replace('_', "-")
+                        )));
+                    }
+                    Run::resume(&dir)?
+                }
+                (None, Some(out)) => {
+                    Run::create(&out, Config::resolve(config.as_deref(), &overrides)?)?
+                }
+                (None, None) => unreachable!("clap requires --out without --resume"),
+            };
+            let summary = run.train(&options)?;
+            println!(
+                "eval return {:.2} ± {:.2} after {} steps and {} updates ({:.1} s wall, {:.1} s CPU)",
+                summary.eval_return_mean,
+                summary.eval_return_std,
+                summary.env_steps,
+                summary.updates,
+                summary.wall_s,
+                summary.cpu_s
+            );
+            Ok(())
+        }
+        Command::Export {
+            run,
+            out,
+            int8_only,
+            episodes,
+        } => {
+            if episodes == 0 {
+                return Err(bad("--episodes must be at least 1".into()));
+            }
+            let options = ExportOptions {
+                int8_only,
+                episodes,
+                ..ExportOptions::default()
+            };
+            let r = export_run(&run, &out, &options)?;
+            for w in &r.warnings {
+                eprintln!("trainer: warning: {w}");
+            }
+            println!(
+                "{}: {} bytes ({} MACs); held-out |int8 - float| max {:.4} mean {:.4}; return float {:.2}, int8 {:.2} ({}){}",
+                out.display(),
+                r.file_bytes,
+                r.macs,
+                r.max_abs_error,
+                r.mean_abs_error,
+                r.float_actor.eval_return_mean,
+                r.int8_path.eval_return_mean,
+                r.int8_return_change,
+                r.f32_path
+                    .as_ref()
+                    .map(|f| format!(", f32 path {:.2}", f.eval_return_mean))
+                    .unwrap_or_default()
+            );
+            Ok(())
+        }
+        Command::Eval {
+            run,
+            policy,
+            f32,
+            episodes,
+            seed,
+            json,
+            q_vs_return,
+        } => {
+            if episodes == 0 {
+                return Err(bad("--episodes must be at least 1".into()));
+            }
+            // Checked here: clap's `requires` did not refuse these combinations (clap 4.6).
+            if f32 && policy.is_none() {
+                return Err(bad(
+                    "--f32 needs --policy (a run's actor is float already)".into()
+                ));
+            }
+            if q_vs_return.is_some() && run.is_none() {
+                return Err(bad(
+                    "--q-vs-return needs --run (a policy file has no critic)".into(),
+                ));
+            }
+            let _ftz = crate::nn::flush_denormals();
+            let mut estimates = None;
+            let (name, result) = match (run, policy) {
+                (Some(run), _) => {
+                    let state = load_checkpoint(&run)?;
+                    let name = &state.config.env;
+                    let gamma = state.config.gamma;
+                    let mut agent = Agent::from_state(state.agent, 1);
+                    let rms = state.obs_rms.as_ref();
+                    let r = match &q_vs_return {
+                        Some(png) => {
+                            let (r, report) = q_estimates::q_vs_return(
+                                name, &mut agent, rms, episodes, seed, gamma,
+                            )
+                            .map_err(TrainError::from)?;
+                            let title = format!("{name}: critic against observed returns");
+                            artifacts::replace_with(png, |tmp| {
+                                plot::q_vs_return(tmp, &title, &report.points)
+                                    .map_err(std::io::Error::other)
+                            })
+                            .map_err(|source| TrainError::Io {
+                                path: png.clone(),
+                                source,
+                            })?;
+                            estimates = Some(report);
+                            r
+                        }
+                        None => evaluate_agent(name, &mut agent, rms, episodes, seed)
+                            .map_err(TrainError::from)?,
+                    };
+                    (name.to_string(), r)
+                }
+                (None, Some(path)) => {
+                    let bytes = artifacts::read_bounded(&path, MAX_POLICY_BYTES)?;
+                    let policy = HostPolicy::load(&bytes)
+                        .map_err(|e| bad(format!("{}: {e}", path.display())))?;
+                    let r = evaluate_policy(&policy, episodes, seed, f32)?;
+                    (policy.env().to_string(), r)
+                }
+                (None, None) => unreachable!("clap requires --run or --policy"),
+            };
+            let id = name;
+            if json {
+                let mut value = serde_json::to_value(&result).expect("serialisable");
+                if let (Some(report), Some(object)) = (&estimates, value.as_object_mut()) {
+                    let report = serde_json::to_value(report).expect("serialisable");
+                    object.insert("q_vs_return".into(), report);
+                }
+                println!("{value}");
+            } else {
+                println!(
+                    "{}: eval return {:.2} ± {:.2} over {} episodes (seeds {}..{})",
+                    id,
+                    result.eval_return_mean,
+                    result.eval_return_std,
+                    result.episodes,
+                    seed,
+                    seed + episodes as u64 - 1
+                );
+                if let (Some(r), Some(png)) = (&estimates, &q_vs_return) {
+                    println!(
+                        "Q(s, mu(s)) against the observed discounted return (gamma {}): correlation {:.3}, mean bias {:+.2} over {} states; {:.3}, {:+.2} over the {} with a full horizon -> {}",
+                        r.gamma,
+                        r.all.correlation,
+                        r.all.mean_bias,
+                        r.all.states,
+                        r.full_horizon.correlation,
+                        r.full_horizon.mean_bias,
+                        r.full_horizon.states,
+                        png.display()
+                    );
+                }
+            }
+            Ok(())
+        }
+        Command::Rollout {
+            env,
+            init_state,
+            seed,
+            actions,
+        } => {
+            let name: EnvName = env.parse().map_err(|e| bad(format!("--env {env}: {e}")))?;
+            let reset = match init_state {
+                Some(text) => {
+                    Reset::State(parse_state(&text).map_err(|e| bad(format!("--init-state: {e}")))?)
+                }
+                None => Reset::Seed(seed),
+            };
+            let bytes = artifacts::read_bounded(&actions, MAX_ACTIONS_BYTES)?;
+            let text = String::from_utf8(bytes)
+                .map_err(|_| bad(format!("{}: not UTF-8 text", actions.display())))?;
+            let act_dim = name
+                .spec()
+                .map_err(|e| Failure::Rollout(e.to_string()))?
+                .act_dim;
+            let actions_list = parse_actions(&text, act_dim)
+                .map_err(|e| bad(format!("{}: {e}", actions.display())))?;
+            let stdout = std::io::stdout();
+            let mut out = std::io::BufWriter::new(stdout.lock());
+            let result = rollout(&name, reset, &actions_list, &mut out).and_then(|_| {
+                out.flush()?;
+                Ok(())
+            });
+            match result {
+                Ok(()) => Ok(()),
+                Err(RolloutError::Write(e)) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+                Err(e @ (RolloutError::Write(_) | RolloutError::InitialState(_))) => {
+                    Err(Failure::Rollout(e.to_string()))
+                }
+                Err(e) => Err(Failure::Rollout(format!("{}: {e}", actions.display()))),
+            }
+        }
+    }
+}
