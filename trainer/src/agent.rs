@@ -15,7 +15,8 @@
 //! assert!(stats.critic_loss.is_finite());
 //! ```
 
-use crate::config::Config;
+use crate::config::{Config, OutputInit};
+use crate::nn::FINAL_LAYER_INIT;
 use crate::nn::{Adam, Gradients, Mlp, Norm, Workspace, join, soft_update};
 use crate::replay::Batch;
 use crate::threads::{
@@ -332,11 +333,15 @@ impl Agent {
             cfg.critic_action_layer,
             cfg.batch_norm,
         );
-        let actor_params: Vec<f32> = actor.init_params(&mut rng);
+        let output_range = match cfg.output_init {
+            OutputInit::Paper => Some(FINAL_LAYER_INIT),
+            OutputInit::FanIn => None,
+        };
+        let actor_params: Vec<f32> = actor.init_params(&mut rng, output_range);
         let n_critics = if cfg.twin_critics { 2 } else { 1 };
         let critics = (0..n_critics)
             .map(|_| {
-                let params: Vec<f32> = critic.init_params(&mut rng);
+                let params: Vec<f32> = critic.init_params(&mut rng, output_range);
                 CriticState {
                     target: params.clone(),
                     opt: Adam::new(critic.n_params(), cfg.critic_lr),

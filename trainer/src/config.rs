@@ -6,7 +6,7 @@
 //! | `paper` | Lillicrap et al. 2015, supplement 7 | 400-300, batch norm | 64 | OU 0.15 / 0.2 | 1e-4 / 1e-3, L2 1e-2 | 0.001 | 0.99 |
 //! | `zoo` | RL-Zoo `Pendulum-v1` DDPG | 400-300 | 256 | Gaussian 0.1 | 1e-3 / 1e-3 | 0.005 | 0.98 |
 //! | `tiny` | MCU-sized actors (RLtools' Pendulum setting; action at the critic's input) | 64-64 | 100 | Gaussian 0.1 | 1e-3 / 1e-3 | 0.005 | 0.99 |
-//! | `fujimoto` | Fujimoto et al. 2018 (TD3), section 6.1: "our DDPG", and with `--algo td3` TD3 itself; 10k random start steps, action at the critic's input | 400-300 | 100 | Gaussian 0.1 | 1e-3 / 1e-3 | 0.005 | 0.99 |
+//! | `fujimoto` | Fujimoto et al. 2018 (TD3), section 6.1: "our DDPG", and with `--algo td3` TD3 itself; 10k random start steps, action at the critic's input, PyTorch's fan-in output initialisation | 400-300 | 100 | Gaussian 0.1 | 1e-3 / 1e-3 | 0.005 | 0.99 |
 //!
 //! Each field is declared once, in [`config_fields!`]'s list: the same doc comment is its TOML
 //! documentation and its `--help` line, and the macro makes both [`Config`] (every field)
@@ -68,6 +68,17 @@ pub enum Algo {
     Ddpg,
     /// Fujimoto et al. 2018: twin critics, delayed actor and target updates, target smoothing.
     Td3,
+}
+
+/// How the actor's and critic's output layers start.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum OutputInit {
+    /// Uniform in `+-3e-3` (Lillicrap et al. 2015, supplement 7).
+    Paper,
+    /// Uniform in `+-1/sqrt(fan_in)` like the hidden layers: PyTorch's default, which TD3's
+    /// reference code and Stable-Baselines3 use.
+    FanIn,
 }
 
 /// Exploration noise added to the actor's action while collecting experience.
@@ -147,6 +158,10 @@ config_fields! {
     /// Batch norm on the state input, the actor's layers and the critic's layers before the
     /// action (true/false).
     batch_norm: bool,
+    /// Output layers' initialisation: paper (uniform +-3e-3) or fan-in (+-1/sqrt(fan_in),
+    /// PyTorch's default, as TD3's code and SB3 have it).
+    #[arg(value_enum)]
+    output_init: OutputInit,
     /// Batch norm running-statistics momentum (PyTorch's convention).
     bn_momentum: f64,
     /// Slow target networks (false: the paper's ablation, targets are the online networks).
@@ -273,6 +288,7 @@ impl Config {
             critic_hidden: vec![400, 300],
             critic_action_layer: 1,
             batch_norm: false,
+            output_init: OutputInit::Paper,
             bn_momentum: 0.1,
             target_networks: true,
             actor_lr: 1e-3,
@@ -348,6 +364,7 @@ impl Config {
                 batch_size: 100,
                 buffer_size: 1_000_000,
                 learning_starts: 10_000,
+                output_init: OutputInit::FanIn,
                 ..zoo
             },
         }

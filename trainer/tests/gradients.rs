@@ -41,7 +41,7 @@ fn close(analytic: f64, numeric: f64) -> bool {
 
 fn check(mlp: &Mlp, batch_stats: bool, seed: u64) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut params: Vec<f64> = mlp.init_params(&mut rng);
+    let mut params: Vec<f64> = mlp.init_params(&mut rng, Some(trainer::nn::FINAL_LAYER_INIT));
     // Move batch norm's gamma and beta and the tiny final layer off their initial values so
     // that every path carries a gradient of a useful size.
     for p in params.iter_mut() {

@@ -11,7 +11,7 @@
 //! use rand::SeedableRng;
 //! let critic = Mlp::critic(3, 1, &[8, 8], 1, true);
 //! let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-//! let params: Vec<f32> = critic.init_params(&mut rng);
+//! let params: Vec<f32> = critic.init_params(&mut rng, Some(trainer::nn::FINAL_LAYER_INIT));
 //! let mut ws = Workspace::new(&critic, 4);
 //! let (s, a) = (vec![0.1f32; 4 * 3], vec![0.5f32; 4]);
 //! let q = critic.forward(&params, Norm::Batch { running: None }, &s, Some(&a), &mut ws);
@@ -358,9 +358,10 @@ impl Mlp {
             .sum()
     }
 
-    /// The paper's initialisation: hidden layers' weights and biases uniform in
-    /// `+-1/sqrt(fan_in)`, the output layer's in `+-3e-3`, batch norm `gamma = 1, beta = 0`.
-    pub fn init_params<T: Real>(&self, rng: &mut impl Rng) -> Vec<T> {
+    /// Hidden layers' weights and biases uniform in `+-1/sqrt(fan_in)`, the output layer's in
+    /// `+-output_range` (the paper's [`FINAL_LAYER_INIT`]; `None`: the fan-in rule too,
+    /// PyTorch's default), batch norm `gamma = 1, beta = 0`.
+    pub fn init_params<T: Real>(&self, rng: &mut impl Rng, output_range: Option<f64>) -> Vec<T> {
         let mut p = vec![T::zero(); self.n_params];
         if let Some((g, _, _)) = self.input_bn {
             p[g..g + self.input_dim].fill(T::one());
@@ -368,10 +369,9 @@ impl Mlp {
         let last = self.layers.len() - 1;
         for (i, l) in self.layers.iter().enumerate() {
             let fan_in = (l.main_in + l.extra_in) as f64;
-            let r = if i == last {
-                FINAL_LAYER_INIT
-            } else {
-                1.0 / fan_in.sqrt()
+            let r = match output_range {
+                Some(r) if i == last => r,
+                _ => 1.0 / fan_in.sqrt(),
             };
             let n_w = (l.main_in + l.extra_in) * l.outputs;
             for v in &mut p[l.w..l.w + n_w] {
