@@ -383,15 +383,22 @@ fn run(cli: Cli) -> Result<(), Failure> {
                     seed + episodes as u64 - 1
                 );
                 if let (Some(r), Some(png)) = (&estimates, &q_vs_return) {
+                    let full = match r.full_horizon.states {
+                        0 => format!(
+                            "none has a full horizon of {:.0} steps",
+                            (1.0 / (1.0 - r.gamma)).ceil()
+                        ),
+                        n => format!(
+                            "{:.3}, {:+.2} over the {n} with a full horizon",
+                            r.full_horizon.correlation, r.full_horizon.mean_bias
+                        ),
+                    };
                     println!(
-                        "Q(s, mu(s)) against the observed discounted return (gamma {}): correlation {:.3}, mean bias {:+.2} over {} states; {:.3}, {:+.2} over the {} with a full horizon -> {}",
+                        "Q(s, mu(s)) against the observed discounted return (gamma {}): correlation {:.3}, mean bias {:+.2} over {} states; {full} -> {}",
                         r.gamma,
                         r.all.correlation,
                         r.all.mean_bias,
                         r.all.states,
-                        r.full_horizon.correlation,
-                        r.full_horizon.mean_bias,
-                        r.full_horizon.states,
                         png.display()
                     );
                 }

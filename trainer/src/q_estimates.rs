@@ -39,7 +39,8 @@ pub struct Agreement {
     /// Pearson correlation of `Q` and the observed return (NaN, `null` in JSON, with fewer
     /// than two states or no spread).
     pub correlation: f64,
-    /// Mean of `Q - observed`: positive when the critic overestimates.
+    /// Mean of `Q - observed`: positive when the critic overestimates (NaN, `null` in JSON,
+    /// over no states).
     pub mean_bias: f64,
 }
 
@@ -90,7 +91,7 @@ pub fn pearson(xs: &[f64], ys: &[f64]) -> f64 {
 fn agreement<'p>(points: impl Iterator<Item = &'p QPoint>) -> Agreement {
     let (q, observed): (Vec<f64>, Vec<f64>) = points.map(|p| (p.q, p.observed)).unzip();
     let states = q.len();
-    let mean_bias = q.iter().zip(&observed).map(|(q, g)| q - g).sum::<f64>() / states.max(1) as f64;
+    let mean_bias = q.iter().zip(&observed).map(|(q, g)| q - g).sum::<f64>() / states as f64;
     Agreement {
         states,
         correlation: pearson(&q, &observed),
