@@ -90,11 +90,8 @@ pub trait TrainEnv: Send {
     fn snapshot(&self) -> Vec<u8>;
 }
 
-fn snapshot_of(env: &impl Serialize) -> Vec<u8> {
-    postcard::to_allocvec(env).expect("an environment always serialises")
-}
-
-impl TrainEnv for AnyEnv {
+// Every `envs` environment: the built-in plants (`AnyEnv`) and registered ones (`Episode<P>`).
+impl<E: Env + Serialize + Send> TrainEnv for E {
     fn spec(&self) -> &'static Spec {
         Env::spec(self)
     }
@@ -108,25 +105,7 @@ impl TrainEnv for AnyEnv {
         Ok(Env::step(self, action, obs)?)
     }
     fn snapshot(&self) -> Vec<u8> {
-        snapshot_of(self)
-    }
-}
-
-impl<P: Plant + Serialize + Send> TrainEnv for Episode<P> {
-    fn spec(&self) -> &'static Spec {
-        P::SPEC
-    }
-    fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]) -> Result<(), EnvFailure> {
-        Ok(Env::reset(self, seed, obs)?)
-    }
-    fn reset_to_state(&mut self, state: &[f64], obs: &mut [f32]) -> Result<(), EnvFailure> {
-        Ok(Env::reset_to_state(self, state, obs)?)
-    }
-    fn step(&mut self, action: &[f32], obs: &mut [f32]) -> Result<Step, EnvFailure> {
-        Ok(Env::step(self, action, obs)?)
-    }
-    fn snapshot(&self) -> Vec<u8> {
-        snapshot_of(self)
+        postcard::to_allocvec(self).expect("an environment always serialises")
     }
 }
 
