@@ -35,11 +35,12 @@ const BRIDGE: &str = r#"
 import math, os, site, sys
 
 def add_venv(build_venv):
+    global PYTHON_ENV
     venv = os.environ.get("VIRTUAL_ENV") or build_venv
     if venv:
         version = f"python{sys.version_info[0]}.{sys.version_info[1]}"
         site.addsitedir(os.path.join(venv, "lib", version, "site-packages"))
-    return venv or sys.prefix
+    PYTHON_ENV = venv or sys.prefix
 
 def make(env_id):
     import gymnasium as gym
@@ -230,9 +231,9 @@ impl GymEnv {
             let made = match made {
                 Ok(m) => m,
                 Err(e) if e.is_instance_of::<pyo3::exceptions::PyImportError>(py) => {
+                    // The environment `add_venv` chose when the bridge loaded.
                     let prefix = bridge
-                        .getattr("add_venv")
-                        .and_then(|f| f.call1((BUILD_VENV,)))
+                        .getattr("PYTHON_ENV")
                         .and_then(|p| p.extract::<String>())
                         .unwrap_or_default();
                     return Err(fail(format!(
