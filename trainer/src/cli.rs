@@ -1,6 +1,6 @@
 //! The `trainer` command line, as a library: the `trainer` binary is `cli::main`, and a
 //! program that [registers](crate::environment::register) its own plant calls it to give
-//! that plant the whole command (`train`, `eval`, `export`, `rollout`).
+//! that plant the whole command (`train`, `eval`, `export`, `compare`, `rollout`).
 //!
 //! ```no_run
 //! // A user's own trainer binary registers their plant first (examples/dc-motor):
@@ -11,6 +11,7 @@
 //! ```
 
 use crate::agent::Agent;
+use crate::compare::{CompareError, Comparison, CurvePoint};
 use crate::config::{Config, ConfigError, Overrides};
 use crate::environment::EnvName;
 use crate::eval::{EVAL_SEED_BASE, evaluate_agent};
@@ -142,6 +143,32 @@ enum Command {
         #[arg(long, default_value_t = 10)]
         episodes: usize,
     },
+    /// Compare runs on one environment: each run's final and best evaluation, grouped by
+    /// settings, and the groups' evaluation curves in one PNG.
+    ///
+    /// Runs that differ only in seed and budget (steps, stop threshold, checkpoints) are one
+    /// group, reported with the mean and standard deviation across its seeds and labelled by
+    /// preset, algorithm and the settings that depart from them. Final is a run's last
+    /// evaluation, best its highest. Only the run folders are read. Examples:
+    ///
+    ///   trainer compare runs/cheetah-td3-* runs/cheetah-ddpg-* --plot cheetah.png
+    ///   trainer compare runs/cp-* --up-to 500000 --json
+    #[command(verbatim_doc_comment)]
+    Compare {
+        /// Run folders.
+        #[arg(required = true)]
+        runs: Vec<PathBuf>,
+        /// Count only evaluations at or before this step, to compare runs at one budget.
+        #[arg(long)]
+        up_to: Option<u64>,
+        /// Draw each group's curve (mean over seeds, band: their range) into this PNG.
+        #[arg(long, value_name = "PNG")]
+        plot: Option<PathBuf>,
+        /// Print one JSON object: env, up_to, and groups, each with label, final_mean,
+        /// final_std, best_mean, best_std and runs (dir, seed, final_eval, best, evals).
+        #[arg(long)]
+        json: bool,
+    },
     /// Replay an action sequence through an environment and print the trajectory as CSV.
     ///
     /// Prints `t,action0..,obs0..,reward,terminated,truncated`: a first row `t=-1` with the
@@ -179,6 +206,8 @@ enum Failure {
     Export(#[from] ExportError),
     #[error(transparent)]
     Read(#[from] artifacts::ReadError),
+    #[error(transparent)]
+    Compare(#[from] CompareError),
     #[error("{0}")]
     Rollout(String),
     #[error("{0}")]
@@ -402,6 +431,67 @@ fn run(cli: Cli) -> Result<(), Failure> {
                         png.display()
                     );
                 }
+            }
+            Ok(())
+        }
+        Command::Compare {
+            runs,
+            up_to,
+            plot,
+            json,
+        } => {
+            let comparison = Comparison::read(&runs, up_to)?;
+            if let Some(png) = &plot {
+                let curves: Vec<(&str, Vec<CurvePoint>)> = comparison
+                    .groups
+                    .iter()
+                    .map(|g| (g.label.as_str(), g.curve()))
+                    .collect();
+                let title = format!("{}: evaluation returns", comparison.env);
+                artifacts::replace_with(png, |tmp| {
+                    plot::compare_curves(tmp, &title, &curves).map_err(std::io::Error::other)
+                })
+                .map_err(|source| TrainError::Io {
+                    path: png.clone(),
+                    source,
+                })?;
+            }
+            if json {
+                println!(
+                    "{}",
+                    serde_json::to_string(&comparison).expect("serialisable")
+                );
+                return Ok(());
+            }
+            let budget = up_to.map_or("all evaluations".to_string(), |s| {
+                format!("evaluations up to step {s}")
+            });
+            println!("{} ({budget})", comparison.env);
+            for g in &comparison.groups {
+                println!(
+                    "{}: final {:.2} ± {:.2}, best {:.2} ± {:.2} over {} seed{}",
+                    g.label,
+                    g.final_mean,
+                    g.final_std,
+                    g.best_mean,
+                    g.best_std,
+                    g.runs.len(),
+                    if g.runs.len() == 1 { "" } else { "s" }
+                );
+                for r in &g.runs {
+                    println!(
+                        "  seed {}: final {:.2} (step {}), best {:.2} (step {})  {}",
+                        r.seed,
+                        r.final_eval.mean,
+                        r.final_eval.step,
+                        r.best.mean,
+                        r.best.step,
+                        r.dir.display()
+                    );
+                }
+            }
+            if let Some(png) = plot {
+                println!("-> {}", png.display());
             }
             Ok(())
         }

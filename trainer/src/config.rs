@@ -3,7 +3,7 @@
 //!
 //! | preset | source | nets | batch | noise | lr (actor / critic) | tau | gamma |
 //! | --- | --- | --- | --- | --- | --- | --- | --- |
-//! | `paper` | Lillicrap et al. 2015, supplement 7 | 400-300, batch norm | 64 | OU 0.15 / 0.2 | 1e-4 / 1e-3, L2 1e-2 | 0.001 | 0.99 |
+//! | `paper` | Lillicrap et al. 2015, supplement 7; one deviation, a reward scale per environment ([`paper_reward_scale`]) | 400-300, batch norm | 64 | OU 0.15 / 0.2 | 1e-4 / 1e-3, L2 1e-2 | 0.001 | 0.99 |
 //! | `zoo` | RL-Zoo `Pendulum-v1` DDPG | 400-300 | 256 | Gaussian 0.1 | 1e-3 / 1e-3 | 0.005 | 0.98 |
 //! | `tiny` | MCU-sized actors (RLtools' Pendulum setting; action at the critic's input) | 64-64 | 100 | Gaussian 0.1 | 1e-3 / 1e-3 | 0.005 | 0.99 |
 //! | `fujimoto` | Fujimoto et al. 2018 (TD3), section 6.1: "our DDPG", and with `--algo td3` TD3 itself; 10k random start steps, action at the critic's input, PyTorch's fan-in output initialisation | 400-300 | 100 | Gaussian 0.1 | 1e-3 / 1e-3 | 0.005 | 0.99 |
@@ -28,7 +28,8 @@ use std::path::Path;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Preset {
-    /// Lillicrap et al. 2015: 400-300 with batch norm, OU noise, tau 0.001, batch 64.
+    /// Lillicrap et al. 2015: 400-300 with batch norm, OU noise, tau 0.001, batch 64, and a
+    /// reward scale per environment ([`paper_reward_scale`]).
     Paper,
     /// RL-Zoo's Pendulum-v1 DDPG settings: 400-300, batch 256.
     Zoo,
@@ -54,6 +55,31 @@ impl Preset {
     }
 }
 
+/// The `paper` preset's reward scale on cartpole swing-up, measured (BENCHMARKS.md, "The
+/// `paper` preset and the paper's ablations"): at 1 the critic's L2 of 1e-2 outweighs the
+/// Bellman loss of rewards in [0, 1] per step and the preset does not learn the swing-up.
+pub const PAPER_CARTPOLE_REWARD_SCALE: f64 = 100.0;
+
+/// The `paper` preset's reward scale on an environment, the one setting of that preset that is
+/// not the paper's: rllab's per-task `scale_reward` (Duan et al. 2016 tuned it for DDPG). It is
+/// 1, the paper's unscaled rewards, except on cartpole swing-up
+/// ([`PAPER_CARTPOLE_REWARD_SCALE`]); `--reward-scale` or a file's `reward_scale` goes over it.
+///
+/// ```
+/// use envs::EnvId;
+/// use trainer::config::{paper_reward_scale, PAPER_CARTPOLE_REWARD_SCALE};
+/// use trainer::environment::EnvName;
+/// assert_eq!(paper_reward_scale(&EnvName::Native(EnvId::Pendulum)), 1.0);
+/// let cartpole = EnvName::Native(EnvId::CartpoleSwingup);
+/// assert_eq!(paper_reward_scale(&cartpole), PAPER_CARTPOLE_REWARD_SCALE);
+/// ```
+pub fn paper_reward_scale(env: &EnvName) -> f64 {
+    match env {
+        EnvName::Native(EnvId::CartpoleSwingup) => PAPER_CARTPOLE_REWARD_SCALE,
+        _ => 1.0,
+    }
+}
+
 /// Parses `--env`: a plant's name or `gym:<id>`.
 fn parse_env(text: &str) -> Result<EnvName, String> {
     text.parse()
@@ -68,6 +94,20 @@ pub enum Algo {
     Ddpg,
     /// Fujimoto et al. 2018: twin critics, delayed actor and target updates, target smoothing.
     Td3,
+}
+
+impl Algo {
+    /// The lowercase name, as in files and flags.
+    ///
+    /// ```
+    /// assert_eq!(trainer::config::Algo::Td3.name(), "td3");
+    /// ```
+    pub fn name(self) -> &'static str {
+        match self {
+            Algo::Ddpg => "ddpg",
+            Algo::Td3 => "td3",
+        }
+    }
 }
 
 /// How the actor's and critic's output layers start.
@@ -133,7 +173,8 @@ config_fields! {
     /// gym:HalfCheetah-v5; needs the trainer built with the gym feature).
     #[arg(value_parser = parse_env)]
     env: EnvName,
-    /// Preset the settings start from: paper (Lillicrap et al. 2015), zoo (RL-Zoo's
+    /// Preset the settings start from: paper (Lillicrap et al. 2015, with a reward scale per
+    /// environment: 100 on cartpole-swingup, else 1), zoo (RL-Zoo's
     /// Pendulum-v1 DDPG, the default), tiny (64-64 actors for the MCU), fujimoto (the TD3
     /// paper's MuJoCo settings: its "our DDPG", and TD3 with --algo td3).
     #[arg(value_enum)]
@@ -418,12 +459,17 @@ impl Config {
             table.insert("target_policy_noise".into(), 0.2.into());
             table.insert("target_noise_clip".into(), 0.5.into());
         }
+        let scale_given =
+            file_table.contains_key("reward_scale") || flag_table.contains_key("reward_scale");
         table.extend(file_table);
         table.extend(flag_table);
         table.insert("preset".into(), preset.name().into());
-        let config: Config = table
+        let mut config: Config = table
             .try_into()
             .map_err(|e: toml::de::Error| ConfigError::Toml(in_file(&e.message())))?;
+        if preset == Preset::Paper && !scale_given {
+            config.reward_scale = paper_reward_scale(&config.env);
+        }
         config.validate()?;
         Ok(config)
     }

@@ -9,7 +9,8 @@
 //! (the loop, run folder, checkpoints), [`agent`] (the update, Algorithm 1), [`nn`] (layers
 //! with explicit backward passes, Adam, soft updates), [`threads`] (how an update uses two
 //! cores), [`replay`], [`noise`], [`obs_norm`],
-//! [`eval`], [`plot`], [`q_estimates`] (the critic against observed returns), and [`rollout`]
+//! [`eval`], [`plot`], [`q_estimates`] (the critic against observed returns), [`compare`] (runs
+//! side by side), and [`rollout`]
 //! for replaying actions through an environment.
 //!
 //! ```
@@ -25,6 +26,7 @@
 
 pub mod agent;
 pub mod cli;
+pub mod compare;
 pub mod config;
 pub mod environment;
 pub mod eval;

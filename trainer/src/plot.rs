@@ -27,6 +27,15 @@ pub struct EpisodePoint {
     pub ret: f64,
 }
 
+/// An environment-step axis label: `250k` rather than `250000.0`.
+fn steps_label(steps: &f64) -> String {
+    match *steps {
+        s if s >= 1e6 => format!("{}M", s / 1e6),
+        s if s >= 1e3 => format!("{}k", s / 1e3),
+        s => format!("{s}"),
+    }
+}
+
 /// The data's range `[lo, hi]` with 5% to spare each side, or `[-1, 1]` without finite data.
 fn axis_range(lo: f64, hi: f64) -> (f64, f64) {
     if lo.is_finite() && hi.is_finite() && hi > lo {
@@ -88,6 +97,7 @@ pub fn learning_curve(
     chart
         .configure_mesh()
         .x_desc("environment steps")
+        .x_label_formatter(&steps_label)
         .y_desc("episode return")
         .label_style(("sans-serif", 14))
         .draw()
@@ -207,6 +217,86 @@ pub fn q_vs_return(
         .border_style(BLACK)
         .label_font(("sans-serif", 14))
         .position(SeriesLabelPosition::UpperLeft)
+        .draw()
+        .map_err(|e| e.to_string())?;
+    root.present().map_err(|e| e.to_string())
+}
+
+/// Draws groups of runs' evaluation curves to `path` (PNG, 900 x 500): `trainer compare`'s
+/// plot. Each group is a line through its mean over seeds, with the seeds' range as a band.
+///
+/// ```
+/// use trainer::compare::CurvePoint;
+/// use trainer::plot::compare_curves;
+/// let dir = tempfile::tempdir().unwrap();
+/// let path = dir.path().join("curves.png");
+/// let p = |step, mean| CurvePoint { step, mean, low: mean - 5.0, high: mean + 5.0, runs: 3 };
+/// let groups = [("paper ddpg", vec![p(5_000, 100.0), p(10_000, 300.0)])];
+/// compare_curves(&path, "cartpole-swingup", &groups).unwrap();
+/// assert!(std::fs::metadata(&path).unwrap().len() > 1000);
+/// ```
+pub fn compare_curves(
+    path: &Path,
+    title: &str,
+    groups: &[(&str, Vec<crate::compare::CurvePoint>)],
+) -> Result<(), String> {
+    artifacts::register_font();
+    let root = BitMapBackend::new(path, (900, 500)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let points = || groups.iter().flat_map(|(_, curve)| curve.iter());
+    let max_step = points().map(|p| p.step).max().unwrap_or(1).max(1) as f64;
+    let (lo, hi) = points()
+        .flat_map(|p| [p.low, p.high])
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
+    let (lo, hi) = axis_range(lo, hi);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0.0..max_step, lo..hi)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc("environment steps")
+        .x_label_formatter(&steps_label)
+        .y_desc("evaluation return (mean over seeds; band: their range)")
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    for (i, (label, curve)) in groups.iter().enumerate() {
+        let colour = Palette99::pick(i).to_rgba();
+        let band: Vec<(f64, f64)> = curve
+            .iter()
+            .map(|p| (p.step as f64, p.high))
+            .chain(curve.iter().rev().map(|p| (p.step as f64, p.low)))
+            .collect();
+        chart
+            .draw_series(std::iter::once(Polygon::new(band, colour.mix(0.15))))
+            .map_err(|e| e.to_string())?;
+        chart
+            .draw_series(LineSeries::new(
+                curve.iter().map(|p| (p.step as f64, p.mean)),
+                colour.stroke_width(2),
+            ))
+            .map_err(|e| e.to_string())?
+            .label(match curve.iter().map(|p| p.runs).max().unwrap_or(0) {
+                1 => format!("{label} (1 seed)"),
+                n => format!("{label} ({n} seeds)"),
+            })
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .position(SeriesLabelPosition::LowerRight)
         .draw()
         .map_err(|e| e.to_string())?;
     root.present().map_err(|e| e.to_string())

@@ -619,7 +619,7 @@ impl Run {
             seed: cfg.seed,
             preset: cfg.preset.name().to_string(),
             env: cfg.env.to_string(),
-            algo: format!("{:?}", cfg.algo).to_lowercase(),
+            algo: cfg.algo.name().to_string(),
             stopped_early: s.stopped_early,
         };
         let path = self.dir.join("summary.json");

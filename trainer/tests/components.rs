@@ -1,9 +1,11 @@
 //! Replay buffer, exploration noise, observation normalisation, soft update, Adam and
 //! configuration checks.
 
+use envs::EnvId;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use trainer::config::{Config, Overrides, Preset};
+use trainer::config::{Config, Overrides, PAPER_CARTPOLE_REWARD_SCALE, Preset};
+use trainer::environment::EnvName;
 use trainer::nn::{Adam, soft_update};
 use trainer::noise::OrnsteinUhlenbeck;
 use trainer::replay::{Batch, ReplayBuffer};
@@ -236,6 +238,44 @@ fn a_preset_in_a_toml_file_is_honoured_and_a_flag_goes_over_it() {
         .unwrap_err()
         .to_string();
     assert!(err.contains("walker"), "{err}");
+}
+
+#[test]
+fn the_paper_preset_scales_cartpole_rewards_unless_a_file_or_flag_says_otherwise() {
+    let paper_on = |env: EnvId, scale: Option<f64>| {
+        let flags = Overrides {
+            preset: Some(Preset::Paper),
+            env: Some(EnvName::Native(env)),
+            reward_scale: scale,
+            ..Default::default()
+        };
+        Config::resolve(None, &flags).unwrap().reward_scale
+    };
+    assert_eq!(
+        paper_on(EnvId::CartpoleSwingup, None),
+        PAPER_CARTPOLE_REWARD_SCALE
+    );
+    assert_ne!(PAPER_CARTPOLE_REWARD_SCALE, 1.0);
+    assert_eq!(paper_on(EnvId::CartpoleSwingup, Some(1.0)), 1.0);
+    assert_eq!(paper_on(EnvId::Pendulum, None), 1.0);
+    assert_eq!(paper_on(EnvId::Reacher, None), 1.0);
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("run.toml");
+    std::fs::write(&file, "env = \"cartpole-swingup\"\nreward_scale = 2.0\n").unwrap();
+    let flags = Overrides {
+        preset: Some(Preset::Paper),
+        ..Default::default()
+    };
+    assert_eq!(
+        Config::resolve(Some(&file), &flags).unwrap().reward_scale,
+        2.0
+    );
+    // Other presets keep unscaled rewards on cartpole.
+    let zoo = Overrides {
+        env: Some(EnvName::Native(EnvId::CartpoleSwingup)),
+        ..Default::default()
+    };
+    assert_eq!(Config::resolve(None, &zoo).unwrap().reward_scale, 1.0);
 }
 
 #[test]

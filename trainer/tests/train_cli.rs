@@ -560,3 +560,109 @@ fn a_folder_left_without_a_checkpoint_is_taken_over_by_a_fresh_start() {
     assert!(short_run(&dir, "300").status.success());
     assert!(dir.join("checkpoint.bin").exists());
 }
+
+#[test]
+fn compare_groups_runs_by_settings_and_reports_final_and_best_from_their_metrics() {
+    let root = TempPath::new("compare");
+    std::fs::create_dir_all(&*root).unwrap();
+    let dirs: Vec<_> = ["s0", "s1", "tau"].iter().map(|n| root.join(n)).collect();
+    for (dir, extra) in dirs.iter().zip([
+        &["--seed", "0"][..],
+        &["--seed", "1"],
+        &["--seed", "0", "--tau", "0.01"],
+    ]) {
+        let out = train(dir, extra);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let evals = |dir: &Path| -> Vec<(u64, f64)> {
+        std::fs::read_to_string(dir.join("metrics.csv"))
+            .unwrap()
+            .lines()
+            .filter(|l| l.starts_with("eval,"))
+            .map(|l| {
+                let c: Vec<&str> = l.split(',').collect();
+                (c[1].parse().unwrap(), c[3].parse().unwrap())
+            })
+            .collect()
+    };
+    let path = |d: &Path| d.to_str().unwrap().to_string();
+    let png = root.join("curves.png");
+    let mut args = vec![
+        "compare".to_string(),
+        "--json".into(),
+        "--plot".into(),
+        path(&png),
+    ];
+    args.extend(dirs.iter().map(|d| path(d)));
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let out = trainer(&args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(std::fs::metadata(&png).unwrap().len() > 1000);
+    let c: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(c["env"], "pendulum");
+    let groups = c["groups"].as_array().unwrap();
+    assert_eq!(
+        groups.len(),
+        2,
+        "seeds 0 and 1 are one group, tau 0.01 another"
+    );
+    let label = |g: usize| groups[g]["label"].as_str().unwrap().to_string();
+    assert!(
+        label(0).starts_with("tiny ddpg") && !label(0).contains("tau"),
+        "{}",
+        label(0)
+    );
+    assert!(label(1).contains("tau=0.01"), "{}", label(1));
+    let runs = groups[0]["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 2);
+    let mut finals = Vec::new();
+    for (run, dir) in runs.iter().zip(&dirs) {
+        let rows = evals(dir);
+        let last = summary(dir)["eval_return_mean"].as_f64().unwrap();
+        let best = rows.iter().map(|r| r.1).fold(f64::NEG_INFINITY, f64::max);
+        assert_eq!(run["final_eval"]["mean"].as_f64().unwrap(), last);
+        assert_eq!(run["best"]["mean"].as_f64().unwrap(), best);
+        finals.push(last);
+    }
+    let mean = (finals[0] + finals[1]) / 2.0;
+    assert!((groups[0]["final_mean"].as_f64().unwrap() - mean).abs() < 1e-9);
+
+    // At a budget of 2000 steps the final evaluation is the one at step 2000.
+    let mut at = args.clone();
+    at.extend(["--up-to", "2000"]);
+    let c: serde_json::Value = serde_json::from_slice(&trainer(&at).stdout).unwrap();
+    let first = &c["groups"][0]["runs"][0];
+    assert_eq!(first["final_eval"]["step"], 2000);
+    assert_eq!(
+        first["final_eval"]["mean"].as_f64().unwrap(),
+        evals(&dirs[0])[1].1
+    );
+
+    // Bad input: a budget before any evaluation, runs on two environments, a missing folder.
+    at.truncate(at.len() - 1);
+    at.push("10");
+    let out = trainer(&at);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no evaluation"));
+    let other = root.join("other");
+    std::fs::create_dir(&other).unwrap();
+    let config = std::fs::read_to_string(dirs[0].join("config.toml")).unwrap();
+    let config = config.replace("env = \"pendulum\"", "env = \"reacher\"");
+    std::fs::write(other.join("config.toml"), config).unwrap();
+    std::fs::copy(dirs[0].join("metrics.csv"), other.join("metrics.csv")).unwrap();
+    let out = trainer(&["compare", &path(&dirs[0]), &path(&other)]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("pendulum") && err.contains("reacher"), "{err}");
+    let out = trainer(&["compare", &path(&root.join("missing"))]);
+    assert_eq!(out.status.code(), Some(2));
+    assert_eq!(String::from_utf8_lossy(&out.stderr).lines().count(), 1);
+}

@@ -167,10 +167,20 @@ struct SpaceInfo {
     version: String,
 }
 
+/// Every spec [`intern`] has made, in order.
+static SPECS: Mutex<Vec<&'static Spec>> = Mutex::new(Vec::new());
+
+/// The spec this process last read from an environment of `id`, if it has made one: what
+/// `EnvName::spec` returns without making another.
+pub(super) fn seen_spec(id: &str) -> Option<&'static Spec> {
+    let name = format!("{}{id}", super::GYM_PREFIX);
+    let specs = SPECS.lock().unwrap_or_else(|e| e.into_inner());
+    specs.iter().rev().find(|s| s.name == name).copied()
+}
+
 /// The spec of a Gymnasium id, interned: `Spec` holds `'static` slices and the trainer makes
 /// an environment per evaluation, so each distinct spec is leaked once per process.
 fn intern(id: &str, info: SpaceInfo) -> &'static Spec {
-    static SPECS: Mutex<Vec<&'static Spec>> = Mutex::new(Vec::new());
     let mut specs = SPECS.lock().unwrap_or_else(|e| e.into_inner());
     let name = format!("{}{id}", super::GYM_PREFIX);
     let same = |s: &Spec| {

@@ -213,12 +213,16 @@ impl EnvName {
         }
     }
 
-    /// The environment's specification (a Gymnasium environment is made to read it).
+    /// The environment's specification (a Gymnasium environment is made to read it, once per
+    /// process).
     pub fn spec(&self) -> Result<&'static Spec, EnvFailure> {
         match self {
             EnvName::Native(id) => Ok(id.spec()),
             EnvName::Registered(name) => Ok(lookup(name)?.spec),
-            EnvName::Gym(_) => Ok(self.make()?.spec()),
+            EnvName::Gym(id) => match seen_gym_spec(id) {
+                Some(spec) => Ok(spec),
+                None => Ok(self.make()?.spec()),
+            },
         }
     }
 }
@@ -239,6 +243,16 @@ fn make_gym(id: &str) -> Result<Box<dyn TrainEnv>, EnvFailure> {
 #[cfg(feature = "gym")]
 fn restore_gym(id: &str, snapshot: &[u8]) -> Result<Box<dyn TrainEnv>, EnvFailure> {
     Ok(Box::new(gym::GymEnv::restore(id, snapshot)?))
+}
+
+#[cfg(feature = "gym")]
+fn seen_gym_spec(id: &str) -> Option<&'static Spec> {
+    gym::seen_spec(id)
+}
+
+#[cfg(not(feature = "gym"))]
+fn seen_gym_spec(_id: &str) -> Option<&'static Spec> {
+    None
 }
 
 #[cfg(not(feature = "gym"))]

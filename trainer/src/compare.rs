@@ -1,0 +1,312 @@
+//! `trainer compare`: runs on one environment side by side, as a results table reports them.
+//!
+//! Runs whose settings differ only in their seed and budget (`seed`, `steps`,
+//! `stop_reward_threshold`, `checkpoint_freq`) form one group, labelled by its preset, its
+//! algorithm and the settings where it departs from them (what its command line gave). A
+//! run's *final* return is its last evaluation, its *best* the highest; a group reports both
+//! for each seed and their mean and standard deviation across seeds. With an `up_to` step,
+//! only evaluations at or before it count, so runs of different lengths compare at one
+//! budget. The curves (one per group: the mean over seeds at each evaluation step, the seeds'
+//! range as a band) are drawn by [`crate::plot::compare_curves`].
+//!
+//! Not here: evaluating anything. Every number is read from the run folders' `config.toml`
+//! and `metrics.csv`.
+//!
+//! ```
+//! use trainer::compare::{Comparison, RunResult};
+//! use trainer::plot::EvalPoint;
+//! let evals = vec![
+//!     EvalPoint { step: 5_000, mean: 120.0, std: 3.0 },
+//!     EvalPoint { step: 10_000, mean: 90.0, std: 4.0 },
+//! ];
+//! let run = RunResult::new("runs/a".into(), 0, evals, None).unwrap();
+//! assert_eq!((run.final_eval.mean, run.best.step), (90.0, 5_000));
+//! let c = Comparison::from_runs(vec![("paper ddpg".into(), vec![run])], "pendulum".into(), None);
+//! assert_eq!(c.groups[0].final_mean, 90.0);
+//! ```
+
+use crate::config::{Config, ConfigError, MAX_CONFIG_BYTES, Overrides};
+use crate::plot::EvalPoint;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+/// The largest `metrics.csv` read: a 10M-step run of 200-step episodes writes about 5 MB.
+pub const MAX_METRICS_BYTES: u64 = 1 << 30;
+
+/// The fields that do not split runs into groups: a seed and a budget are not settings.
+const NOT_SETTINGS: [&str; 4] = ["seed", "steps", "stop_reward_threshold", "checkpoint_freq"];
+
+/// Why runs could not be compared.
+#[derive(Debug, thiserror::Error)]
+pub enum CompareError {
+    /// A file of a run folder could not be read.
+    #[error("{0}")]
+    Read(#[from] artifacts::ReadError),
+    /// A run's `config.toml` was refused.
+    #[error("{path}: {source}")]
+    Config {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: ConfigError,
+    },
+    /// A run has no evaluation (at or before the `up_to` step, if one was given).
+    #[error("{0}: no evaluation in metrics.csv{1}")]
+    NoEvaluations(PathBuf, String),
+    /// The runs are on different environments.
+    #[error("{0} is on {1}, {2} on {3}: compare runs on one environment")]
+    MixedEnvironments(PathBuf, String, PathBuf, String),
+}
+
+/// One run's evaluations and the two figures a table takes from them.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RunResult {
+    /// The run folder.
+    pub dir: PathBuf,
+    /// Its seed.
+    pub seed: u64,
+    /// Its evaluations, in step order.
+    pub evals: Vec<EvalPoint>,
+    /// The last evaluation.
+    pub final_eval: EvalPoint,
+    /// The evaluation with the highest mean return (the first of equals).
+    pub best: EvalPoint,
+}
+
+impl RunResult {
+    /// A run's figures from its evaluations, those after `up_to` left out; `None` when none
+    /// is left.
+    ///
+    /// ```
+    /// use trainer::compare::RunResult;
+    /// use trainer::plot::EvalPoint;
+    /// let evals = vec![EvalPoint { step: 100, mean: -5.0, std: 1.0 }, EvalPoint { step: 200, mean: -2.0, std: 1.0 }];
+    /// let run = RunResult::new("r".into(), 1, evals.clone(), Some(150)).unwrap();
+    /// assert_eq!(run.final_eval, evals[0]);
+    /// assert!(RunResult::new("r".into(), 1, evals, Some(50)).is_none());
+    /// ```
+    pub fn new(
+        dir: PathBuf,
+        seed: u64,
+        mut evals: Vec<EvalPoint>,
+        up_to: Option<u64>,
+    ) -> Option<RunResult> {
+        evals.retain(|e| up_to.is_none_or(|s| e.step <= s));
+        let final_eval = *evals.last()?;
+        let best = evals
+            .iter()
+            .copied()
+            .reduce(|best, e| if e.mean > best.mean { e } else { best })?;
+        Some(RunResult {
+            dir,
+            seed,
+            evals,
+            final_eval,
+            best,
+        })
+    }
+}
+
+/// A group of runs with the same settings.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Group {
+    /// Preset, algorithm and the settings that depart from them, e.g.
+    /// `paper ddpg target_networks=false`.
+    pub label: String,
+    /// Its runs, by seed.
+    pub runs: Vec<RunResult>,
+    /// Mean of the runs' final returns.
+    pub final_mean: f64,
+    /// Standard deviation of the runs' final returns (population, 0 for one run).
+    pub final_std: f64,
+    /// Mean of the runs' best returns.
+    pub best_mean: f64,
+    /// Standard deviation of the runs' best returns.
+    pub best_std: f64,
+}
+
+/// One point of a group's curve: the mean over the runs evaluated at that step, and their
+/// range.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct CurvePoint {
+    /// Environment steps.
+    pub step: u64,
+    /// Mean over the runs of their mean evaluation return.
+    pub mean: f64,
+    /// The lowest run's.
+    pub low: f64,
+    /// The highest run's.
+    pub high: f64,
+    /// How many runs were evaluated at this step.
+    pub runs: usize,
+}
+
+impl Group {
+    /// The group's curve: at each step where any of its runs was evaluated.
+    ///
+    /// ```
+    /// use trainer::compare::{Comparison, RunResult};
+    /// use trainer::plot::EvalPoint;
+    /// let run = |seed, m| RunResult::new("r".into(), seed, vec![EvalPoint { step: 10, mean: m, std: 0.0 }], None).unwrap();
+    /// let c = Comparison::from_runs(vec![("g".into(), vec![run(0, 1.0), run(1, 3.0)])], "pendulum".into(), None);
+    /// let curve = c.groups[0].curve();
+    /// assert_eq!((curve[0].mean, curve[0].low, curve[0].high, curve[0].runs), (2.0, 1.0, 3.0, 2));
+    /// ```
+    pub fn curve(&self) -> Vec<CurvePoint> {
+        let mut steps: Vec<u64> = self
+            .runs
+            .iter()
+            .flat_map(|r| r.evals.iter().map(|e| e.step))
+            .collect();
+        steps.sort_unstable();
+        steps.dedup();
+        steps
+            .into_iter()
+            .map(|step| {
+                let values: Vec<f64> = self
+                    .runs
+                    .iter()
+                    .filter_map(|r| r.evals.iter().find(|e| e.step == step).map(|e| e.mean))
+                    .collect();
+                CurvePoint {
+                    step,
+                    mean: values.iter().sum::<f64>() / values.len() as f64,
+                    low: values.iter().copied().fold(f64::INFINITY, f64::min),
+                    high: values.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+                    runs: values.len(),
+                }
+            })
+            .collect()
+    }
+}
+
+/// Runs grouped by their settings, on one environment.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Comparison {
+    /// The environment's name.
+    pub env: String,
+    /// The last step whose evaluations count (`None`: all of them).
+    pub up_to: Option<u64>,
+    /// The groups, in the order their first run was given.
+    pub groups: Vec<Group>,
+}
+
+fn mean_std(values: impl Iterator<Item = f64> + Clone) -> (f64, f64) {
+    let n = values.clone().count() as f64;
+    let mean = values.clone().sum::<f64>() / n;
+    let var = values.map(|v| (v - mean) * (v - mean)).sum::<f64>() / n;
+    (mean, var.sqrt())
+}
+
+impl Comparison {
+    /// A comparison of labelled groups of runs (each group non-empty), runs sorted by seed.
+    pub fn from_runs(
+        groups: Vec<(String, Vec<RunResult>)>,
+        env: String,
+        up_to: Option<u64>,
+    ) -> Comparison {
+        let groups = groups
+            .into_iter()
+            .map(|(label, mut runs)| {
+                runs.sort_by_key(|r| r.seed);
+                let (final_mean, final_std) = mean_std(runs.iter().map(|r| r.final_eval.mean));
+                let (best_mean, best_std) = mean_std(runs.iter().map(|r| r.best.mean));
+                Group {
+                    label,
+                    runs,
+                    final_mean,
+                    final_std,
+                    best_mean,
+                    best_std,
+                }
+            })
+            .collect();
+        Comparison { env, up_to, groups }
+    }
+
+    /// Reads the run folders and groups them.
+    pub fn read(dirs: &[PathBuf], up_to: Option<u64>) -> Result<Comparison, CompareError> {
+        let mut keyed: Vec<(String, String, Vec<RunResult>)> = Vec::new();
+        let mut first: Option<(PathBuf, String)> = None;
+        for dir in dirs {
+            let path = dir.join("config.toml");
+            let bytes = artifacts::read_bounded(&path, MAX_CONFIG_BYTES)?;
+            let config = Config::from_toml(&String::from_utf8_lossy(&bytes))
+                .map_err(|source| CompareError::Config { path, source })?;
+            let env = config.env.to_string();
+            match &first {
+                Some((other, other_env)) if *other_env != env => {
+                    return Err(CompareError::MixedEnvironments(
+                        other.clone(),
+                        other_env.clone(),
+                        dir.clone(),
+                        env,
+                    ));
+                }
+                Some(_) => {}
+                None => first = Some((dir.clone(), env)),
+            }
+            let evals = read_evaluations(&dir.join("metrics.csv"))?;
+            let run = RunResult::new(dir.clone(), config.seed, evals, up_to).ok_or_else(|| {
+                let when = up_to.map(|s| format!(" at or before step {s}"));
+                CompareError::NoEvaluations(dir.clone(), when.unwrap_or_default())
+            })?;
+            let key = settings(&config).to_string();
+            match keyed.iter_mut().find(|(k, _, _)| *k == key) {
+                Some((_, _, runs)) => runs.push(run),
+                None => keyed.push((key, label(&config), vec![run])),
+            }
+        }
+        let env = first.map(|(_, env)| env).unwrap_or_default();
+        let groups = keyed.into_iter().map(|(_, l, runs)| (l, runs)).collect();
+        Ok(Comparison::from_runs(groups, env, up_to))
+    }
+}
+
+/// A configuration without the fields that do not make a group.
+fn settings(config: &Config) -> toml::Table {
+    let mut table = toml::Table::try_from(config).expect("a Config always serialises");
+    for field in NOT_SETTINGS {
+        table.remove(field);
+    }
+    table
+}
+
+/// `preset algo` and each setting that differs from what that preset and algorithm give on
+/// this environment.
+fn label(config: &Config) -> String {
+    let flags = Overrides {
+        preset: Some(config.preset),
+        algo: Some(config.algo),
+        env: Some(config.env.clone()),
+        ..Default::default()
+    };
+    let mut text = format!("{} {}", config.preset.name(), config.algo.name());
+    let Ok(base) = Config::resolve(None, &flags) else {
+        return text;
+    };
+    let base = settings(&base);
+    for (field, value) in settings(config) {
+        if base.get(&field) != Some(&value) {
+            text.push_str(&format!(" {field}={value}"));
+        }
+    }
+    text
+}
+
+/// The evaluation rows of a `metrics.csv` (`eval,step,episode,return,return_std,...`).
+fn read_evaluations(path: &Path) -> Result<Vec<EvalPoint>, CompareError> {
+    let bytes = artifacts::read_bounded(path, MAX_METRICS_BYTES)?;
+    let text = String::from_utf8_lossy(&bytes);
+    Ok(text
+        .lines()
+        .filter_map(|line| {
+            let mut cols = line.split(',');
+            (cols.next() == Some("eval")).then_some(())?;
+            let step = cols.next()?.parse().ok()?;
+            let mean = cols.nth(1)?.parse().ok()?;
+            let std = cols.next()?.parse().ok()?;
+            Some(EvalPoint { step, mean, std })
+        })
+        .collect())
+}
