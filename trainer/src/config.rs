@@ -174,7 +174,7 @@ config_fields! {
     #[arg(value_parser = parse_env)]
     env: EnvName,
     /// Preset the settings start from: paper (Lillicrap et al. 2015, with a reward scale per
-    /// environment: 100 on cartpole-swingup, else 1), zoo (RL-Zoo's
+    /// environment, which --print-config shows), zoo (RL-Zoo's
     /// Pendulum-v1 DDPG, the default), tiny (64-64 actors for the MCU), fujimoto (the TD3
     /// paper's MuJoCo settings: its "our DDPG", and TD3 with --algo td3).
     #[arg(value_enum)]
