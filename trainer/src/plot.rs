@@ -4,6 +4,7 @@
 //! plot of the critic's estimates against observed returns. Text uses the embedded DejaVu
 //! Sans, so no system fonts are needed.
 
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use std::path::Path;
 
@@ -36,6 +37,52 @@ fn steps_label(steps: &f64) -> String {
     }
 }
 
+/// A return against environment steps chart.
+type StepsChart<'a, 'b> =
+    ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// The frame of both step-axis plots: a 900 x 500 PNG at `path` with steps `0..max_step`
+/// across and the returns in `lo..hi` (widened by [`axis_range`]) up, the series that `draw`
+/// adds, and their legend in the lower right.
+fn steps_chart(
+    path: &Path,
+    title: &str,
+    y_desc: &str,
+    max_step: f64,
+    (lo, hi): (f64, f64),
+    draw: impl FnOnce(&mut StepsChart<'_, '_>) -> Result<(), String>,
+) -> Result<(), String> {
+    artifacts::register_font();
+    let root = BitMapBackend::new(path, (900, 500)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let (lo, hi) = axis_range(lo, hi);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0.0..max_step, lo..hi)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc("environment steps")
+        .x_label_formatter(&steps_label)
+        .y_desc(y_desc)
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    draw(&mut chart)?;
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .position(SeriesLabelPosition::LowerRight)
+        .draw()
+        .map_err(|e| e.to_string())?;
+    root.present().map_err(|e| e.to_string())
+}
+
 /// The data's range `[lo, hi]` with 5% to spare each side, or `[-1, 1]` without finite data.
 fn axis_range(lo: f64, hi: f64) -> (f64, f64) {
     if lo.is_finite() && hi.is_finite() && hi > lo {
@@ -63,9 +110,6 @@ pub fn learning_curve(
     episodes: &[EpisodePoint],
     points: &[EvalPoint],
 ) -> Result<(), String> {
-    artifacts::register_font();
-    let root = BitMapBackend::new(path, (900, 500)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| e.to_string())?;
     let max_step = points
         .iter()
         .map(|p| p.step)
@@ -86,64 +130,42 @@ pub fn learning_curve(
         .chain(episodes.iter().map(|e| e.ret))
         .filter(finite)
         .fold(f64::NEG_INFINITY, f64::max);
-    let (lo, hi) = axis_range(lo, hi);
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22))
-        .margin(15)
-        .x_label_area_size(45)
-        .y_label_area_size(70)
-        .build_cartesian_2d(0.0..max_step, lo..hi)
-        .map_err(|e| e.to_string())?;
-    chart
-        .configure_mesh()
-        .x_desc("environment steps")
-        .x_label_formatter(&steps_label)
-        .y_desc("episode return")
-        .label_style(("sans-serif", 14))
-        .draw()
-        .map_err(|e| e.to_string())?;
-    let grey = RGBColor(120, 120, 120);
-    chart
-        .draw_series(
-            episodes
-                .iter()
-                .map(|e| Circle::new((e.step as f64, e.ret), 2, grey.mix(0.5).filled())),
-        )
-        .map_err(|e| e.to_string())?
-        .label("training episodes (with exploration noise)")
-        .legend(move |(x, y)| Circle::new((x + 10, y), 3, grey.filled()));
-    let band: Vec<(f64, f64)> = points
-        .iter()
-        .map(|p| (p.step as f64, p.mean + p.std))
-        .chain(points.iter().rev().map(|p| (p.step as f64, p.mean - p.std)))
-        .collect();
-    chart
-        .draw_series(std::iter::once(Polygon::new(band, BLUE.mix(0.15))))
-        .map_err(|e| e.to_string())?;
-    chart
-        .draw_series(LineSeries::new(
-            points.iter().map(|p| (p.step as f64, p.mean)),
-            BLUE.stroke_width(2),
-        ))
-        .map_err(|e| e.to_string())?
-        .label("evaluation: mean ± std, deterministic policy")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
-    chart
-        .draw_series(
-            points
-                .iter()
-                .map(|p| Circle::new((p.step as f64, p.mean), 3, BLUE.filled())),
-        )
-        .map_err(|e| e.to_string())?;
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .position(SeriesLabelPosition::LowerRight)
-        .draw()
-        .map_err(|e| e.to_string())?;
-    root.present().map_err(|e| e.to_string())
+    steps_chart(path, title, "episode return", max_step, (lo, hi), |chart| {
+        let grey = RGBColor(120, 120, 120);
+        chart
+            .draw_series(
+                episodes
+                    .iter()
+                    .map(|e| Circle::new((e.step as f64, e.ret), 2, grey.mix(0.5).filled())),
+            )
+            .map_err(|e| e.to_string())?
+            .label("training episodes (with exploration noise)")
+            .legend(move |(x, y)| Circle::new((x + 10, y), 3, grey.filled()));
+        let band: Vec<(f64, f64)> = points
+            .iter()
+            .map(|p| (p.step as f64, p.mean + p.std))
+            .chain(points.iter().rev().map(|p| (p.step as f64, p.mean - p.std)))
+            .collect();
+        chart
+            .draw_series(std::iter::once(Polygon::new(band, BLUE.mix(0.15))))
+            .map_err(|e| e.to_string())?;
+        chart
+            .draw_series(LineSeries::new(
+                points.iter().map(|p| (p.step as f64, p.mean)),
+                BLUE.stroke_width(2),
+            ))
+            .map_err(|e| e.to_string())?
+            .label("evaluation: mean ± std, deterministic policy")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+        chart
+            .draw_series(
+                points
+                    .iter()
+                    .map(|p| Circle::new((p.step as f64, p.mean), 3, BLUE.filled())),
+            )
+            .map_err(|e| e.to_string())?;
+        Ok(())
+    })
 }
 
 /// Draws the critic's estimates against the observed discounted returns to `path` (PNG,
@@ -240,9 +262,6 @@ pub fn compare_curves(
     title: &str,
     groups: &[(&str, Vec<crate::compare::CurvePoint>)],
 ) -> Result<(), String> {
-    artifacts::register_font();
-    let root = BitMapBackend::new(path, (900, 500)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| e.to_string())?;
     let points = || groups.iter().flat_map(|(_, curve)| curve.iter());
     let max_step = points().map(|p| p.step).max().unwrap_or(1).max(1) as f64;
     let (lo, hi) = points()
@@ -251,53 +270,32 @@ pub fn compare_curves(
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
             (lo.min(v), hi.max(v))
         });
-    let (lo, hi) = axis_range(lo, hi);
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22))
-        .margin(15)
-        .x_label_area_size(45)
-        .y_label_area_size(70)
-        .build_cartesian_2d(0.0..max_step, lo..hi)
-        .map_err(|e| e.to_string())?;
-    chart
-        .configure_mesh()
-        .x_desc("environment steps")
-        .x_label_formatter(&steps_label)
-        .y_desc("evaluation return (mean over seeds; band: their range)")
-        .label_style(("sans-serif", 14))
-        .draw()
-        .map_err(|e| e.to_string())?;
-    for (i, (label, curve)) in groups.iter().enumerate() {
-        let colour = Palette99::pick(i).to_rgba();
-        let band: Vec<(f64, f64)> = curve
-            .iter()
-            .map(|p| (p.step as f64, p.high))
-            .chain(curve.iter().rev().map(|p| (p.step as f64, p.low)))
-            .collect();
-        chart
-            .draw_series(std::iter::once(Polygon::new(band, colour.mix(0.15))))
-            .map_err(|e| e.to_string())?;
-        chart
-            .draw_series(LineSeries::new(
-                curve.iter().map(|p| (p.step as f64, p.mean)),
-                colour.stroke_width(2),
-            ))
-            .map_err(|e| e.to_string())?
-            .label(match curve.iter().map(|p| p.runs).max().unwrap_or(0) {
-                1 => format!("{label} (1 seed)"),
-                n => format!("{label} ({n} seeds)"),
-            })
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
-            });
-    }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .position(SeriesLabelPosition::LowerRight)
-        .draw()
-        .map_err(|e| e.to_string())?;
-    root.present().map_err(|e| e.to_string())
+    let y_desc = "evaluation return (mean over seeds; band: their range)";
+    steps_chart(path, title, y_desc, max_step, (lo, hi), |chart| {
+        for (i, (label, curve)) in groups.iter().enumerate() {
+            let colour = Palette99::pick(i).to_rgba();
+            let band: Vec<(f64, f64)> = curve
+                .iter()
+                .map(|p| (p.step as f64, p.high))
+                .chain(curve.iter().rev().map(|p| (p.step as f64, p.low)))
+                .collect();
+            chart
+                .draw_series(std::iter::once(Polygon::new(band, colour.mix(0.15))))
+                .map_err(|e| e.to_string())?;
+            chart
+                .draw_series(LineSeries::new(
+                    curve.iter().map(|p| (p.step as f64, p.mean)),
+                    colour.stroke_width(2),
+                ))
+                .map_err(|e| e.to_string())?
+                .label(match curve.iter().map(|p| p.runs).max().unwrap_or(0) {
+                    1 => format!("{label} (1 seed)"),
+                    n => format!("{label} ({n} seeds)"),
+                })
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+                });
+        }
+        Ok(())
+    })
 }
