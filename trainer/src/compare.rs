@@ -27,6 +27,7 @@
 
 use crate::config::{Config, ConfigError, MAX_CONFIG_BYTES, Overrides};
 use crate::plot::EvalPoint;
+use crate::train::metrics_rows;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
@@ -294,19 +295,17 @@ fn label(config: &Config) -> String {
     text
 }
 
-/// The evaluation rows of a `metrics.csv` (`eval,step,episode,return,return_std,...`).
+/// The evaluation rows of a `metrics.csv`.
 fn read_evaluations(path: &Path) -> Result<Vec<EvalPoint>, CompareError> {
     let bytes = artifacts::read_bounded(path, MAX_METRICS_BYTES)?;
     let text = String::from_utf8_lossy(&bytes);
-    Ok(text
-        .lines()
-        .filter_map(|line| {
-            let mut cols = line.split(',');
-            (cols.next() == Some("eval")).then_some(())?;
-            let step = cols.next()?.parse().ok()?;
-            let mean = cols.nth(1)?.parse().ok()?;
-            let std = cols.next()?.parse().ok()?;
-            Some(EvalPoint { step, mean, std })
+    Ok(metrics_rows(&text, "eval")
+        .filter_map(|(step, mean, std)| {
+            Some(EvalPoint {
+                step,
+                mean,
+                std: std?,
+            })
         })
         .collect())
 }

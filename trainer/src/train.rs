@@ -44,6 +44,28 @@ use std::time::Instant;
 pub const METRICS_HEADER: &str =
     "kind,step,episode,return,return_std,length,critic_loss,actor_loss,steps_per_s,wall_s";
 
+/// The `kind` rows (`episode` or `eval`) of a `metrics.csv`'s text as (step, return,
+/// return_std if given): the one reader of [`METRICS_HEADER`]'s layout. Rows it cannot read
+/// (a last line cut by a kill) are skipped.
+///
+/// ```
+/// let text = "eval,5000,5,-150.5,3.25,10,,,900.0,1.5\nepisode,5200,6,-300,,200,0.1,,900.0,1.6";
+/// let rows: Vec<_> = trainer::train::metrics_rows(text, "eval").collect();
+/// assert_eq!(rows, vec![(5000, -150.5, Some(3.25))]);
+/// ```
+pub fn metrics_rows<'a>(
+    text: &'a str,
+    kind: &'a str,
+) -> impl Iterator<Item = (u64, f64, Option<f64>)> + 'a {
+    text.lines().filter_map(move |line| {
+        let mut cols = line.split(',');
+        (cols.next() == Some(kind)).then_some(())?;
+        let step = cols.next()?.parse().ok()?;
+        let ret = cols.nth(1)?.parse().ok()?;
+        Some((step, ret, cols.next()?.parse().ok()))
+    })
+}
+
 /// What can go wrong with a run.
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
@@ -642,15 +664,8 @@ impl Run {
     fn episode_points(&self) -> Result<Vec<EpisodePoint>, TrainError> {
         let path = self.dir.join("metrics.csv");
         let text = std::fs::read_to_string(&path).map_err(io_err(&path))?;
-        Ok(text
-            .lines()
-            .filter_map(|line| {
-                let mut cols = line.split(',');
-                (cols.next() == Some("episode")).then_some(())?;
-                let step = cols.next()?.parse().ok()?;
-                let ret = cols.nth(1)?.parse().ok()?;
-                Some(EpisodePoint { step, ret })
-            })
+        Ok(metrics_rows(&text, "episode")
+            .map(|(step, ret, _)| EpisodePoint { step, ret })
             .collect())
     }
 
