@@ -26,6 +26,7 @@
 //! ```
 
 use crate::config::{Config, ConfigError, MAX_CONFIG_BYTES, Overrides};
+use crate::eval::mean_std;
 use crate::plot::EvalPoint;
 use crate::train::metrics_rows;
 use serde::Serialize;
@@ -192,13 +193,6 @@ pub struct Comparison {
     pub groups: Vec<Group>,
 }
 
-fn mean_std(values: impl Iterator<Item = f64> + Clone) -> (f64, f64) {
-    let n = values.clone().count() as f64;
-    let mean = values.clone().sum::<f64>() / n;
-    let var = values.map(|v| (v - mean) * (v - mean)).sum::<f64>() / n;
-    (mean, var.sqrt())
-}
-
 impl Comparison {
     /// A comparison of labelled groups of runs (each group non-empty), runs sorted by seed.
     pub fn from_runs(
@@ -210,8 +204,10 @@ impl Comparison {
             .into_iter()
             .map(|(label, mut runs)| {
                 runs.sort_by_key(|r| r.seed);
-                let (final_mean, final_std) = mean_std(runs.iter().map(|r| r.final_eval.mean));
-                let (best_mean, best_std) = mean_std(runs.iter().map(|r| r.best.mean));
+                let (final_mean, final_std) =
+                    mean_std(&runs.iter().map(|r| r.final_eval.mean).collect::<Vec<_>>());
+                let (best_mean, best_std) =
+                    mean_std(&runs.iter().map(|r| r.best.mean).collect::<Vec<_>>());
                 Group {
                     label,
                     runs,

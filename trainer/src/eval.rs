@@ -26,6 +26,20 @@ pub struct EvalResult {
     pub seed: u64,
 }
 
+/// The mean and population standard deviation of returns (both 0 for none): an evaluation's
+/// over its episodes, `trainer compare`'s over seeds.
+///
+/// ```
+/// assert_eq!(trainer::eval::mean_std(&[1.0, 3.0]), (2.0, 1.0));
+/// assert_eq!(trainer::eval::mean_std(&[]), (0.0, 0.0));
+/// ```
+pub fn mean_std(values: &[f64]) -> (f64, f64) {
+    let n = values.len().max(1) as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let var = values.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n;
+    (mean, var.sqrt())
+}
+
 /// Scales an action from `[-1, 1]` to the environment's bounds.
 ///
 /// ```
@@ -84,12 +98,10 @@ pub fn run_episodes(
         }
         returns.push(total);
     }
-    let n = returns.len().max(1) as f64;
-    let mean = returns.iter().sum::<f64>() / n;
-    let var = returns.iter().map(|r| (r - mean) * (r - mean)).sum::<f64>() / n;
+    let (mean, std) = mean_std(&returns);
     Ok(EvalResult {
         eval_return_mean: mean,
-        eval_return_std: var.sqrt(),
+        eval_return_std: std,
         episodes: returns.len(),
         returns,
         seed,
