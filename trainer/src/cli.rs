@@ -11,12 +11,14 @@
 //! ```
 
 use crate::agent::Agent;
-use crate::compare::{CompareError, Comparison, CurvePoint};
+use crate::compare::{self, CompareError, Comparison, CurvePoint};
 use crate::config::{Config, ConfigError, Overrides};
 use crate::environment::EnvName;
 use crate::eval::{EVAL_SEED_BASE, evaluate_agent};
 use crate::export::{ExportError, ExportOptions, HostPolicy, evaluate_policy, export_run};
+use crate::report::{Report, ReportError};
 use crate::rollout::{Reset, RolloutError, parse_actions, parse_state, rollout};
+use crate::sweep::{self, Sweep, SweepError, Tally, local, slurm};
 use crate::train::{Run, RunOptions, TrainError, load_checkpoint};
 use crate::{plot, q_estimates};
 use artifacts::exit;
@@ -169,6 +171,75 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Run many trainings from one spec: seeds x a grid x random draws of any config fields.
+    ///
+    /// The spec (TOML) gives `seeds` ("0..10" or a list), `threads` per run, `[base]` config
+    /// fields, an optional `[grid]` of values to combine and an optional `[random]` block of
+    /// `samples` draws (`{ uniform = [lo, hi] }`, `{ log_uniform = [lo, hi] }`,
+    /// `{ choice = [...] }`). Each run is an ordinary run folder, OUT/<setting>/seed-<n>.
+    /// Calling it again resumes: finished runs are skipped, interrupted ones resume from their
+    /// checkpoint, failed ones (error.txt in their folder) are tried again; a spec may gain
+    /// runs, but a started run's settings may not change. Ctrl-C stops cleanly.
+    ///
+    /// Exit status: 0 when every run has finished, 1 when some failed, diverged or were
+    /// interrupted, 2 for a bad spec or folder. Examples:
+    ///
+    ///   trainer sweep --spec bench/sweeps/pendulum-td3-tiny.toml --out runs/pendulum-td3
+    ///   trainer sweep --spec sweep.toml --out /shared/runs/s1 --backend slurm --jobs 8
+    ///   trainer sweep --status --out /shared/runs/s1
+    ///   trainer report runs/pendulum-td3
+    #[command(verbatim_doc_comment)]
+    Sweep {
+        /// The sweep spec (TOML).
+        #[arg(long, required_unless_present_any = ["status", "task"])]
+        spec: Option<PathBuf>,
+        /// The sweep folder (created; an existing one must hold this sweep).
+        #[arg(long)]
+        out: PathBuf,
+        /// Where the runs run: local (this machine) or slurm (one sbatch job array).
+        #[arg(long, value_enum, default_value_t = Backend::Local)]
+        backend: Backend,
+        /// The most runs at once (local default: cores / threads per run; slurm: the
+        /// array's %K throttle, none by default).
+        #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+        jobs: Option<u32>,
+        /// slurm: wait for the job array to finish (sbatch --wait), then report as local does.
+        #[arg(long, requires = "spec")]
+        wait: bool,
+        /// Print how the runs of OUT stand (exit 0 when all have finished, 1 otherwise).
+        #[arg(long, conflicts_with_all = ["spec", "task"])]
+        status: bool,
+        /// Train run I of OUT's plan in this process (what each local process and Slurm
+        /// array task runs).
+        #[arg(long, value_name = "I", hide = true, conflicts_with = "spec")]
+        task: Option<usize>,
+        /// No progress display or per-run lines.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Tables of a sweep's (or any folder of runs') results with statistics across seeds.
+    ///
+    /// One table per environment, one row per setting (runs that differ only in seed and
+    /// budget): seeds, interquartile mean of the final evaluation returns with its 95%
+    /// stratified-bootstrap interval (rliable's definitions), median, mean ± standard error,
+    /// worst seed, wall and CPU seconds per run. Writes DIR/report/ (or --out):
+    /// report.json, and per environment <env>-curves.png (IQM over seeds with its interval)
+    /// and <env>-profile.png (performance profiles). Unfinished or diverged runs are listed,
+    /// not counted. Examples:
+    ///
+    ///   trainer report runs/pendulum-td3
+    ///   trainer report runs/mujoco --out docs/figures/mujoco --json
+    #[command(verbatim_doc_comment)]
+    Report {
+        /// The folder of runs (searched four levels deep).
+        dir: PathBuf,
+        /// Where the JSON and PNGs go (default DIR/report).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Print report.json instead of the tables.
+        #[arg(long)]
+        json: bool,
+    },
     /// Replay an action sequence through an environment and print the trajectory as CSV.
     ///
     /// Prints `t,action0..,obs0..,reward,terminated,truncated`: a first row `t=-1` with the
@@ -195,6 +266,15 @@ enum Command {
     },
 }
 
+/// Where a sweep's runs run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum Backend {
+    /// This machine.
+    Local,
+    /// A Slurm cluster: one sbatch job array.
+    Slurm,
+}
+
 /// Every way a command can fail, mapped to its exit status in one place.
 #[derive(Debug, thiserror::Error)]
 enum Failure {
@@ -208,6 +288,13 @@ enum Failure {
     Read(#[from] artifacts::ReadError),
     #[error(transparent)]
     Compare(#[from] CompareError),
+    #[error(transparent)]
+    Sweep(#[from] SweepError),
+    #[error(transparent)]
+    Report(#[from] ReportError),
+    /// The work ran and not all of it succeeded (a sweep with failed or unfinished runs).
+    #[error("{0}")]
+    Incomplete(String),
     #[error("{0}")]
     Rollout(String),
     #[error("{0}")]
@@ -219,7 +306,12 @@ impl Failure {
     /// I/O: the same meanings as firmware-sim's.
     fn exit_code(&self) -> u8 {
         match self {
-            Failure::Train(TrainError::Diverged { .. }) => exit::CHECK_FAILED,
+            Failure::Train(TrainError::Diverged { .. })
+            | Failure::Sweep(SweepError::Run {
+                source: TrainError::Diverged { .. },
+                ..
+            })
+            | Failure::Incomplete(_) => exit::CHECK_FAILED,
             _ => exit::BAD_INPUT,
         }
     }
@@ -449,7 +541,8 @@ fn run(cli: Cli) -> Result<(), Failure> {
                     .collect();
                 let title = format!("{}: evaluation returns", comparison.env);
                 artifacts::replace_with(png, |tmp| {
-                    plot::compare_curves(tmp, &title, &curves).map_err(std::io::Error::other)
+                    plot::compare_curves(tmp, &title, compare::CURVE_BAND, &curves)
+                        .map_err(std::io::Error::other)
                 })
                 .map_err(|source| TrainError::Io {
                     path: png.clone(),
@@ -492,6 +585,95 @@ fn run(cli: Cli) -> Result<(), Failure> {
             }
             if let Some(png) = plot {
                 println!("-> {}", png.display());
+            }
+            Ok(())
+        }
+        Command::Sweep {
+            spec,
+            out,
+            backend,
+            jobs,
+            wait,
+            status,
+            task,
+            quiet,
+        } => {
+            if let Some(i) = task {
+                return Ok(Sweep::open(&out)?.run_task(i)?);
+            }
+            if backend == Backend::Slurm && !status {
+                // Before anything is written: a plan nobody can submit is of no use.
+                slurm::sbatch()?;
+            }
+            let sweep = match &spec {
+                Some(spec) => Sweep::plan(spec, &out)?,
+                None => Sweep::open(&out)?,
+            };
+            if !status {
+                let exe = std::env::current_exe().map_err(|source| TrainError::Io {
+                    path: "trainer".into(),
+                    source,
+                })?;
+                let jobs = jobs.map(|j| j as usize);
+                match backend {
+                    Backend::Local => {
+                        let jobs = jobs.unwrap_or_else(|| local::default_jobs(sweep.threads));
+                        if local::run(&sweep, &exe, jobs, quiet)? == local::Ending::Interrupted {
+                            return Err(Failure::Incomplete(format!(
+                                "interrupted: {}; the same command resumes",
+                                Tally::of(&sweep.statuses())
+                            )));
+                        }
+                    }
+                    Backend::Slurm => {
+                        let options = slurm::Submit { jobs, wait };
+                        match slurm::submit(&sweep, &exe, &options)? {
+                            Some(job) if !wait => {
+                                println!(
+                                    "submitted job array {job} for {}; trainer sweep --status --out {} shows progress",
+                                    Tally::of(&sweep.statuses()),
+                                    out.display()
+                                );
+                                return Ok(());
+                            }
+                            Some(_) | None => {}
+                        }
+                    }
+                }
+            }
+            let statuses = sweep.statuses();
+            for (planned, s) in sweep.runs.iter().zip(&statuses) {
+                match s {
+                    sweep::RunStatus::Failed(why) => println!("{}: failed: {why}", planned.dir),
+                    sweep::RunStatus::Diverged { step } => {
+                        println!("{}: diverged at step {step}", planned.dir)
+                    }
+                    _ => {}
+                }
+            }
+            let tally = Tally::of(&statuses);
+            println!("{}: {tally}", out.display());
+            if tally.complete() {
+                Ok(())
+            } else {
+                Err(Failure::Incomplete(format!(
+                    "{} of {} runs have not finished well",
+                    tally.failed + tally.diverged + tally.running + tally.waiting,
+                    statuses.len()
+                )))
+            }
+        }
+        Command::Report { dir, out, json } => {
+            let report = Report::read(&dir)?;
+            let out = out.unwrap_or_else(|| dir.join("report"));
+            let written = report.write(&out)?;
+            if json {
+                println!("{}", serde_json::to_string(&report).expect("serialisable"));
+            } else {
+                print!("{}", report.markdown());
+                for path in written {
+                    println!("wrote {}", path.display());
+                }
             }
             Ok(())
         }

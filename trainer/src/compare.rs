@@ -26,14 +26,17 @@
 //! ```
 
 use crate::config::{Config, ConfigError, MAX_CONFIG_BYTES, Overrides};
-use crate::eval::mean_std;
 use crate::plot::EvalPoint;
+use crate::stats::mean_std;
 use crate::train::metrics_rows;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
 /// The largest `metrics.csv` read: a 10M-step run of 200-step episodes writes about 5 MB.
 pub const MAX_METRICS_BYTES: u64 = 1 << 30;
+
+/// What the curves of [`Group::curve`] show, as their plot's axis says.
+pub const CURVE_BAND: &str = "evaluation return (mean over seeds; band: their range)";
 
 /// The fields that do not split runs into groups: a seed and a budget are not settings.
 const NOT_SETTINGS: [&str; 4] = ["seed", "steps", "stop_reward_threshold", "checkpoint_freq"];
@@ -127,17 +130,17 @@ pub struct Group {
     pub best_std: f64,
 }
 
-/// One point of a group's curve: the mean over the runs evaluated at that step, and their
-/// range.
+/// One point of a group's curve: a centre line and a band over the runs evaluated at that
+/// step (here their mean and range; `trainer report`'s are the IQM and its interval).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct CurvePoint {
     /// Environment steps.
     pub step: u64,
-    /// Mean over the runs of their mean evaluation return.
-    pub mean: f64,
-    /// The lowest run's.
+    /// The line: the mean over the runs of their mean evaluation return.
+    pub centre: f64,
+    /// The band's lower edge: the lowest run's.
     pub low: f64,
-    /// The highest run's.
+    /// The band's upper edge: the highest run's.
     pub high: f64,
     /// How many runs were evaluated at this step.
     pub runs: usize,
@@ -152,7 +155,7 @@ impl Group {
     /// let run = |seed, m| RunResult::new("r".into(), seed, vec![EvalPoint { step: 10, mean: m, std: 0.0 }], None).unwrap();
     /// let c = Comparison::from_runs(vec![("g".into(), vec![run(0, 1.0), run(1, 3.0)])], "pendulum".into(), None);
     /// let curve = c.groups[0].curve();
-    /// assert_eq!((curve[0].mean, curve[0].low, curve[0].high, curve[0].runs), (2.0, 1.0, 3.0, 2));
+    /// assert_eq!((curve[0].centre, curve[0].low, curve[0].high, curve[0].runs), (2.0, 1.0, 3.0, 2));
     /// ```
     pub fn curve(&self) -> Vec<CurvePoint> {
         let mut steps: Vec<u64> = self
@@ -172,7 +175,7 @@ impl Group {
                     .collect();
                 CurvePoint {
                     step,
-                    mean: values.iter().sum::<f64>() / values.len() as f64,
+                    centre: values.iter().sum::<f64>() / values.len() as f64,
                     low: values.iter().copied().fold(f64::INFINITY, f64::min),
                     high: values.iter().copied().fold(f64::NEG_INFINITY, f64::max),
                     runs: values.len(),
@@ -226,10 +229,7 @@ impl Comparison {
         let mut keyed: Vec<(String, String, Vec<RunResult>)> = Vec::new();
         let mut first: Option<(PathBuf, String)> = None;
         for dir in dirs {
-            let path = dir.join("config.toml");
-            let bytes = artifacts::read_bounded(&path, MAX_CONFIG_BYTES)?;
-            let config = Config::from_toml(&String::from_utf8_lossy(&bytes))
-                .map_err(|source| CompareError::Config { path, source })?;
+            let config = read_config(dir)?;
             let env = config.env.to_string();
             match &first {
                 Some((other, other_env)) if *other_env != env => {
@@ -260,6 +260,14 @@ impl Comparison {
     }
 }
 
+/// A run folder's `config.toml`.
+pub fn read_config(dir: &Path) -> Result<Config, CompareError> {
+    let path = dir.join("config.toml");
+    let bytes = artifacts::read_bounded(&path, MAX_CONFIG_BYTES)?;
+    Config::from_toml(&String::from_utf8_lossy(&bytes))
+        .map_err(|source| CompareError::Config { path, source })
+}
+
 /// A configuration without the fields that do not make a group.
 fn settings(config: &Config) -> toml::Table {
     let mut table = toml::Table::try_from(config).expect("a Config always serialises");
@@ -272,23 +280,38 @@ fn settings(config: &Config) -> toml::Table {
 /// `preset algo` and each setting that differs from what that preset and algorithm give on
 /// this environment.
 fn label(config: &Config) -> String {
+    label_parts(config).join(" ")
+}
+
+/// The words of a group's label: `preset`, `algo`, then `field=value` for each setting that
+/// differs from what that preset and algorithm give on this environment.
+///
+/// ```
+/// let mut c = trainer::config::Config::preset(trainer::config::Preset::Tiny);
+/// c.tau = 0.01;
+/// assert_eq!(trainer::compare::label_parts(&c), ["tiny", "ddpg", "tau=0.01"]);
+/// ```
+pub fn label_parts(config: &Config) -> Vec<String> {
     let flags = Overrides {
         preset: Some(config.preset),
         algo: Some(config.algo),
         env: Some(config.env.clone()),
         ..Default::default()
     };
-    let mut text = format!("{} {}", config.preset.name(), config.algo.name());
+    let mut parts = vec![
+        config.preset.name().to_string(),
+        config.algo.name().to_string(),
+    ];
     let Ok(base) = Config::resolve(None, &flags) else {
-        return text;
+        return parts;
     };
     let base = settings(&base);
     for (field, value) in settings(config) {
         if base.get(&field) != Some(&value) {
-            text.push_str(&format!(" {field}={value}"));
+            parts.push(format!("{field}={value}"));
         }
     }
-    text
+    parts
 }
 
 /// The evaluation rows of a `metrics.csv`.

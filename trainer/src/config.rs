@@ -424,18 +424,38 @@ impl Config {
     /// assert_eq!((cfg.preset, cfg.batch_size, cfg.seed), (Preset::Paper, 64, 4));
     /// ```
     pub fn resolve(file: Option<&Path>, overrides: &Overrides) -> Result<Config, ConfigError> {
-        let in_file = |e: &dyn std::fmt::Display| match file {
-            Some(p) => format!("{}: {e}", p.display()),
-            None => e.to_string(),
-        };
         let file_table = match file {
             Some(path) => {
                 let bytes = artifacts::read_bounded(path, MAX_CONFIG_BYTES)?;
                 String::from_utf8_lossy(&bytes)
                     .parse::<toml::Table>()
-                    .map_err(|e| ConfigError::Toml(in_file(&e.message())))?
+                    .map_err(|e| {
+                        ConfigError::Toml(format!("{}: {}", path.display(), e.message()))
+                    })?
             }
             None => toml::Table::new(),
+        };
+        let context = file.map(|p| p.display().to_string());
+        Config::resolve_table(file_table, overrides, context.as_deref())
+    }
+
+    /// [`Config::resolve`] with the file's fields already in a table; errors start with
+    /// `context` (the file, or what else the table came from).
+    ///
+    /// ```
+    /// use trainer::config::{Config, Overrides};
+    /// let table: toml::Table = "preset = \"tiny\"\nalgo = \"td3\"".parse().unwrap();
+    /// let cfg = Config::resolve_table(table, &Overrides::default(), None).unwrap();
+    /// assert_eq!((cfg.actor_hidden, cfg.policy_delay), (vec![64, 64], 2));
+    /// ```
+    pub fn resolve_table(
+        file_table: toml::Table,
+        overrides: &Overrides,
+        context: Option<&str>,
+    ) -> Result<Config, ConfigError> {
+        let in_file = |e: &dyn std::fmt::Display| match context {
+            Some(c) => format!("{c}: {e}"),
+            None => e.to_string(),
         };
         let preset = match (overrides.preset, file_table.get("preset")) {
             (Some(p), _) => p,

@@ -4,6 +4,7 @@
 use crate::agent::Agent;
 use crate::environment::{EnvFailure, EnvName};
 use crate::obs_norm::RunningMeanStd;
+use crate::stats::mean_std;
 use envs::Step;
 use serde::Serialize;
 
@@ -24,20 +25,6 @@ pub struct EvalResult {
     pub returns: Vec<f64>,
     /// Seed of the first episode.
     pub seed: u64,
-}
-
-/// The mean and population standard deviation of returns (both 0 for none): an evaluation's
-/// over its episodes, `trainer compare`'s over seeds.
-///
-/// ```
-/// assert_eq!(trainer::eval::mean_std(&[1.0, 3.0]), (2.0, 1.0));
-/// assert_eq!(trainer::eval::mean_std(&[]), (0.0, 0.0));
-/// ```
-pub fn mean_std(values: &[f64]) -> (f64, f64) {
-    let n = values.len().max(1) as f64;
-    let mean = values.iter().sum::<f64>() / n;
-    let var = values.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n;
-    (mean, var.sqrt())
 }
 
 /// Scales an action from `[-1, 1]` to the environment's bounds.

@@ -10,7 +10,8 @@
 //! with explicit backward passes, Adam, soft updates), [`threads`] (how an update uses two
 //! cores), [`replay`], [`noise`], [`obs_norm`],
 //! [`eval`], [`plot`], [`q_estimates`] (the critic against observed returns), [`compare`] (runs
-//! side by side), and [`rollout`]
+//! side by side), [`sweep`] (many runs, locally or on Slurm), [`stats`] and [`report`]
+//! (results across seeds), and [`rollout`]
 //! for replaying actions through an environment.
 //!
 //! ```
@@ -37,6 +38,9 @@ pub mod obs_norm;
 pub mod plot;
 pub mod q_estimates;
 pub mod replay;
+pub mod report;
 pub mod rollout;
+pub mod stats;
+pub mod sweep;
 pub mod threads;
 pub mod train;

@@ -1,7 +1,8 @@
 //! `learning_curve.png`: every training episode's return (with exploration noise) as faint
 //! points, and over them the evaluations' mean return (deterministic policy) with the spread
 //! of the evaluation episodes, against environment steps; and `trainer eval --q-vs-return`'s
-//! plot of the critic's estimates against observed returns. Text uses the embedded DejaVu
+//! plot of the critic's estimates against observed returns; the curves and performance
+//! profiles of `trainer compare` and `trainer report`. Text uses the embedded DejaVu
 //! Sans, so no system fonts are needed.
 
 use plotters::coord::types::RangedCoordf64;
@@ -245,21 +246,23 @@ pub fn q_vs_return(
 }
 
 /// Draws groups of runs' evaluation curves to `path` (PNG, 900 x 500): `trainer compare`'s
-/// plot. Each group is a line through its mean over seeds, with the seeds' range as a band.
+/// and `trainer report`'s plots. Each group is a line through its points' centres, with
+/// their bands; `y_desc` says what they are.
 ///
 /// ```
 /// use trainer::compare::CurvePoint;
 /// use trainer::plot::compare_curves;
 /// let dir = tempfile::tempdir().unwrap();
 /// let path = dir.path().join("curves.png");
-/// let p = |step, mean| CurvePoint { step, mean, low: mean - 5.0, high: mean + 5.0, runs: 3 };
+/// let p = |step, centre| CurvePoint { step, centre, low: centre - 5.0, high: centre + 5.0, runs: 3 };
 /// let groups = [("paper ddpg", vec![p(5_000, 100.0), p(10_000, 300.0)])];
-/// compare_curves(&path, "cartpole-swingup", &groups).unwrap();
+/// compare_curves(&path, "cartpole-swingup", "evaluation return", &groups).unwrap();
 /// assert!(std::fs::metadata(&path).unwrap().len() > 1000);
 /// ```
 pub fn compare_curves(
     path: &Path,
     title: &str,
+    y_desc: &str,
     groups: &[(&str, Vec<crate::compare::CurvePoint>)],
 ) -> Result<(), String> {
     let points = || groups.iter().flat_map(|(_, curve)| curve.iter());
@@ -270,7 +273,6 @@ pub fn compare_curves(
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
             (lo.min(v), hi.max(v))
         });
-    let y_desc = "evaluation return (mean over seeds; band: their range)";
     steps_chart(path, title, y_desc, max_step, (lo, hi), |chart| {
         for (i, (label, curve)) in groups.iter().enumerate() {
             let colour = Palette99::pick(i).to_rgba();
@@ -284,7 +286,7 @@ pub fn compare_curves(
                 .map_err(|e| e.to_string())?;
             chart
                 .draw_series(LineSeries::new(
-                    curve.iter().map(|p| (p.step as f64, p.mean)),
+                    curve.iter().map(|p| (p.step as f64, p.centre)),
                     colour.stroke_width(2),
                 ))
                 .map_err(|e| e.to_string())?
@@ -298,4 +300,71 @@ pub fn compare_curves(
         }
         Ok(())
     })
+}
+
+/// Draws performance profiles to `path` (PNG, 900 x 500): for each setting, the fraction of
+/// its runs whose final return is above each threshold (`trainer report`'s plot; a curve
+/// that lies higher is better everywhere). Each profile is `(threshold, fraction)` pairs in
+/// threshold order.
+///
+/// ```
+/// use trainer::plot::performance_profiles;
+/// let dir = tempfile::tempdir().unwrap();
+/// let path = dir.path().join("profile.png");
+/// let a = vec![(-200.0, 1.0), (-150.0, 0.5), (-100.0, 0.0)];
+/// performance_profiles(&path, "pendulum", &[("tiny td3", a)]).unwrap();
+/// assert!(std::fs::metadata(&path).unwrap().len() > 1000);
+/// ```
+pub fn performance_profiles(
+    path: &Path,
+    title: &str,
+    profiles: &[(&str, Vec<(f64, f64)>)],
+) -> Result<(), String> {
+    artifacts::register_font();
+    let root = BitMapBackend::new(path, (900, 500)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let (lo, hi) = profiles
+        .iter()
+        .flat_map(|(_, p)| p.iter().map(|(t, _)| *t))
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
+    let (lo, hi) = axis_range(lo, hi);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(70)
+        .build_cartesian_2d(lo..hi, 0.0..1.05)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc("final evaluation return threshold")
+        .y_desc("fraction of runs above it")
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    for (i, (label, profile)) in profiles.iter().enumerate() {
+        let colour = Palette99::pick(i).to_rgba();
+        chart
+            .draw_series(LineSeries::new(
+                profile.iter().copied(),
+                colour.stroke_width(2),
+            ))
+            .map_err(|e| e.to_string())?
+            .label(*label)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(|e| e.to_string())?;
+    root.present().map_err(|e| e.to_string())
 }

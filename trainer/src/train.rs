@@ -189,7 +189,7 @@ const CHECKPOINT_VERSION: u32 = 3;
 /// The largest checkpoint read: the replay buffer's limit and room for the largest networks.
 const MAX_CHECKPOINT_BYTES: u64 = crate::config::MAX_REPLAY_BYTES + (8 << 30);
 
-mod config_as_toml {
+pub(crate) mod config_as_toml {
     use crate::config::Config;
     use serde::{Deserialize, Deserializer, Serializer};
 
@@ -754,10 +754,7 @@ impl Run {
         state.checkpoint_step = state.env_steps;
         state.wall_s = self.session_start.0 + wall_start.elapsed().as_secs_f64();
         state.cpu_s = self.session_start.1 + cpu_seconds() - cpu_start;
-        let mut bytes = postcard::to_stdvec(&*state).expect("a TrainState always serialises");
-        let end = bytes.len();
-        bytes.resize(end + CRC_LEN, 0);
-        seal(&mut bytes, end).expect("room for the CRC was made");
+        let bytes = sealed_bytes(&*state);
         let ckpt = self.dir.join("checkpoint.bin");
         artifacts::write_atomic(&ckpt, &bytes).map_err(io_err(&ckpt))?;
         Ok(())
@@ -794,15 +791,8 @@ pub fn load_checkpoint(dir: &Path) -> Result<TrainState, TrainError> {
         }
         Err(e) => return Err(bad(e.to_string())),
     };
-    let Some(sealed) = unseal(&bytes) else {
-        return Err(bad("shorter than its CRC".into()));
-    };
-    if !sealed.intact() {
-        return Err(bad(
-            "CRC mismatch: the file was changed or cut after it was written".into(),
-        ));
-    }
-    let state: TrainState = postcard::from_bytes(sealed.body).map_err(|e| bad(e.to_string()))?;
+    let body = unsealed_body(&bytes).map_err(|e| bad(e.into()))?;
+    let state: TrainState = postcard::from_bytes(body).map_err(|e| bad(e.to_string()))?;
     if state.version != CHECKPOINT_VERSION {
         return Err(bad(format!(
             "version {} (this trainer reads {CHECKPOINT_VERSION})",
@@ -810,6 +800,27 @@ pub fn load_checkpoint(dir: &Path) -> Result<TrainState, TrainError> {
         )));
     }
     Ok(state)
+}
+
+/// `value` as postcard bytes with policy-core's CRC-32 trailer: how the trainer's own state
+/// files (a run's checkpoint.bin, a sweep's plan.bin) are stored.
+pub(crate) fn sealed_bytes<T: Serialize>(value: &T) -> Vec<u8> {
+    let mut bytes = postcard::to_stdvec(value).expect("in-memory serialisation cannot fail");
+    let end = bytes.len();
+    bytes.resize(end + CRC_LEN, 0);
+    seal(&mut bytes, end).expect("room for the CRC was made");
+    bytes
+}
+
+/// The postcard body of [`sealed_bytes`], or why the file cannot be trusted.
+pub(crate) fn unsealed_body(bytes: &[u8]) -> Result<&[u8], &'static str> {
+    match unseal(bytes) {
+        None => Err("shorter than its CRC"),
+        Some(sealed) if !sealed.intact() => {
+            Err("CRC mismatch: the file was changed or cut after it was written")
+        }
+        Some(sealed) => Ok(sealed.body),
+    }
 }
 
 /// A progress bar on a terminal, plain log lines otherwise.
