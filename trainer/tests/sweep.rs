@@ -212,6 +212,56 @@ fn a_sweep_killed_with_sigkill_resumes_to_the_same_results_as_one_never_interrup
 }
 
 #[test]
+fn ctrl_c_stops_a_sweep_cleanly_and_the_next_call_finishes_it() {
+    let root = TempPath::new("sigint");
+    let spec = write_spec(&root, SPEC);
+    let out = root.join("out");
+    let child = Command::new(env!("CARGO_BIN_EXE_trainer"))
+        .args(["sweep", "--spec", spec.to_str().unwrap(), "--out"])
+        .arg(&out)
+        .args(["--jobs", "2", "--quiet"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let first = out.join(RUNS[0]).join("metrics.csv");
+    let start = Instant::now();
+    while std::fs::read_to_string(&first).map_or(0, |m| m.lines().count()) < 3
+        && start.elapsed() < Duration::from_secs(120)
+    {
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    // SIGINT to the sweep alone (a terminal's Ctrl-C reaches its runs too): it passes it on.
+    assert!(
+        Command::new("kill")
+            .args(["-INT", &child.id().to_string()])
+            .status()
+            .unwrap()
+            .success()
+    );
+    let stopped = child.wait_with_output().unwrap();
+    assert_eq!(stopped.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&stopped.stderr);
+    assert!(stderr.contains("interrupted:"), "{stderr}");
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    for run in RUNS {
+        assert!(!out.join(run).join("error.txt").exists(), "{run} was marked failed");
+    }
+    let unfinished = RUNS
+        .iter()
+        .filter(|r| !out.join(r).join("summary.json").exists())
+        .count();
+    assert!(unfinished > 0, "every run finished before the signal");
+    let resumed = sweep(&spec, &out, &["--quiet"]);
+    assert!(resumed.status.success());
+    let whole = root.join("whole");
+    assert!(sweep(&spec, &whole, &["--quiet"]).status.success());
+    for run in RUNS {
+        assert_eq!(results(&out.join(run)), results(&whole.join(run)), "{run}");
+    }
+}
+
+#[test]
 fn a_failed_run_is_recorded_and_the_others_still_run() {
     let root = TempPath::new("failed");
     let spec = write_spec(&root, SPEC);
