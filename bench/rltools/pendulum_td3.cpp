@@ -1,8 +1,9 @@
 // RLtools' own Pendulum-v1 TD3, as its src/rl/environments/pendulum/td3/cpu/benchmark.cpp
 // configures it (64-64 ReLU actor and critics, batch 100, 100 warm-up steps, 10k steps), with
-// the seed from the command line and, after training, one deterministic evaluation of 10
-// episodes with RLtools' own evaluation code: what `trainer train --preset tiny --algo td3`
-// reports as its final return. Prints `seed return wall_s` (training only).
+// the seed from the command line and, after training, one deterministic evaluation of
+// EVAL_EPISODES episodes (10 unless defined: what `trainer train --preset tiny --algo td3`
+// reports as its final return) with RLtools' own evaluation code. Prints
+// `seed return wall_s` (training only).
 //
 // Built and run by bench/rltools.sh against a pinned RLtools commit.
 #include <rl_tools/operations/cpu_mux.h>
@@ -22,6 +23,10 @@
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+
+#ifndef EVAL_EPISODES
+#define EVAL_EPISODES 10
+#endif
 
 namespace rlt = rl_tools;
 
@@ -43,7 +48,7 @@ struct LOOP_CORE_PARAMETERS: rlt::rl::algorithms::td3::loop::core::DefaultParame
 using LOOP_CORE_CONFIG = rlt::rl::algorithms::td3::loop::core::Config<TYPE_POLICY, TI, RNG, ENVIRONMENT, LOOP_CORE_PARAMETERS>;
 // One scheduled evaluation only, at step 0 (an interval past the step limit); the one that
 // counts is run by hand after the last step.
-using LOOP_EVAL_PARAMETERS = rlt::rl::loop::steps::evaluation::Parameters<TYPE_POLICY, TI, LOOP_CORE_CONFIG, 10, 2 * LOOP_CORE_PARAMETERS::STEP_LIMIT>;
+using LOOP_EVAL_PARAMETERS = rlt::rl::loop::steps::evaluation::Parameters<TYPE_POLICY, TI, LOOP_CORE_CONFIG, EVAL_EPISODES, 2 * LOOP_CORE_PARAMETERS::STEP_LIMIT>;
 using LOOP_CONFIG = rlt::rl::loop::steps::evaluation::Config<LOOP_CORE_CONFIG, LOOP_EVAL_PARAMETERS>;
 using LOOP_STATE = LOOP_CONFIG::State<LOOP_CONFIG>;
 

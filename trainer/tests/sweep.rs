@@ -245,7 +245,10 @@ fn ctrl_c_stops_a_sweep_cleanly_and_the_next_call_finishes_it() {
     assert!(stderr.contains("interrupted:"), "{stderr}");
     assert_eq!(stderr.lines().count(), 1, "{stderr}");
     for run in RUNS {
-        assert!(!out.join(run).join("error.txt").exists(), "{run} was marked failed");
+        assert!(
+            !out.join(run).join("error.txt").exists(),
+            "{run} was marked failed"
+        );
     }
     let unfinished = RUNS
         .iter()
@@ -504,4 +507,20 @@ batch_size = { choice = [32, 64] }
         other.expand().unwrap()[0].config.actor_lr,
         runs[0].config.actor_lr
     );
+}
+
+#[test]
+fn the_benchmark_specs_in_the_repository_plan_their_runs() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../bench/sweeps");
+    let mut specs = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let runs = trainer::sweep::spec::Spec::parse(&text)
+            .and_then(|s| s.expand())
+            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        assert!(runs.len() >= 3, "{}", path.display());
+        specs += 1;
+    }
+    assert!(specs >= 5, "{specs} specs in {}", dir.display());
 }
