@@ -173,10 +173,10 @@ enum Command {
     },
     /// Run many trainings from one spec: seeds x a grid x random draws of any config fields.
     ///
-    /// The spec (TOML) gives `seeds` ("0..10" or a list), `threads` per run, `[base]` config
-    /// fields, an optional `[grid]` of values to combine and an optional `[random]` block of
-    /// `samples` draws (`{ uniform = [lo, hi] }`, `{ log_uniform = [lo, hi] }`,
-    /// `{ choice = [...] }`). Each run is an ordinary run folder, OUT/<setting>/seed-<n>.
+    /// The spec (TOML) gives `seeds` ("0..10" or a list), `threads` per run, optional `cases`
+    /// (settings side by side: `[{}, { batch_norm = false }]`), `[base]` config fields, an
+    /// optional `[grid]` of values to combine and an optional `[random]` block of `samples`
+    /// draws (`{ uniform = [lo, hi] }`, `{ log_uniform = [lo, hi] }`, `{ choice = [...] }`). Each run is an ordinary run folder, OUT/<setting>/seed-<n>.
     /// Calling it again resumes: finished runs are skipped, interrupted ones resume from their
     /// checkpoint, failed ones (error.txt in their folder) are tried again; a spec may gain
     /// runs, but a started run's settings may not change. Ctrl-C stops cleanly.

@@ -524,3 +524,41 @@ fn the_benchmark_specs_in_the_repository_plan_their_runs() {
     }
     assert!(specs >= 5, "{specs} specs in {}", dir.display());
 }
+
+#[test]
+fn cases_sit_side_by_side_and_each_takes_the_grid() {
+    use trainer::sweep::spec::Spec;
+    let text = r#"
+seeds = [0]
+cases = [{}, { target_networks = false }, { batch_norm = false }]
+[base]
+preset = "paper"
+[grid]
+env = ["pendulum", "reacher"]
+"#;
+    let runs = Spec::parse(text).unwrap().expand().unwrap();
+    let dirs: Vec<&str> = runs.iter().map(|r| r.dir.as_str()).collect();
+    assert_eq!(
+        dirs,
+        [
+            "env=pendulum/seed-0",
+            "env=reacher/seed-0",
+            "target_networks=false,env=pendulum/seed-0",
+            "target_networks=false,env=reacher/seed-0",
+            "batch_norm=false,env=pendulum/seed-0",
+            "batch_norm=false,env=reacher/seed-0",
+        ]
+    );
+    assert!(runs[0].config.target_networks && runs[0].config.batch_norm);
+    assert!(!runs[2].config.target_networks && runs[2].config.batch_norm);
+    assert!(runs[4].config.target_networks && !runs[4].config.batch_norm);
+    let empty = Spec::parse("seeds = [0]\ncases = []\n").unwrap_err();
+    assert!(
+        empty.to_string().contains("cases is an empty list"),
+        "{empty}"
+    );
+    let twice = Spec::parse("seeds = [0]\ncases = [{}, {}]\n")
+        .unwrap()
+        .expand();
+    assert!(twice.unwrap_err().to_string().contains("same folder name"));
+}

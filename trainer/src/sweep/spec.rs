@@ -9,7 +9,9 @@
 //! algo = "td3"
 //! steps = 10000
 //!
-//! [grid]                     # optional: every combination of these values
+//! cases = [{}, { batch_norm = false }]   # optional: settings side by side (not combined)
+//!
+//! [grid]                     # optional: every combination of these values, for each case
 //! env = ["pendulum", "cartpole-swingup"]
 //! tau = [0.005, 0.01]
 //!
@@ -21,8 +23,9 @@
 //! batch_size = { choice = [64, 100, 256] }
 //! ```
 //!
-//! Runs are settings x seeds. A setting's folder is named after its grid values
-//! (`env=pendulum,tau=0.01`, `base` with no grid), with `sample-K` for its random draw; each
+//! Runs are settings x seeds, a setting being a case, a grid point and a random draw. Its
+//! folder is named after its case's and grid values (`batch_norm=false,tau=0.01`, `base`
+//! with neither), with `sample-K` for its random draw; each
 //! seed's run is `seed-N` inside it.
 
 use crate::config::{Config, ConfigError, Overrides};
@@ -47,7 +50,7 @@ pub enum SpecError {
     /// `seeds` is neither a range `"A..B"` with A < B nor a list of seeds.
     #[error("seeds: {0}")]
     Seeds(String),
-    /// `[grid]` is present with no field, or a field with no value.
+    /// `[grid]` is present with no field, a field with no value, or `cases` is empty.
     #[error("grid: {0}")]
     EmptyGrid(String),
     /// A `[random]` entry is not a distribution, or its bounds are wrong.
@@ -58,7 +61,7 @@ pub enum SpecError {
         /// What is wrong.
         reason: String,
     },
-    /// `seed` is set in `[base]`, `[grid]` or `[random]`: seeds come from `seeds`.
+    /// `seed` is set in `[base]`, `[grid]` or `cases`: seeds come from `seeds`.
     #[error("{0}: `seed` is set by the spec's `seeds`, not as a config field")]
     SeedField(&'static str),
     /// A run's configuration is refused.
@@ -94,6 +97,7 @@ struct SpecFile {
     base: toml::Table,
     grid: Option<toml::Table>,
     random: Option<toml::Table>,
+    cases: Option<Vec<toml::Table>>,
 }
 
 fn one() -> u16 {
@@ -142,6 +146,7 @@ pub struct Spec {
     /// Threads per run.
     pub threads: u16,
     base: toml::Table,
+    cases: Vec<toml::Table>,
     grid: Vec<(String, Vec<toml::Value>)>,
     random: Option<RandomDraws>,
 }
@@ -245,9 +250,23 @@ impl Spec {
                 .collect::<Result<_, _>>()?,
         };
         let random = file.random.map(parse_random).transpose()?;
+        let cases = match file.cases {
+            None => vec![toml::Table::new()],
+            Some(c) if c.is_empty() => {
+                return Err(SpecError::EmptyGrid(
+                    "cases is an empty list; give at least one case ({} is the base), or leave it out"
+                        .into(),
+                ));
+            }
+            Some(c) if c.iter().any(|t| t.contains_key("seed")) => {
+                return Err(SpecError::SeedField("cases"));
+            }
+            Some(c) => c,
+        };
         Ok(Spec {
             seeds,
             threads: file.threads,
+            cases,
             base: file.base,
             grid,
             random,
@@ -257,7 +276,18 @@ impl Spec {
     /// The runs: every setting (grid point, then random draw) with every seed, each
     /// configuration resolved and checked.
     pub fn expand(&self) -> Result<Vec<PlannedRun>, SpecError> {
-        let mut settings: Vec<(String, toml::Table)> = vec![(String::new(), toml::Table::new())];
+        let mut settings: Vec<(String, toml::Table)> = self
+            .cases
+            .iter()
+            .map(|case| {
+                let name = case
+                    .iter()
+                    .map(|(f, v)| format!("{f}={}", value_name(v)))
+                    .collect::<Vec<_>>()
+                    .join(",");
+                (name, case.clone())
+            })
+            .collect();
         for (field, values) in &self.grid {
             settings = settings
                 .into_iter()
