@@ -295,13 +295,7 @@ impl Spec {
                     values.iter().map(move |v| {
                         let mut t = table.clone();
                         t.insert(field.clone(), v.clone());
-                        let part = format!("{field}={}", value_name(v));
-                        let name = if name.is_empty() {
-                            part
-                        } else {
-                            format!("{name},{part}")
-                        };
-                        (name, t)
+                        (extended(&name, format!("{field}={}", value_name(v))), t)
                     })
                 })
                 .collect();
@@ -327,13 +321,7 @@ impl Spec {
                     draws.iter().enumerate().map(move |(k, draw)| {
                         let mut t = table.clone();
                         t.extend(draw.clone());
-                        let part = format!("sample-{k}");
-                        let name = if name.is_empty() {
-                            part
-                        } else {
-                            format!("{name},{part}")
-                        };
-                        (name, t)
+                        (extended(&name, format!("sample-{k}")), t)
                     })
                 })
                 .collect();
@@ -409,6 +397,15 @@ fn parse_random(mut table: toml::Table) -> Result<RandomDraws, SpecError> {
         seed,
         fields,
     })
+}
+
+/// A setting's name with one more part: `name,part`, or `part` for the empty name.
+fn extended(name: &str, part: String) -> String {
+    if name.is_empty() {
+        part
+    } else {
+        format!("{name},{part}")
+    }
 }
 
 /// A value as it reads in a folder name: strings bare, lists joined by `-`.
