@@ -196,9 +196,8 @@ impl Report {
         let mut summaries: Vec<(PathBuf, Summary)> = Vec::new();
         let mut left_out = Vec::new();
         for run in dirs {
-            let summary = artifacts::read_bounded(&run.join("summary.json"), 1 << 16).ok();
-            let summary = summary.as_deref().map(serde_json::from_slice::<Summary>);
-            match summary {
+            let bytes = artifacts::read_bounded(&run.join("summary.json"), 1 << 16).ok();
+            match bytes.as_deref().map(serde_json::from_slice::<Summary>) {
                 Some(Ok(s)) => {
                     let env = read_config(&run)?.env.to_string();
                     match by_env.iter_mut().find(|(e, _)| *e == env) {
@@ -208,9 +207,9 @@ impl Report {
                     summaries.push((run, s));
                 }
                 _ => {
-                    let diverged = artifacts::read_bounded(&run.join("summary.json"), 1 << 16)
-                        .ok()
-                        .and_then(|b| serde_json::from_slice::<DivergedSummary>(&b).ok());
+                    let diverged = bytes
+                        .as_deref()
+                        .and_then(|b| serde_json::from_slice::<DivergedSummary>(b).ok());
                     let why = match diverged {
                         Some(d) => format!("diverged at step {}: {}", d.step, d.what),
                         None => "not finished".into(),

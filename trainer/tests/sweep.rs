@@ -78,6 +78,27 @@ fn results(run: &Path) -> (String, serde_json::Value) {
     (metrics, summary)
 }
 
+/// Starts a two-job sweep and returns once its first run has logged two episodes (past its
+/// step-0 checkpoint, before its end); `output` is where its stdout and stderr go.
+fn sweep_under_way(spec: &Path, out: &Path, output: fn() -> Stdio) -> std::process::Child {
+    let child = Command::new(env!("CARGO_BIN_EXE_trainer"))
+        .args(["sweep", "--spec", spec.to_str().unwrap(), "--out"])
+        .arg(out)
+        .args(["--jobs", "2", "--quiet"])
+        .stdout(output())
+        .stderr(output())
+        .spawn()
+        .unwrap();
+    let first = out.join(RUNS[0]).join("metrics.csv");
+    let start = Instant::now();
+    while std::fs::read_to_string(&first).map_or(0, |m| m.lines().count()) < 3
+        && start.elapsed() < Duration::from_secs(120)
+    {
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    child
+}
+
 #[test]
 fn a_sweep_runs_every_setting_and_seed_and_a_second_call_changes_nothing() {
     let root = TempPath::new("sweep");
@@ -169,22 +190,8 @@ fn a_sweep_killed_with_sigkill_resumes_to_the_same_results_as_one_never_interrup
     );
 
     let killed = root.join("killed");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_trainer"))
-        .args(["sweep", "--spec", spec.to_str().unwrap(), "--out"])
-        .arg(&killed)
-        .args(["--jobs", "2", "--quiet"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
     // Kill the sweep once its first run is under way past its step-0 checkpoint.
-    let first = killed.join(RUNS[0]).join("metrics.csv");
-    let start = Instant::now();
-    while std::fs::read_to_string(&first).map_or(0, |m| m.lines().count()) < 3
-        && start.elapsed() < Duration::from_secs(120)
-    {
-        std::thread::sleep(Duration::from_millis(2));
-    }
+    let mut child = sweep_under_way(&spec, &killed, Stdio::null);
     child.kill().unwrap(); // SIGKILL: no chance to stop its runs itself
     child.wait().unwrap();
     let unfinished = RUNS
@@ -216,21 +223,7 @@ fn ctrl_c_stops_a_sweep_cleanly_and_the_next_call_finishes_it() {
     let root = TempPath::new("sigint");
     let spec = write_spec(&root, SPEC);
     let out = root.join("out");
-    let child = Command::new(env!("CARGO_BIN_EXE_trainer"))
-        .args(["sweep", "--spec", spec.to_str().unwrap(), "--out"])
-        .arg(&out)
-        .args(["--jobs", "2", "--quiet"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let first = out.join(RUNS[0]).join("metrics.csv");
-    let start = Instant::now();
-    while std::fs::read_to_string(&first).map_or(0, |m| m.lines().count()) < 3
-        && start.elapsed() < Duration::from_secs(120)
-    {
-        std::thread::sleep(Duration::from_millis(2));
-    }
+    let child = sweep_under_way(&spec, &out, Stdio::piped);
     // SIGINT to the sweep alone (a terminal's Ctrl-C reaches its runs too): it passes it on.
     assert!(
         Command::new("kill")
