@@ -1,7 +1,7 @@
 //! `--env gym:<id>`: the trainer built with the `gym` feature steps real Gymnasium
 //! environments. The native pendulum and mountain car give Gymnasium's own bits; MuJoCo's
-//! HalfCheetah trains, exports, evaluates and resumes; Python's failures are one-line errors
-//! with exit code 2.
+//! HalfCheetah trains, exports, evaluates and resumes; Ctrl-C stops a run as it stops a native
+//! one; Python's failures are one-line errors with exit code 2.
 //!
 //! The tests build the trainer with `--features gym` against the Python of
 //! `e2e_tests::gym_python` (README: the Gymnasium setup). They are ignored without it on a
@@ -280,7 +280,7 @@ fn half_cheetah_trains_exports_and_evaluates() {
     no_gym,
     ignore = "no Python with gymnasium: python3 -m venv .venv && .venv/bin/pip install -r trainer/gym-requirements.txt (as .ci/run does)"
 )]
-fn a_gym_run_killed_mid_episode_resumes_exactly() {
+fn a_gym_run_stopped_by_ctrl_c_mid_episode_resumes_exactly() {
     let dir = tempfile::tempdir().unwrap();
     // Checkpoints every 250 steps fall inside Pendulum's 200-step episodes, so resuming
     // replays part of an episode.
@@ -315,12 +315,12 @@ fn a_gym_run_killed_mid_episode_resumes_exactly() {
 
     let killed = dir.path().join("killed");
     let a = args(&killed);
-    let mut child = command(&a.iter().map(String::as_str).collect::<Vec<_>>())
+    let child = command(&a.iter().map(String::as_str).collect::<Vec<_>>())
         .stdout(Stdio::null())
-        .stderr(Stdio::null())
+        .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    // Kill it once five episodes are logged: its last checkpoint is then at least step 1000.
+    // Stop it once five episodes are logged: its last checkpoint is then at least step 1000.
     let start = Instant::now();
     let episodes = |d: &Path| {
         std::fs::read_to_string(d.join("metrics.csv"))
@@ -330,9 +330,26 @@ fn a_gym_run_killed_mid_episode_resumes_exactly() {
     while episodes(&killed) < 5 && start.elapsed() < Duration::from_secs(120) {
         std::thread::sleep(Duration::from_millis(1));
     }
-    child.kill().unwrap();
-    child.wait().unwrap();
+    // Ctrl-C, as a terminal or a sweep sends it: the run must end by the signal, as a native
+    // one does, and not as a Python KeyboardInterrupt (an error a sweep records as a failure).
+    assert!(
+        Command::new("kill")
+            .args(["-INT", &child.id().to_string()])
+            .status()
+            .unwrap()
+            .success()
+    );
+    let stopped = child.wait_with_output().unwrap();
     let was_interrupted = !killed.join("summary.json").exists();
+    if was_interrupted {
+        use std::os::unix::process::ExitStatusExt;
+        assert_eq!(
+            stopped.status.signal(),
+            Some(2), // SIGINT
+            "{}",
+            String::from_utf8_lossy(&stopped.stderr)
+        );
+    }
     stdout(&run(&[
         "train",
         "--resume",

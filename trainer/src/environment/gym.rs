@@ -76,7 +76,16 @@ def make(env_id):
         a = np.frombuffer(action, dtype=np.float32).reshape(shape).astype(dtype, copy=False)
         obs, reward, terminated, truncated, _ = env.step(a)
         return np.asarray(obs, dtype=np.float32).tobytes(), float(reward), bool(terminated), bool(truncated)
+    default_ctrl_c()
     return env, reset, step, info
+
+def default_ctrl_c():
+    # Python's SIGINT handler turns Ctrl-C into a KeyboardInterrupt inside env.step, which
+    # ends the run as a Python error (a failure to a sweep); the default action ends it the
+    # way it ends a native run, by the signal, resumable from its checkpoint.
+    import signal, threading
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 def time_steps(env_id, n):
     import time
