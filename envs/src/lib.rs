@@ -14,7 +14,9 @@
 //! | `cartpole-swingup` | DeepMind Control Suite `cartpole/swingup`, rigid-rod ODE + RK4 | 5 | 1 | 1000 |
 //! | `reacher` | Gymnasium `Reacher-v5`'s arm, rigid two-link ODE + RK4 | 10 | 2 | 50 |
 //!
-//! Not here: rendering, vectorised envs, anything that allocates.
+//! [`render`] draws each plant's state as a 64x64 RGB frame, for learning from pixels.
+//!
+//! Not here: vectorised envs, anything that allocates.
 //!
 //! ```
 //! use envs::{Env, EnvId};
@@ -39,6 +41,7 @@ pub mod mountain_car;
 pub mod pendulum;
 pub mod reacher;
 pub mod real;
+pub mod render;
 pub mod rng;
 
 pub use any::{AnyEnv, EnvId, UnknownEnv};

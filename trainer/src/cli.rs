@@ -17,7 +17,7 @@ use crate::environment::EnvName;
 use crate::eval::{EVAL_SEED_BASE, evaluate_agent};
 use crate::export::{ExportError, ExportOptions, HostPolicy, evaluate_policy, export_run};
 use crate::report::{Report, ReportError};
-use crate::rollout::{Reset, RolloutError, parse_actions, parse_state, rollout};
+use crate::rollout::{Reset, RolloutError, parse_actions, parse_state, rollout, rollout_rendered};
 use crate::sweep::{self, Sweep, SweepError, Tally, local, slurm};
 use crate::train::{Run, RunOptions, TrainError, load_checkpoint};
 use crate::{plot, q_estimates};
@@ -247,6 +247,7 @@ enum Command {
     /// truncated. Floats round-trip exactly. Example:
     ///
     ///   trainer rollout --env pendulum --init-state 0.86,-0.46 --actions actions.csv
+    ///   trainer rollout --env cartpole-swingup --seed 0 --actions actions.csv --render frames
     #[command(verbatim_doc_comment)]
     Rollout {
         /// Environment: pendulum, mountain-car, cartpole-swingup, reacher, or gym:<id>.
@@ -263,6 +264,10 @@ enum Command {
         /// File with one action per line, components separated by commas.
         #[arg(long)]
         actions: PathBuf,
+        /// Also draw every state as a 64x64 PNG into this new or empty folder
+        /// (frame-0000.png after the reset, then one per step; built-in plants only).
+        #[arg(long, value_name = "DIR")]
+        render: Option<PathBuf>,
     },
 }
 
@@ -682,8 +687,19 @@ fn run(cli: Cli) -> Result<(), Failure> {
             init_state,
             seed,
             actions,
+            render,
         } => {
             let name: EnvName = env.parse().map_err(|e| bad(format!("--env {env}: {e}")))?;
+            let render = match (render, &name) {
+                (None, _) => None,
+                (Some(dir), EnvName::Native(id)) => Some((*id, dir)),
+                (Some(_), _) => {
+                    return Err(bad(format!(
+                        "--render draws the built-in plants only ({}); {env} is not one",
+                        envs::EnvId::ALL.map(|id| id.name()).join(", ")
+                    )));
+                }
+            };
             let reset = match init_state {
                 Some(text) => {
                     Reset::State(parse_state(&text).map_err(|e| bad(format!("--init-state: {e}")))?)
@@ -701,16 +717,23 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 .map_err(|e| bad(format!("{}: {e}", actions.display())))?;
             let stdout = std::io::stdout();
             let mut out = std::io::BufWriter::new(stdout.lock());
-            let result = rollout(&name, reset, &actions_list, &mut out).and_then(|_| {
+            let result = match &render {
+                Some((id, dir)) => rollout_rendered(*id, reset, &actions_list, &mut out, dir),
+                None => rollout(&name, reset, &actions_list, &mut out),
+            }
+            .and_then(|_| {
                 out.flush()?;
                 Ok(())
             });
             match result {
                 Ok(()) => Ok(()),
                 Err(RolloutError::Write(e)) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
-                Err(e @ (RolloutError::Write(_) | RolloutError::InitialState(_))) => {
-                    Err(Failure::Rollout(e.to_string()))
-                }
+                Err(
+                    e @ (RolloutError::Write(_)
+                    | RolloutError::InitialState(_)
+                    | RolloutError::Frames(..)
+                    | RolloutError::FramesNotEmpty(_)),
+                ) => Err(Failure::Rollout(e.to_string())),
                 Err(e) => Err(Failure::Rollout(format!("{}: {e}", actions.display()))),
             }
         }

@@ -1,4 +1,5 @@
-//! `trainer rollout`: replay actions through an environment and print the trajectory as CSV.
+//! `trainer rollout`: replay actions through an environment and print the trajectory as CSV,
+//! optionally with a PNG of every state ([`rollout_rendered`]).
 //!
 //! The CSV has the header `t,action0[,action1...],obs0,obs1,...,reward,terminated,truncated`,
 //! a first row `t = -1` with the reset observation (empty action and reward cells), then one
@@ -13,8 +14,10 @@
 //! assert_eq!(String::from_utf8(csv).unwrap().lines().count(), 1 + 1 + 2);
 //! ```
 
-use crate::environment::{EnvFailure, EnvName};
+use crate::environment::{EnvFailure, EnvName, TrainEnv};
+use envs::render::{Frame, Render, SIDE};
 use std::io::{self, Write};
+use std::path::Path;
 
 /// How the episode starts.
 ///
@@ -61,6 +64,12 @@ pub enum RolloutError {
     /// Writing the CSV failed.
     #[error("writing the trajectory: {0}")]
     Write(#[from] io::Error),
+    /// A frame (or the folder for them) could not be written.
+    #[error("{0}: {1}")]
+    Frames(String, io::Error),
+    /// `--render` named a folder that already holds files.
+    #[error("{0} is not empty; frames go into a new or empty folder")]
+    FramesNotEmpty(String),
 }
 
 /// Parses an actions file: one action per line, components separated by commas; blank lines
@@ -155,6 +164,72 @@ pub fn rollout(
     out: &mut impl Write,
 ) -> Result<usize, RolloutError> {
     let mut env = name.make().map_err(RolloutError::InitialState)?;
+    run(env.as_mut(), reset, actions, out, |_, _| Ok(()))
+}
+
+/// [`rollout`] of a built-in plant that also writes a 64x64 PNG of every state into `dir`,
+/// which must be new or empty: `frame-0000.png` after the reset, then one per step.
+///
+/// ```
+/// use trainer::rollout::{Reset, rollout_rendered};
+/// let dir = tempfile::tempdir().unwrap();
+/// let frames = dir.path().join("frames");
+/// let id = envs::EnvId::Pendulum;
+/// rollout_rendered(id, Reset::Seed(0), &vec![vec![0.0]; 3], &mut Vec::new(), &frames).unwrap();
+/// assert!(frames.join("frame-0003.png").exists());
+/// ```
+pub fn rollout_rendered(
+    id: envs::EnvId,
+    reset: Reset,
+    actions: &[Vec<f32>],
+    out: &mut impl Write,
+    dir: &Path,
+) -> Result<usize, RolloutError> {
+    let frames_dir = |e: io::Error| RolloutError::Frames(dir.display().to_string(), e);
+    match std::fs::read_dir(dir) {
+        Ok(mut entries) => {
+            if entries.next().is_some() {
+                return Err(RolloutError::FramesNotEmpty(dir.display().to_string()));
+            }
+        }
+        Err(e) if e.kind() == io::ErrorKind::NotFound => {}
+        Err(e) => return Err(frames_dir(e)),
+    }
+    let mut env = id.make_with(envs::math::Math::Host);
+    let mut frame = Frame::new();
+    run(&mut env, reset, actions, out, |env, t| {
+        if t == 0 {
+            // Only once the reset is accepted, so that bad input leaves nothing behind.
+            std::fs::create_dir_all(dir).map_err(frames_dir)?;
+        }
+        env.render(&mut frame);
+        let path = dir.join(format!("frame-{t:04}.png"));
+        write_png(&path, &frame).map_err(|e| RolloutError::Frames(path.display().to_string(), e))
+    })
+}
+
+/// Encodes `frame` as an 8-bit RGB PNG at `path`, atomically.
+fn write_png(path: &Path, frame: &Frame) -> io::Result<()> {
+    let mut bytes = Vec::new();
+    let mut encoder = png::Encoder::new(&mut bytes, SIDE as u32, SIDE as u32);
+    encoder.set_color(png::ColorType::Rgb);
+    encoder.set_depth(png::BitDepth::Eight);
+    encoder
+        .write_header()
+        .and_then(|mut w| w.write_image_data(frame.rgb()))
+        .map_err(io::Error::other)?;
+    artifacts::write_atomic(path, &bytes)
+}
+
+/// The episode itself; `seen(env, t)` is called after the reset (`t = 0`) and after each
+/// step `t` (from 1).
+fn run<E: TrainEnv + ?Sized>(
+    env: &mut E,
+    reset: Reset,
+    actions: &[Vec<f32>],
+    out: &mut impl Write,
+    mut seen: impl FnMut(&E, usize) -> Result<(), RolloutError>,
+) -> Result<usize, RolloutError> {
     let spec = env.spec();
     let obs = &mut vec![0.0f32; spec.obs_dim][..];
     match reset {
@@ -162,6 +237,7 @@ pub fn rollout(
         Reset::State(state) => env.reset_to_state(&state, obs),
     }
     .map_err(RolloutError::InitialState)?;
+    seen(env, 0)?;
 
     write!(out, "t")?;
     for i in 0..spec.act_dim {
@@ -181,6 +257,7 @@ pub fn rollout(
         })?;
         write_row(out, t as i64, Some(action), spec.act_dim, obs, Some(step))?;
         steps += 1;
+        seen(env, steps)?;
         if step.done() {
             break;
         }

@@ -130,7 +130,35 @@ fn bad_input_is_one_line_on_stderr_and_exit_code_2() {
         bad_line.to_str().unwrap(),
         nan_line.to_str().unwrap(),
     );
-    let cases: [(&[&str], &str); 9] = [
+    let full = TempPath::new("full");
+    std::fs::create_dir_all(&full).unwrap();
+    std::fs::write(full.join("keep.txt"), "mine").unwrap();
+    let full = full.to_str().unwrap();
+    let cases: [(&[&str], &str); 11] = [
+        (
+            &[
+                "rollout",
+                "--env",
+                "pendulum",
+                "--actions",
+                good,
+                "--render",
+                full,
+            ],
+            "is not empty; frames go into a new or empty folder",
+        ),
+        (
+            &[
+                "rollout",
+                "--env",
+                "gym:Pendulum-v1",
+                "--actions",
+                good,
+                "--render",
+                "/tmp/frames",
+            ],
+            "--render draws the built-in plants only",
+        ),
         (
             &["rollout", "--env", "walker", "--actions", good],
             "unknown environment \"walker\"; expected one of pendulum",
@@ -210,6 +238,67 @@ fn bad_input_is_one_line_on_stderr_and_exit_code_2() {
             "{args:?} printed a partial trajectory"
         );
     }
+    assert_eq!(
+        std::fs::read_dir(full).unwrap().count(),
+        1,
+        "frames beside the user's file"
+    );
+}
+
+#[test]
+fn rollout_render_writes_a_png_of_every_state() {
+    use envs::Env;
+    use envs::render::{Frame, Render, SIDE};
+    let actions = scratch("swing.csv", "2.0\n2.0\n-2.0\n");
+    let dir = TempPath::new("frames");
+    let frames = dir.join("pendulum");
+    let out = trainer(&[
+        "rollout",
+        "--env",
+        "pendulum",
+        "--init-state",
+        "3.0,0.5",
+        "--actions",
+        actions.to_str().unwrap(),
+        "--render",
+        frames.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mut names: Vec<String> = std::fs::read_dir(&frames)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    names.sort();
+    assert_eq!(
+        names,
+        [
+            "frame-0000.png",
+            "frame-0001.png",
+            "frame-0002.png",
+            "frame-0003.png"
+        ]
+    );
+    // The first is the reset state's frame, decoded from the PNG byte for byte.
+    let decoder = png::Decoder::new(std::io::BufReader::new(
+        std::fs::File::open(frames.join("frame-0000.png")).unwrap(),
+    ));
+    let mut reader = decoder.read_info().unwrap();
+    let mut pixels = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut pixels).unwrap();
+    assert_eq!((info.width, info.height), (SIDE as u32, SIDE as u32));
+    assert_eq!(info.color_type, png::ColorType::Rgb);
+    let mut env = envs::EnvId::Pendulum.make_with(envs::math::Math::Host);
+    env.reset_to_state(&[3.0, 0.5], &mut [0.0; 3]).unwrap();
+    let mut frame = Frame::new();
+    env.render(&mut frame);
+    assert_eq!(&pixels[..], &frame.rgb()[..]);
+    // The pendulum moves, so the frames differ.
+    let bytes = |n: &str| std::fs::read(frames.join(n)).unwrap();
+    assert_ne!(bytes("frame-0000.png"), bytes("frame-0003.png"));
 }
 
 #[test]
