@@ -1,9 +1,10 @@
 //! Every layer's backward pass against central finite differences, in f64: Linear, ReLU,
 //! tanh, batch norm with batch statistics and with running statistics, the input batch norm,
-//! and the critic's action-input path.
+//! the critic's action-input path, and chains of convolutions (the pixel encoder's among them).
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use trainer::nn::conv::{Conv2d, ConvScratch};
 use trainer::nn::{Gradients, Mlp, Norm, Workspace};
 
 const BATCH: usize = 5;
@@ -171,4 +172,150 @@ fn critic_with_the_action_at_its_input() {
 #[test]
 fn critic_with_running_statistics() {
     check(&Mlp::critic(3, 2, &[6, 5], 1, true), false, 7);
+}
+
+/// A chain of convolutions with tanh between them, and its loss `sum(c * output)`.
+struct ConvChain {
+    layers: Vec<Conv2d>,
+    batch: usize,
+}
+
+impl ConvChain {
+    /// Every layer's output, input first, each after its tanh (the last is linear).
+    fn forward(&self, params: &[Vec<f64>], x: &[f64]) -> (Vec<Vec<f64>>, Vec<ConvScratch<f64>>) {
+        let mut values = vec![x.to_vec()];
+        let mut scratches = Vec::new();
+        for (i, (conv, p)) in self.layers.iter().zip(params).enumerate() {
+            let mut scratch = ConvScratch::new(conv, self.batch);
+            let mut y = vec![0.0; self.batch * conv.output_len()];
+            conv.forward(p, values.last().unwrap(), &mut scratch, &mut y);
+            if i + 1 < self.layers.len() {
+                y.iter_mut().for_each(|v| *v = v.tanh());
+            }
+            values.push(y);
+            scratches.push(scratch);
+        }
+        (values, scratches)
+    }
+
+    fn loss(&self, params: &[Vec<f64>], x: &[f64], c: &[f64]) -> f64 {
+        let (values, _) = self.forward(params, x);
+        values
+            .last()
+            .unwrap()
+            .iter()
+            .zip(c)
+            .map(|(y, c)| y * c)
+            .sum()
+    }
+}
+
+/// Analytic gradients of a conv chain against central differences, at `probes` random
+/// weights of each layer (and every bias) and `probes` random input values.
+fn check_convs(layers: Vec<Conv2d>, batch: usize, probes: usize, seed: u64) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let chain = ConvChain { layers, batch };
+    let mut params: Vec<Vec<f64>> = chain
+        .layers
+        .iter()
+        .map(|l| l.init_params(&mut rng))
+        .collect();
+    let x: Vec<f64> = (0..batch * chain.layers[0].input_len())
+        .map(|_| rng.random_range(0.0..1.0))
+        .collect();
+    let last = chain.layers.last().unwrap();
+    let c: Vec<f64> = (0..batch * last.output_len())
+        .map(|_| rng.random_range(-1.0..1.0))
+        .collect();
+
+    let (values, mut scratches) = chain.forward(&params, &x);
+    let mut grads: Vec<Vec<f64>> = chain
+        .layers
+        .iter()
+        .map(|l| vec![0.0; l.n_params()])
+        .collect();
+    let mut dy = c.clone();
+    let mut dx = Vec::new();
+    for i in (0..chain.layers.len()).rev() {
+        let conv = &chain.layers[i];
+        let mut d_in = vec![0.0; batch * conv.input_len()];
+        conv.backward(
+            &params[i],
+            &mut scratches[i],
+            &dy,
+            &mut grads[i],
+            Some(&mut d_in),
+        );
+        if i > 0 {
+            // Through the previous layer's tanh.
+            dy = d_in
+                .iter()
+                .zip(&values[i])
+                .map(|(g, v)| g * (1.0 - v * v))
+                .collect();
+        } else {
+            dx = d_in;
+        }
+    }
+
+    let numeric = |params: &mut Vec<Vec<f64>>, layer: usize, at: usize| {
+        let orig = params[layer][at];
+        params[layer][at] = orig + H;
+        let up = chain.loss(params, &x, &c);
+        params[layer][at] = orig - H;
+        let down = chain.loss(params, &x, &c);
+        params[layer][at] = orig;
+        (up - down) / (2.0 * H)
+    };
+    for (layer, conv) in chain.layers.iter().enumerate() {
+        let weights = conv.n_params() - conv.filters;
+        let picks: Vec<usize> = (0..probes)
+            .map(|_| rng.random_range(0..weights))
+            .chain(weights..conv.n_params())
+            .collect();
+        for at in picks {
+            let n = numeric(&mut params, layer, at);
+            assert!(
+                close(grads[layer][at], n),
+                "layer {layer} param {at}: analytic {} numeric {n}",
+                grads[layer][at]
+            );
+        }
+    }
+    for _ in 0..probes {
+        let at = rng.random_range(0..x.len());
+        let mut moved = x.clone();
+        moved[at] = x[at] + H;
+        let up = chain.loss(&params, &moved, &c);
+        moved[at] = x[at] - H;
+        let down = chain.loss(&params, &moved, &c);
+        let n = (up - down) / (2.0 * H);
+        assert!(
+            close(dx[at], n),
+            "input {at}: analytic {} numeric {n}",
+            dx[at]
+        );
+    }
+}
+
+#[test]
+fn the_pixel_encoders_convolutions() {
+    // The `pixels` preset's encoder: 64x64 frames, 3 stacked (9 channels), three 3x3 layers of
+    // 32 filters at stride 2 (64 -> 31 -> 15 -> 7).
+    let layers = vec![
+        Conv2d::new([64, 64, 9], 32, 3, 2).unwrap(),
+        Conv2d::new([31, 31, 32], 32, 3, 2).unwrap(),
+        Conv2d::new([15, 15, 32], 32, 3, 2).unwrap(),
+    ];
+    check_convs(layers, 2, 40, 11);
+}
+
+#[test]
+fn convolutions_of_other_shapes() {
+    // Stride 1, an even kernel, a non-square image, a stride that skips the last column.
+    let layers = vec![
+        Conv2d::new([7, 9, 2], 3, 2, 1).unwrap(),
+        Conv2d::new([6, 8, 3], 4, 3, 2).unwrap(),
+    ];
+    check_convs(layers, 3, 60, 12);
 }

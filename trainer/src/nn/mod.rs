@@ -3,6 +3,7 @@
 //! in `f64` against finite differences while training runs in `f32`.
 
 mod adam;
+pub mod conv;
 mod denormals;
 pub mod gemm;
 mod mlp;
