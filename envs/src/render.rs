@@ -68,6 +68,18 @@ impl Frame {
         }
     }
 
+    /// A frame of these pixels (a camera's, say): row-major from the top-left, `[r, g, b]`
+    /// each.
+    ///
+    /// ```
+    /// use envs::render::{FRAME_BYTES, Frame};
+    /// let white = Frame::from_rgb([255; FRAME_BYTES]);
+    /// assert_eq!(white.pixel(3, 4), [255, 255, 255]);
+    /// ```
+    pub const fn from_rgb(rgb: [u8; FRAME_BYTES]) -> Self {
+        Frame { rgb }
+    }
+
     /// The pixels, row-major from the top-left, `[r, g, b]` each.
     pub fn rgb(&self) -> &[u8; FRAME_BYTES] {
         &self.rgb

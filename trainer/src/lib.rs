@@ -35,6 +35,7 @@ pub mod export;
 pub mod nn;
 pub mod noise;
 pub mod obs_norm;
+pub mod pixels;
 pub mod plot;
 pub mod q_estimates;
 pub mod replay;

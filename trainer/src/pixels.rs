@@ -1,0 +1,254 @@
+//! Observations from pixels as in the paper: the last [`STACK`] frames of
+//! [`envs::render`], channels side by side and scaled to `[0, 1]`, and a replay buffer that
+//! keeps each frame once, as bytes, and rebuilds the stacks of a sampled transition from
+//! their indices.
+//!
+//! A stack at the start of an episode repeats the reset frame (as Gymnasium's `FrameStack`
+//! and DMC's pixel wrappers do), and never reaches into the episode before.
+//!
+//! ```
+//! use envs::render::Frame;
+//! use trainer::pixels::{FrameReplay, FrameStack, STACKED_LEN};
+//! use trainer::replay::Batch;
+//! use rand::SeedableRng;
+//! let mut replay = FrameReplay::new(100, 1);
+//! let mut live = FrameStack::new();
+//! let frame = Frame::new();
+//! replay.start_episode(&frame);
+//! live.reset(&frame);
+//! replay.push(&[0.5], -1.0, false, &frame);
+//! live.push(&frame);
+//! let mut batch = Batch::new(1, STACKED_LEN, 1);
+//! replay.sample(&mut rand_chacha::ChaCha8Rng::seed_from_u64(0), &mut batch);
+//! assert_eq!(batch.actions, [0.5]);
+//! assert_eq!(batch.next_obs, live.observation());
+//! ```
+
+use crate::replay::Batch;
+use envs::render::{FRAME_BYTES, Frame, SIDE};
+use rand::Rng;
+
+/// Frames per observation (Lillicrap et al. 2015, section 4: "the 3 most recent frames").
+pub const STACK: usize = 3;
+/// Environment steps per agent step, the action held throughout (the paper's action repeat
+/// of 3, with which 3 frames span 9 steps of the plant).
+pub const ACTION_REPEAT: usize = 3;
+/// Channels of an observation: three colours per frame.
+pub const CHANNELS: usize = 3 * STACK;
+/// Values in one observation: `SIDE x SIDE x CHANNELS`, channels-last, oldest frame first.
+pub const STACKED_LEN: usize = SIDE * SIDE * CHANNELS;
+
+/// Writes the observation of `frames` (oldest first) into `out`: each pixel's channels are
+/// the frames' red, green and blue in turn, each byte divided by 255.
+fn stack_into(frames: [&[u8]; STACK], out: &mut [f32]) {
+    for (p, pixel) in out[..STACKED_LEN].chunks_exact_mut(CHANNELS).enumerate() {
+        for (k, frame) in frames.iter().enumerate() {
+            for c in 0..3 {
+                pixel[k * 3 + c] = frame[p * 3 + c] as f32 / 255.0;
+            }
+        }
+    }
+}
+
+/// The live episode's last frames, for acting: the observation the replay buffer rebuilds
+/// for the same frames, value for value.
+///
+/// ```
+/// use envs::render::Frame;
+/// let mut stack = trainer::pixels::FrameStack::new();
+/// stack.reset(&Frame::new());
+/// assert!(stack.observation().iter().all(|v| *v == 0.0));
+/// ```
+#[derive(Clone)]
+pub struct FrameStack {
+    frames: [Frame; STACK],
+    observation: Vec<f32>,
+}
+
+impl Default for FrameStack {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl FrameStack {
+    /// An empty stack (all black until [`FrameStack::reset`]).
+    pub fn new() -> Self {
+        FrameStack {
+            frames: core::array::from_fn(|_| Frame::new()),
+            observation: vec![0.0; STACKED_LEN],
+        }
+    }
+
+    /// Starts an episode: every slot holds the reset frame.
+    pub fn reset(&mut self, frame: &Frame) {
+        self.frames.iter_mut().for_each(|f| f.clone_from(frame));
+        self.refresh();
+    }
+
+    /// Adds the newest frame, dropping the oldest.
+    pub fn push(&mut self, frame: &Frame) {
+        self.frames.rotate_left(1);
+        self.frames[STACK - 1].clone_from(frame);
+        self.refresh();
+    }
+
+    /// The observation: [`STACKED_LEN`] values in `[0, 1]`.
+    pub fn observation(&self) -> &[f32] {
+        &self.observation
+    }
+
+    fn refresh(&mut self) {
+        let frames = core::array::from_fn(|k| &self.frames[k].rgb()[..]);
+        stack_into(frames, &mut self.observation);
+    }
+}
+
+/// Uniform replay over transitions whose observations are frame stacks, storing each frame
+/// once: an episode of `T` steps takes `T + 1` entries (its frames), each entry also holding
+/// the transition that leaves it, if any.
+///
+/// Memory is [`FrameReplay::bytes_per_entry`] per entry, reserved at creation; the operating
+/// system backs the pages as they are first written.
+pub struct FrameReplay {
+    capacity: usize,
+    act_dim: usize,
+    /// Entries pushed since creation; entry `a` lives at `a % capacity`.
+    total: u64,
+    frames: Vec<u8>,
+    actions: Vec<f32>,
+    rewards: Vec<f32>,
+    terminated: Vec<bool>,
+    /// Whether the entry has a transition (every entry but an episode's last frame).
+    acted: Vec<bool>,
+    /// The entry's step within its episode (0 for the reset frame).
+    step: Vec<u32>,
+}
+
+impl FrameReplay {
+    /// Room for `capacity` frames (at least 2) of an environment with `act_dim` actions.
+    pub fn new(capacity: usize, act_dim: usize) -> Self {
+        let capacity = capacity.max(2);
+        FrameReplay {
+            capacity,
+            act_dim,
+            total: 0,
+            frames: vec![0; capacity * FRAME_BYTES],
+            actions: vec![0.0; capacity * act_dim],
+            rewards: vec![0.0; capacity],
+            terminated: vec![false; capacity],
+            acted: vec![false; capacity],
+            step: vec![0; capacity],
+        }
+    }
+
+    /// Bytes each entry (about one transition) takes: its frame, action, reward and flags.
+    ///
+    /// ```
+    /// let replay = trainer::pixels::FrameReplay::new(2, 1);
+    /// assert_eq!(replay.bytes_per_entry(), 64 * 64 * 3 + 4 + 4 + 1 + 1 + 4);
+    /// ```
+    pub fn bytes_per_entry(&self) -> usize {
+        FRAME_BYTES
+            + self.act_dim * size_of::<f32>()
+            + size_of::<f32>()
+            + 2 * size_of::<bool>()
+            + size_of::<u32>()
+    }
+
+    /// Entries held: frames, and so transitions plus one per episode held.
+    pub fn len(&self) -> usize {
+        self.total.min(self.capacity as u64) as usize
+    }
+
+    /// Whether nothing is held.
+    pub fn is_empty(&self) -> bool {
+        self.total == 0
+    }
+
+    fn slot(&self, entry: u64) -> usize {
+        (entry % self.capacity as u64) as usize
+    }
+
+    fn append(&mut self, frame: &Frame, step: u32) {
+        let i = self.slot(self.total);
+        self.frames[i * FRAME_BYTES..(i + 1) * FRAME_BYTES].copy_from_slice(frame.rgb());
+        self.acted[i] = false;
+        self.step[i] = step;
+        self.total += 1;
+    }
+
+    /// Starts an episode with its reset frame.
+    pub fn start_episode(&mut self, frame: &Frame) {
+        self.append(frame, 0);
+    }
+
+    /// Records the transition from the newest frame: the action taken there, the reward,
+    /// whether the episode terminated, and the frame it led to.
+    ///
+    /// Panics if no episode was started or `action` has the wrong length (programming errors).
+    pub fn push(&mut self, action: &[f32], reward: f64, terminated: bool, next: &Frame) {
+        assert!(self.total > 0, "push before start_episode");
+        assert_eq!(action.len(), self.act_dim);
+        let i = self.slot(self.total - 1);
+        let ad = self.act_dim;
+        self.actions[i * ad..(i + 1) * ad].copy_from_slice(action);
+        self.rewards[i] = reward as f32;
+        self.terminated[i] = terminated;
+        self.acted[i] = true;
+        let step = self.step[i].saturating_add(1);
+        self.append(next, step);
+    }
+
+    /// Whether `entry` can be sampled: it has a transition and every frame of its stack is
+    /// still held (its next frame, newer, always is).
+    fn sampleable(&self, entry: u64) -> bool {
+        let oldest = self.total - self.len() as u64;
+        let i = self.slot(entry);
+        let back = (self.step[i] as u64).min(STACK as u64 - 1);
+        self.acted[i] && entry >= oldest + back
+    }
+
+    /// The frames of the stack ending at `entry`, oldest first.
+    fn stack_of(&self, entry: u64) -> [&[u8]; STACK] {
+        let back = self.step[self.slot(entry)] as u64;
+        core::array::from_fn(|k| {
+            let age = (STACK - 1 - k) as u64;
+            let i = self.slot(entry - age.min(back));
+            &self.frames[i * FRAME_BYTES..(i + 1) * FRAME_BYTES]
+        })
+    }
+
+    /// Fills `batch` (observations of [`STACKED_LEN`]) with transitions drawn uniformly.
+    ///
+    /// Panics if no transition can be sampled yet.
+    pub fn sample(&self, rng: &mut impl Rng, batch: &mut Batch) {
+        let (len, oldest) = (self.len() as u64, self.total - self.len() as u64);
+        let ad = self.act_dim;
+        for row in 0..batch.size {
+            // Draws that land on an episode's last frame (about one in an episode's length)
+            // are drawn again; past a bound the first sampleable entry from there is taken.
+            let mut entry = oldest + rng.random_range(0..len);
+            let mut tries = 1;
+            while !self.sampleable(entry) && tries < 64 {
+                entry = oldest + rng.random_range(0..len);
+                tries += 1;
+            }
+            let mut scanned = 0;
+            while !self.sampleable(entry) {
+                assert!(scanned < len, "no transition to sample");
+                entry = oldest + (entry - oldest + 1) % len;
+                scanned += 1;
+            }
+            let i = self.slot(entry);
+            let obs = &mut batch.obs[row * STACKED_LEN..(row + 1) * STACKED_LEN];
+            stack_into(self.stack_of(entry), obs);
+            let next = &mut batch.next_obs[row * STACKED_LEN..(row + 1) * STACKED_LEN];
+            stack_into(self.stack_of(entry + 1), next);
+            batch.actions[row * ad..(row + 1) * ad]
+                .copy_from_slice(&self.actions[i * ad..(i + 1) * ad]);
+            batch.rewards[row] = self.rewards[i];
+            batch.terminated[row] = if self.terminated[i] { 1.0 } else { 0.0 };
+        }
+    }
+}
