@@ -4,7 +4,8 @@
 //! their indices.
 //!
 //! A stack at the start of an episode repeats the reset frame (as Gymnasium's `FrameStack`
-//! and DMC's pixel wrappers do), and never reaches into the episode before.
+//! and DMC's pixel wrappers do), and never reaches into the episode before. [`PixelEnv`] is
+//! a built-in plant behind its camera, with the paper's action repeat.
 //!
 //! ```
 //! use envs::render::Frame;
@@ -24,8 +25,10 @@
 //! assert_eq!(batch.next_obs, live.observation());
 //! ```
 
+use crate::environment::{EnvFailure, TrainEnv};
 use crate::replay::Batch;
-use envs::render::{FRAME_BYTES, Frame, SIDE};
+use envs::Env;
+use envs::render::{FRAME_BYTES, Frame, Render, SIDE};
 use rand::Rng;
 
 /// Frames per observation (Lillicrap et al. 2015, section 4: "the 3 most recent frames").
@@ -250,5 +253,159 @@ impl FrameReplay {
             batch.rewards[row] = self.rewards[i];
             batch.terminated[row] = if self.terminated[i] { 1.0 } else { 0.0 };
         }
+    }
+}
+
+/// A built-in plant seen through its camera, as the paper's pixel tasks: each step holds the
+/// action for [`ACTION_REPEAT`] plant steps (fewer if the episode ends) and returns their
+/// summed reward, and the observation is the stack of the frames after the last three steps.
+///
+/// ```
+/// use trainer::environment::TrainEnv;
+/// use trainer::pixels::{PixelEnv, STACKED_LEN};
+/// let mut env = PixelEnv::new(envs::EnvId::Pendulum);
+/// assert_eq!(env.spec().max_episode_steps, 67); // 200 plant steps, 3 at a time
+/// let mut obs = vec![0.0; STACKED_LEN];
+/// env.reset(Some(0), &mut obs).unwrap();
+/// let step = env.step(&[1.0], &mut obs).unwrap();
+/// assert!(step.reward < 0.0 && obs.iter().all(|v| (0.0..=1.0).contains(v)));
+/// ```
+pub struct PixelEnv {
+    env: envs::AnyEnv,
+    frame: Frame,
+    stack: FrameStack,
+}
+
+/// The observation bounds of every pixel task.
+static DARK: [f32; STACKED_LEN] = [0.0; STACKED_LEN];
+static BRIGHT: [f32; STACKED_LEN] = [1.0; STACKED_LEN];
+
+const fn through_camera(plant: &'static envs::Spec, name: &'static str) -> envs::Spec {
+    envs::Spec {
+        name,
+        reference: plant.reference,
+        obs_dim: STACKED_LEN,
+        act_dim: plant.act_dim,
+        state_dim: plant.state_dim,
+        state_names: plant.state_names,
+        obs_low: &DARK,
+        obs_high: &BRIGHT,
+        action_low: plant.action_low,
+        action_high: plant.action_high,
+        max_episode_steps: plant.max_episode_steps.div_ceil(ACTION_REPEAT as u32),
+        dt: plant.dt * ACTION_REPEAT as f64,
+    }
+}
+
+static SPECS: [envs::Spec; 4] = {
+    use envs::{Plant, cartpole_swingup, mountain_car, pendulum, reacher};
+    [
+        through_camera(pendulum::Pendulum::SPEC, "pixels:pendulum"),
+        through_camera(mountain_car::MountainCar::SPEC, "pixels:mountain-car"),
+        through_camera(
+            cartpole_swingup::CartpoleSwingup::SPEC,
+            "pixels:cartpole-swingup",
+        ),
+        through_camera(reacher::Reacher::SPEC, "pixels:reacher"),
+    ]
+};
+
+impl PixelEnv {
+    /// `id`'s plant (with the host's `sin` and `cos`, as every native training) and camera.
+    pub fn new(id: envs::EnvId) -> Self {
+        PixelEnv {
+            env: id.make_with(envs::math::Math::Host),
+            frame: Frame::new(),
+            stack: FrameStack::new(),
+        }
+    }
+
+    /// Continues from a [`TrainEnv::snapshot`].
+    pub fn restore(bytes: &[u8]) -> Result<Self, postcard::Error> {
+        let (env, frames): (envs::AnyEnv, Vec<u8>) = postcard::from_bytes(bytes)?;
+        if frames.len() != STACK * FRAME_BYTES {
+            return Err(postcard::Error::DeserializeUnexpectedEnd);
+        }
+        let mut stack = FrameStack::new();
+        for (slot, bytes) in stack
+            .frames
+            .iter_mut()
+            .zip(frames.chunks_exact(FRAME_BYTES))
+        {
+            let mut rgb = [0; FRAME_BYTES];
+            rgb.copy_from_slice(bytes);
+            *slot = Frame::from_rgb(rgb);
+        }
+        stack.refresh();
+        Ok(PixelEnv {
+            env,
+            frame: Frame::new(),
+            stack,
+        })
+    }
+
+    fn observe_reset(&mut self, obs: &mut [f32]) {
+        self.env.render(&mut self.frame);
+        self.stack.reset(&self.frame);
+        obs[..STACKED_LEN].copy_from_slice(self.stack.observation());
+    }
+}
+
+impl TrainEnv for PixelEnv {
+    fn spec(&self) -> &'static envs::Spec {
+        let name = Env::spec(&self.env).name;
+        SPECS
+            .iter()
+            .find(|s| s.name.strip_prefix("pixels:") == Some(name))
+            .expect("every built-in plant has a pixel spec")
+    }
+
+    fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]) -> Result<(), EnvFailure> {
+        let mut state_obs = [0.0; envs::MAX_OBS_DIM];
+        let n = Env::spec(&self.env).obs_dim;
+        Env::reset(&mut self.env, seed, &mut state_obs[..n])?;
+        self.observe_reset(obs);
+        Ok(())
+    }
+
+    fn reset_to_state(&mut self, state: &[f64], obs: &mut [f32]) -> Result<(), EnvFailure> {
+        let mut state_obs = [0.0; envs::MAX_OBS_DIM];
+        let n = Env::spec(&self.env).obs_dim;
+        Env::reset_to_state(&mut self.env, state, &mut state_obs[..n])?;
+        self.observe_reset(obs);
+        Ok(())
+    }
+
+    fn step(&mut self, action: &[f32], obs: &mut [f32]) -> Result<envs::Step, EnvFailure> {
+        let mut state_obs = [0.0; envs::MAX_OBS_DIM];
+        let n = Env::spec(&self.env).obs_dim;
+        let mut total = envs::Step {
+            reward: 0.0,
+            terminated: false,
+            truncated: false,
+        };
+        for _ in 0..ACTION_REPEAT {
+            let step = Env::step(&mut self.env, action, &mut state_obs[..n])?;
+            total.reward += step.reward;
+            (total.terminated, total.truncated) = (step.terminated, step.truncated);
+            if step.done() {
+                break;
+            }
+        }
+        self.env.render(&mut self.frame);
+        self.stack.push(&self.frame);
+        obs[..STACKED_LEN].copy_from_slice(self.stack.observation());
+        Ok(total)
+    }
+
+    fn snapshot(&self) -> Vec<u8> {
+        let frames: Vec<u8> = self
+            .stack
+            .frames
+            .iter()
+            .flat_map(|f| f.rgb())
+            .copied()
+            .collect();
+        postcard::to_allocvec(&(&self.env, frames)).expect("an environment always serialises")
     }
 }

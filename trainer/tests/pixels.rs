@@ -1,6 +1,7 @@
 //! The stacked-frame replay buffer returns exactly the frames that were stored: every sampled
 //! transition's observation and next observation equal the stacks the live episode showed,
-//! across episode starts and after the ring has overwritten its oldest frames.
+//! across episode starts and after the ring has overwritten its oldest frames; and a pixel
+//! environment step is three plant steps and the frame after them.
 
 use envs::render::{FRAME_BYTES, Frame};
 use rand::{Rng, SeedableRng};
@@ -103,4 +104,81 @@ fn a_million_transitions_fit_this_machine() {
     assert_eq!(per_entry, 64 * 64 * 3 + 6 * 4 + 4 + 2 + 4);
     let million = 1_000_000 * per_entry as u64;
     assert!(million < 13 << 30, "{million} bytes");
+}
+
+/// The plant's own frame, scaled as an observation's channels are.
+fn rendered(env: &envs::AnyEnv) -> Vec<f32> {
+    use envs::render::Render;
+    let mut frame = Frame::new();
+    env.render(&mut frame);
+    frame.rgb().iter().map(|b| *b as f32 / 255.0).collect()
+}
+
+/// The frame at position `k` (0 oldest) of a stacked observation.
+fn frame_in(obs: &[f32], k: usize) -> Vec<f32> {
+    obs.chunks_exact(9)
+        .flat_map(|px| px[3 * k..3 * k + 3].to_vec())
+        .collect()
+}
+
+#[test]
+fn a_pixel_step_is_three_plant_steps_and_the_frame_after_them() {
+    use envs::Env;
+    use trainer::environment::TrainEnv;
+    use trainer::pixels::PixelEnv;
+    let mut pixels = PixelEnv::new(envs::EnvId::CartpoleSwingup);
+    let mut plant = envs::EnvId::CartpoleSwingup.make_with(envs::math::Math::Host);
+    let (mut obs, mut state_obs) = (vec![0.0; STACKED_LEN], [0.0; 5]);
+    pixels.reset(Some(4), &mut obs).unwrap();
+    Env::reset(&mut plant, Some(4), &mut state_obs).unwrap();
+    let reset = rendered(&plant);
+    for k in 0..3 {
+        assert_eq!(frame_in(&obs, k), reset, "every slot holds the reset frame");
+    }
+    let mut frames = vec![reset.clone(), reset.clone(), reset];
+    for (t, a) in [0.7f32, -1.0, 0.2, 1.0].into_iter().enumerate() {
+        let step = pixels.step(&[a], &mut obs).unwrap();
+        let mut reward = 0.0;
+        for _ in 0..3 {
+            reward += Env::step(&mut plant, &[a], &mut state_obs).unwrap().reward;
+        }
+        assert_eq!(step.reward, reward, "step {t}");
+        frames.remove(0);
+        frames.push(rendered(&plant));
+        for (k, frame) in frames.iter().enumerate() {
+            assert!(frame_in(&obs, k) == *frame, "step {t} slot {k}");
+        }
+    }
+    assert_ne!(frames[0], frames[2], "the cart moved");
+}
+
+#[test]
+fn pixel_episodes_end_on_the_plants_time_limit_and_resume_from_snapshots() {
+    use trainer::environment::TrainEnv;
+    use trainer::pixels::PixelEnv;
+    let mut env = PixelEnv::new(envs::EnvId::Pendulum);
+    let mut obs = vec![0.0; STACKED_LEN];
+    env.reset(Some(1), &mut obs).unwrap();
+    let mut resumed = None;
+    let mut steps = 0;
+    loop {
+        steps += 1;
+        let step = env.step(&[0.3], &mut obs).unwrap();
+        if steps == 10 {
+            resumed = Some((PixelEnv::restore(&env.snapshot()).unwrap(), obs.clone()));
+        }
+        if step.truncated {
+            assert!(!step.terminated);
+            break;
+        }
+        assert!(steps < 100, "no end");
+    }
+    // 200 plant steps: 66 steps of 3, then one of 2.
+    assert_eq!(steps, 67);
+    assert_eq!(env.spec().max_episode_steps, 67);
+    let (mut again, mut other) = resumed.unwrap();
+    for _ in 10..67 {
+        again.step(&[0.3], &mut other).unwrap();
+    }
+    assert!(other == obs, "the restored environment went elsewhere");
 }
