@@ -1,5 +1,6 @@
-//! Environment steps per second: raw plant stepping for every environment, and one
-//! acting step (actor forward for one observation + environment step) as training does it.
+//! Environment steps per second: raw plant stepping for every environment, one acting step
+//! (actor forward for one observation + environment step) as training does it, and drawing a
+//! plant's 64x64 frame.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use envs::{Env, EnvId, MAX_ACT_DIM, MAX_OBS_DIM};
@@ -57,5 +58,24 @@ fn acting_steps(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, env_steps, acting_steps);
+fn frames(c: &mut Criterion) {
+    use envs::render::{Frame, Render};
+    let mut group = c.benchmark_group("render");
+    group.throughput(Throughput::Elements(1));
+    for id in EnvId::ALL {
+        let mut env = id.make();
+        let mut obs = [0.0f32; MAX_OBS_DIM];
+        env.reset(Some(0), &mut obs[..id.spec().obs_dim]).unwrap();
+        let mut frame = Frame::new();
+        group.bench_function(BenchmarkId::from_parameter(id.name()), |b| {
+            b.iter(|| {
+                black_box(&env).render(&mut frame);
+                black_box(frame.pixel(0, 0))
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, env_steps, acting_steps, frames);
 criterion_main!(benches);
