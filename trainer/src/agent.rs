@@ -272,6 +272,7 @@ impl LearnScratch {
             Gradients {
                 params: None,
                 extra: Some(&mut self.d_action),
+                input: None,
             },
         );
         nets.actor.backward(
@@ -283,6 +284,7 @@ impl LearnScratch {
             Gradients {
                 params: Some(&mut self.actor_grads),
                 extra: None,
+                input: None,
             },
         );
     }
@@ -316,6 +318,7 @@ fn critic_gradient(
         Gradients {
             params: Some(grads),
             extra: None,
+            input: None,
         },
     );
     sum

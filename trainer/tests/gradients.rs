@@ -1,6 +1,7 @@
 //! Every layer's backward pass against central finite differences, in f64: Linear, ReLU,
 //! tanh, batch norm with batch statistics and with running statistics, the input batch norm,
-//! the critic's action-input path, and chains of convolutions (the pixel encoder's among them).
+//! the critic's action-input path, the gradient at the main input, and chains of convolutions
+//! (the pixel encoder's among them).
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -75,6 +76,7 @@ fn check(mlp: &Mlp, batch_stats: bool, seed: u64) {
     mlp.forward(&params, norm, &x, extra, &mut ws);
     let mut grads = vec![0.0; mlp.n_params()];
     let mut d_extra = vec![0.0; BATCH * mlp.extra_dim()];
+    let mut d_x = vec![0.0; x.len()];
     mlp.backward(
         &params,
         &x,
@@ -84,8 +86,23 @@ fn check(mlp: &Mlp, batch_stats: bool, seed: u64) {
         Gradients {
             params: Some(&mut grads),
             extra: Some(&mut d_extra),
+            input: Some(&mut d_x),
         },
     );
+    let mut moved = x.clone();
+    for i in 0..x.len() {
+        moved[i] = x[i] + H;
+        let up = loss(mlp, &params, &stats, batch_stats, &moved, extra, &c);
+        moved[i] = x[i] - H;
+        let down = loss(mlp, &params, &stats, batch_stats, &moved, extra, &c);
+        moved[i] = x[i];
+        let numeric = (up - down) / (2.0 * H);
+        assert!(
+            close(d_x[i], numeric),
+            "input {i}: analytic {} numeric {numeric}",
+            d_x[i]
+        );
+    }
 
     for i in 0..params.len() {
         let orig = params[i];
@@ -131,6 +148,7 @@ fn check(mlp: &Mlp, batch_stats: bool, seed: u64) {
             Gradients {
                 params: None,
                 extra: Some(&mut only),
+                input: None,
             },
         );
         assert_eq!(only, d_extra);

@@ -95,13 +95,16 @@ pub struct BatchNormOffsets {
 /// What a backward pass writes.
 ///
 /// With `params`, every parameter's gradient (overwriting). With `extra`, dLoss/dExtra for the
-/// extra input; without `params` the pass stops there, skipping the work that only parameter
-/// gradients need (the actor update's pass through the critic).
+/// extra input; with `input`, dLoss/dInput for the main input (what a convolutional encoder in
+/// front of the network learns from). Without `params` or `input` the pass stops at the extra
+/// input, skipping the work that only they need (the actor update's pass through the critic).
 pub struct Gradients<'a, T> {
     /// Parameter gradients, laid out as the parameters.
     pub params: Option<&'a mut [T]>,
     /// Gradient with respect to the extra input (batch x extra width).
     pub extra: Option<&'a mut [T]>,
+    /// Gradient with respect to the main input (batch x input width), overwriting.
+    pub input: Option<&'a mut [T]>,
 }
 
 /// How batch norm layers normalise in a forward pass.
@@ -504,6 +507,7 @@ impl Mlp {
         let Gradients {
             params: mut grads,
             extra: mut d_extra,
+            input: mut d_x,
         } = out;
         let batch = ws.batch;
         let parallel = ws.parallel;
@@ -561,19 +565,21 @@ impl Mlp {
                         (batch, l.outputs, l.extra_in),
                     );
                 }
-                if grads.is_none() {
+                if grads.is_none() && d_x.is_none() {
                     return;
                 }
             }
-            // Without parameter gradients, only the layers above the extra input need dX.
-            let needs_dx = grads.is_some() || self.extra_layer.is_some_and(|e| i > e);
+            // Without parameter or input gradients, only the layers above the extra input
+            // need dX.
+            let needs_dx =
+                grads.is_some() || d_x.is_some() || self.extra_layer.is_some_and(|e| i > e);
             if !needs_dx {
                 return;
             }
             let (input, d_input): (&[T], &mut [T]) = match before.last_mut() {
                 Some(prev) => (&prev.h, &mut prev.dh),
                 None if self.input_bn.is_some() => (&ws.input_y, &mut ws.d_input),
-                None => (x, &mut []),
+                None => (x, d_x.as_deref_mut().unwrap_or_default()),
             };
             let weight_grads = || {
                 let Some(g) = grads.as_deref_mut() else {
@@ -620,20 +626,33 @@ impl Mlp {
             };
             join(parallel, weight_grads, input_grads);
             if i == 0
-                && let (Some((gi, bi, _)), Some(g)) = (self.input_bn, grads.as_deref_mut())
+                && let Some((gi, bi, _)) = self.input_bn
+                && (grads.is_some() || d_x.is_some())
             {
-                let (a, b) = g.split_at_mut(bi);
+                let (dg, db) = match grads.as_deref_mut() {
+                    Some(g) => {
+                        let (a, b) = g.split_at_mut(bi);
+                        (
+                            Some(&mut a[gi..gi + self.input_dim]),
+                            Some(&mut b[..self.input_dim]),
+                        )
+                    }
+                    None => (None, None),
+                };
                 batch_norm_backward(
                     &mut ws.d_input,
                     ws.input_bn
                         .as_mut()
                         .expect("allocated with input batch norm"),
                     &params[gi..gi + self.input_dim],
-                    Some(&mut a[gi..gi + self.input_dim]),
-                    Some(&mut b[..self.input_dim]),
+                    dg,
+                    db,
                     batch,
                     ws.batch_stats,
                 );
+                if let Some(d) = d_x.as_deref_mut() {
+                    d[..ws.d_input.len()].copy_from_slice(&ws.d_input);
+                }
             }
         }
     }
