@@ -1,11 +1,12 @@
 //! Every layer's backward pass against central finite differences, in f64: Linear, ReLU,
 //! tanh, batch norm with batch statistics and with running statistics, the input batch norm,
 //! the critic's action-input path, the gradient at the main input, and chains of convolutions
-//! (the pixel encoder's among them).
+//! (the pixel encoder's among them), alone and learning from the head's input gradient.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use trainer::nn::conv::{Conv2d, ConvScratch};
+use trainer::nn::encoder::{Encoder, EncoderScratch};
 use trainer::nn::{Gradients, Mlp, Norm, Workspace};
 
 const BATCH: usize = 5;
@@ -336,4 +337,80 @@ fn convolutions_of_other_shapes() {
         Conv2d::new([6, 8, 3], 4, 3, 2).unwrap(),
     ];
     check_convs(layers, 3, 60, 12);
+}
+
+/// The pixel networks' gradient path: the head's input gradient into the encoder.
+fn check_encoder_and_head(encoder: Encoder, probes: usize, seed: u64) {
+    let batch = 3;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let head = Mlp::actor(encoder.features(), &[6], 2, false);
+    let mut enc_params: Vec<f64> = encoder.init_params(&mut rng);
+    let head_params: Vec<f64> = head.init_params(&mut rng, None);
+    let input_len = encoder.layers[0].input_len();
+    let x: Vec<f64> = (0..batch * input_len)
+        .map(|_| rng.random_range(0.0..1.0))
+        .collect();
+    let c: Vec<f64> = (0..batch * 2)
+        .map(|_| rng.random_range(-1.0..1.0))
+        .collect();
+    let loss = |enc_params: &[f64]| {
+        let mut scratch = EncoderScratch::new(&encoder, batch);
+        let features = encoder.forward(enc_params, &x, &mut scratch).to_vec();
+        let mut ws = Workspace::new(&head, batch);
+        let out = head.forward(
+            &head_params,
+            Norm::Batch { running: None },
+            &features,
+            None,
+            &mut ws,
+        );
+        out.iter().zip(&c).map(|(o, c)| o * c).sum::<f64>()
+    };
+
+    let mut scratch = EncoderScratch::new(&encoder, batch);
+    let features = encoder.forward(&enc_params, &x, &mut scratch).to_vec();
+    let mut ws = Workspace::new(&head, batch);
+    head.forward(
+        &head_params,
+        Norm::Batch { running: None },
+        &features,
+        None,
+        &mut ws,
+    );
+    let mut d_features = vec![0.0; features.len()];
+    head.backward(
+        &head_params,
+        &features,
+        None,
+        &mut ws,
+        &c,
+        Gradients {
+            params: None,
+            extra: None,
+            input: Some(&mut d_features),
+        },
+    );
+    let mut grads = vec![0.0; encoder.n_params()];
+    encoder.backward(&enc_params, &mut scratch, &d_features, &mut grads);
+    for _ in 0..probes {
+        let at = rng.random_range(0..enc_params.len());
+        let orig = enc_params[at];
+        enc_params[at] = orig + H;
+        let up = loss(&enc_params);
+        enc_params[at] = orig - H;
+        let down = loss(&enc_params);
+        enc_params[at] = orig;
+        let numeric = (up - down) / (2.0 * H);
+        assert!(
+            close(grads[at], numeric),
+            "encoder param {at}: analytic {} numeric {numeric}",
+            grads[at]
+        );
+    }
+}
+
+#[test]
+fn the_encoder_learns_from_the_heads_input_gradient() {
+    check_encoder_and_head(Encoder::new([12, 12, 3], &[4, 5], 3, 2).unwrap(), 200, 13);
+    check_encoder_and_head(Encoder::paper([64, 64, 9]).unwrap(), 60, 14);
 }

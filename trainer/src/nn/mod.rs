@@ -5,6 +5,7 @@
 mod adam;
 pub mod conv;
 mod denormals;
+pub mod encoder;
 pub mod gemm;
 mod mlp;
 
