@@ -147,21 +147,51 @@ impl Conv2d {
         self.kernel * self.kernel * self.input[2]
     }
 
-    /// Fills `cols` with one row per output pixel: the patch it reads.
-    fn im2col<T: Real>(&self, x: &[T], batch: usize, cols: &mut [T]) {
-        let [h, w, c] = self.input;
+    /// Where each kernel row of each output pixel reads one image: `(output pixel, offset in
+    /// its patch, offset in the image)`, each a run of `kernel * channels` values. The one
+    /// statement of the layout that `im2col` and its transpose share.
+    fn runs(&self) -> impl Iterator<Item = (usize, usize, usize)> + use<> {
+        let [_, w, c] = self.input;
         let [oh, ow, _] = self.output_shape();
         let (k, s) = (self.kernel, self.stride);
-        let run = k * c;
-        let mut rows = cols.chunks_exact_mut(self.patch_len());
-        for image in x.chunks_exact(h * w * c).take(batch) {
-            for oy in 0..oh {
-                for ox in 0..ow {
-                    let row = rows.next().expect("cols holds a row per output pixel");
-                    for ky in 0..k {
-                        let at = ((oy * s + ky) * w + ox * s) * c;
-                        row[ky * run..(ky + 1) * run].copy_from_slice(&image[at..at + run]);
-                    }
+        (0..oh * ow).flat_map(move |p| {
+            let (oy, ox) = (p / ow, p % ow);
+            (0..k).map(move |ky| (p, ky * k * c, ((oy * s + ky) * w + ox * s) * c))
+        })
+    }
+
+    /// Fills `cols` with one row per output pixel: the patch it reads.
+    fn im2col<T: Real>(&self, x: &[T], batch: usize, cols: &mut [T]) {
+        let (image, patch, run) = (
+            self.input_len(),
+            self.patch_len(),
+            self.kernel * self.input[2],
+        );
+        for b in 0..batch {
+            let (x, cols) = (&x[b * image..], &mut cols[b * self.positions() * patch..]);
+            for (p, col, at) in self.runs() {
+                cols[p * patch + col..][..run].copy_from_slice(&x[at..at + run]);
+            }
+        }
+    }
+
+    /// Adds each row of `d_cols` back where `im2col` took its patch from, into a zeroed `dx`.
+    fn col2im<T: Real>(&self, d_cols: &[T], batch: usize, dx: &mut [T]) {
+        let (image, patch, run) = (
+            self.input_len(),
+            self.patch_len(),
+            self.kernel * self.input[2],
+        );
+        dx[..batch * image].fill(T::zero());
+        for b in 0..batch {
+            let (d_cols, dx) = (
+                &d_cols[b * self.positions() * patch..],
+                &mut dx[b * image..],
+            );
+            for (p, col, at) in self.runs() {
+                let from = &d_cols[p * patch + col..][..run];
+                for (d, &g) in dx[at..at + run].iter_mut().zip(from) {
+                    *d += g;
                 }
             }
         }
@@ -232,25 +262,7 @@ impl Conv2d {
             Op::T(weights),
             (rows, f, patch),
         );
-        let [h, w, c] = self.input;
-        let [oh, ow, _] = self.output_shape();
-        let (k, s) = (self.kernel, self.stride);
-        let run = k * c;
-        dx[..batch * h * w * c].fill(T::zero());
-        let mut d_rows = scratch.d_cols.chunks_exact(patch);
-        for image in dx.chunks_exact_mut(h * w * c).take(batch) {
-            for oy in 0..oh {
-                for ox in 0..ow {
-                    let row = d_rows.next().expect("d_cols holds a row per output pixel");
-                    for ky in 0..k {
-                        let at = ((oy * s + ky) * w + ox * s) * c;
-                        for (d, &g) in image[at..at + run].iter_mut().zip(&row[ky * run..]) {
-                            *d += g;
-                        }
-                    }
-                }
-            }
-        }
+        self.col2im(&scratch.d_cols, batch, dx);
     }
 
     /// Uniform weights and biases in `+-1/sqrt(fan_in)` (PyTorch's default for `Conv2d`,
