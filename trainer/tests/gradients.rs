@@ -38,6 +38,11 @@ fn loss(
     out.iter().zip(c).map(|(o, c)| o * c).sum()
 }
 
+/// The central difference of `f` at `x`.
+fn central(mut f: impl FnMut(f64) -> f64, x: f64) -> f64 {
+    (f(x + H) - f(x - H)) / (2.0 * H)
+}
+
 fn close(analytic: f64, numeric: f64) -> bool {
     (analytic - numeric).abs() <= TOL * (1.0 + analytic.abs().max(numeric.abs()))
 }
@@ -92,12 +97,14 @@ fn check(mlp: &Mlp, batch_stats: bool, seed: u64) {
     );
     let mut moved = x.clone();
     for i in 0..x.len() {
-        moved[i] = x[i] + H;
-        let up = loss(mlp, &params, &stats, batch_stats, &moved, extra, &c);
-        moved[i] = x[i] - H;
-        let down = loss(mlp, &params, &stats, batch_stats, &moved, extra, &c);
+        let numeric = central(
+            |v| {
+                moved[i] = v;
+                loss(mlp, &params, &stats, batch_stats, &moved, extra, &c)
+            },
+            x[i],
+        );
         moved[i] = x[i];
-        let numeric = (up - down) / (2.0 * H);
         assert!(
             close(d_x[i], numeric),
             "input {i}: analytic {} numeric {numeric}",
@@ -107,12 +114,14 @@ fn check(mlp: &Mlp, batch_stats: bool, seed: u64) {
 
     for i in 0..params.len() {
         let orig = params[i];
-        params[i] = orig + H;
-        let up = loss(mlp, &params, &stats, batch_stats, &x, extra, &c);
-        params[i] = orig - H;
-        let down = loss(mlp, &params, &stats, batch_stats, &x, extra, &c);
+        let numeric = central(
+            |v| {
+                params[i] = v;
+                loss(mlp, &params, &stats, batch_stats, &x, extra, &c)
+            },
+            orig,
+        );
         params[i] = orig;
-        let numeric = (up - down) / (2.0 * H);
         assert!(
             close(grads[i], numeric),
             "param {i}: analytic {} numeric {numeric}",
@@ -123,12 +132,14 @@ fn check(mlp: &Mlp, batch_stats: bool, seed: u64) {
         let mut e = e.to_vec();
         for i in 0..e.len() {
             let orig = e[i];
-            e[i] = orig + H;
-            let up = loss(mlp, &params, &stats, batch_stats, &x, Some(&e), &c);
-            e[i] = orig - H;
-            let down = loss(mlp, &params, &stats, batch_stats, &x, Some(&e), &c);
+            let numeric = central(
+                |v| {
+                    e[i] = v;
+                    loss(mlp, &params, &stats, batch_stats, &x, Some(&e), &c)
+                },
+                orig,
+            );
             e[i] = orig;
-            let numeric = (up - down) / (2.0 * H);
             assert!(
                 close(d_extra[i], numeric),
                 "action input {i}: analytic {} numeric {numeric}",
@@ -279,12 +290,15 @@ fn check_convs(layers: Vec<Conv2d>, batch: usize, probes: usize, seed: u64) {
 
     let numeric = |params: &mut Vec<Vec<f64>>, layer: usize, at: usize| {
         let orig = params[layer][at];
-        params[layer][at] = orig + H;
-        let up = chain.loss(params, &x, &c);
-        params[layer][at] = orig - H;
-        let down = chain.loss(params, &x, &c);
+        let n = central(
+            |v| {
+                params[layer][at] = v;
+                chain.loss(params, &x, &c)
+            },
+            orig,
+        );
         params[layer][at] = orig;
-        (up - down) / (2.0 * H)
+        n
     };
     for (layer, conv) in chain.layers.iter().enumerate() {
         let weights = conv.n_params() - conv.filters;
@@ -304,11 +318,13 @@ fn check_convs(layers: Vec<Conv2d>, batch: usize, probes: usize, seed: u64) {
     for _ in 0..probes {
         let at = rng.random_range(0..x.len());
         let mut moved = x.clone();
-        moved[at] = x[at] + H;
-        let up = chain.loss(&params, &moved, &c);
-        moved[at] = x[at] - H;
-        let down = chain.loss(&params, &moved, &c);
-        let n = (up - down) / (2.0 * H);
+        let n = central(
+            |v| {
+                moved[at] = v;
+                chain.loss(&params, &moved, &c)
+            },
+            x[at],
+        );
         assert!(
             close(dx[at], n),
             "input {at}: analytic {} numeric {n}",
@@ -395,12 +411,14 @@ fn check_encoder_and_head(encoder: Encoder, probes: usize, seed: u64) {
     for _ in 0..probes {
         let at = rng.random_range(0..enc_params.len());
         let orig = enc_params[at];
-        enc_params[at] = orig + H;
-        let up = loss(&enc_params);
-        enc_params[at] = orig - H;
-        let down = loss(&enc_params);
+        let numeric = central(
+            |v| {
+                enc_params[at] = v;
+                loss(&enc_params)
+            },
+            orig,
+        );
         enc_params[at] = orig;
-        let numeric = (up - down) / (2.0 * H);
         assert!(
             close(grads[at], numeric),
             "encoder param {at}: analytic {} numeric {numeric}",
