@@ -353,11 +353,13 @@ impl PixelEnv {
 
 impl TrainEnv for PixelEnv {
     fn spec(&self) -> &'static envs::Spec {
-        let name = Env::spec(&self.env).name;
-        SPECS
-            .iter()
-            .find(|s| s.name.strip_prefix("pixels:") == Some(name))
-            .expect("every built-in plant has a pixel spec")
+        // SPECS is in the order of the variants.
+        &SPECS[match self.env {
+            envs::AnyEnv::Pendulum(_) => 0,
+            envs::AnyEnv::MountainCar(_) => 1,
+            envs::AnyEnv::CartpoleSwingup(_) => 2,
+            envs::AnyEnv::Reacher(_) => 3,
+        }]
     }
 
     fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]) -> Result<(), EnvFailure> {

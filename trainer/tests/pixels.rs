@@ -182,3 +182,17 @@ fn pixel_episodes_end_on_the_plants_time_limit_and_resume_from_snapshots() {
     }
     assert!(other == obs, "the restored environment went elsewhere");
 }
+
+#[test]
+fn every_plant_has_its_own_pixel_spec() {
+    use trainer::environment::TrainEnv;
+    for id in envs::EnvId::ALL {
+        let spec = trainer::pixels::PixelEnv::new(id).spec();
+        assert_eq!(spec.name, format!("pixels:{}", id.name()));
+        assert_eq!(spec.act_dim, id.spec().act_dim);
+        assert_eq!(
+            spec.max_episode_steps,
+            id.spec().max_episode_steps.div_ceil(3)
+        );
+    }
+}
