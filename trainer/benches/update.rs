@@ -1,6 +1,7 @@
-//! The DDPG update step (critic + actor + soft updates) at the reference shapes, and
-//! the single-core sgemm peak of the same GEMM crate, so that the update's share of the peak
-//! can be read off.
+//! The DDPG update step (critic + actor + soft updates) at reference shapes of state
+//! networks and at the `pixels` preset's (bench/torch_pixels_update.py times PyTorch on the
+//! same), and the single-core sgemm peak of the same GEMM crate, so that the update's share of
+//! the peak can be read off.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use rand::{Rng, SeedableRng};
@@ -76,6 +77,29 @@ fn update_step(c: &mut Criterion) {
     group.finish();
 }
 
+/// The `pixels` preset's update: actor and critic each behind their own encoder of three
+/// 3x3 stride-2 convolutions of 32 filters, batch norm throughout, 200-200 heads, batch 16,
+/// one action (pendulum).
+fn pixel_update_step(c: &mut Criterion) {
+    let _ftz = trainer::nn::flush_denormals();
+    let mut group = c.benchmark_group("ddpg_update");
+    let cfg = Config::preset(Preset::Pixels);
+    let (obs, act) = (trainer::pixels::STACKED_LEN, 1);
+    let mut b = filled_batch(cfg.batch_size, obs, act);
+    for v in b.obs.iter_mut().chain(&mut b.next_obs) {
+        *v = (*v + 1.0) / 2.0;
+    }
+    for threads in [1, 2] {
+        let mut agent = Agent::new(&cfg, obs, act);
+        agent.set_threads(threads);
+        let id = format!("pixels_64x64x9_batch{}_threads{threads}", cfg.batch_size);
+        group.bench_function(BenchmarkId::from_parameter(id), |bench| {
+            bench.iter(|| black_box(agent.update(black_box(&b))))
+        });
+    }
+    group.finish();
+}
+
 fn sgemm_peak(c: &mut Criterion) {
     let mut group = c.benchmark_group("sgemm");
     let n = 512usize;
@@ -89,5 +113,5 @@ fn sgemm_peak(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, update_step, sgemm_peak);
+criterion_group!(benches, update_step, pixel_update_step, sgemm_peak);
 criterion_main!(benches);

@@ -16,8 +16,11 @@
 //! ```
 
 use crate::config::{Config, OutputInit};
-use crate::nn::FINAL_LAYER_INIT;
-use crate::nn::{Adam, Gradients, Mlp, Norm, Workspace, join, soft_update};
+use crate::nn::encoder::Encoder;
+use crate::nn::{
+    Adam, FINAL_LAYER_INIT, FINAL_LAYER_INIT_PIXELS, Gradients, Mlp, NetWorkspace, Network, Norm,
+    join, soft_update,
+};
 use crate::replay::Batch;
 use crate::threads::{
     Nets, Rows, RunningStats, Shard, each_shard, keep_threads_spinning, sum_shards,
@@ -66,9 +69,9 @@ pub struct CriticState {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct AgentState {
     /// Actor architecture.
-    pub actor: Mlp,
+    pub actor: Network,
     /// Critic architecture.
-    pub critic: Mlp,
+    pub critic: Network,
     /// Actor parameters.
     pub actor_params: Vec<f32>,
     /// Actor batch norm running statistics (used when acting and exported).
@@ -109,15 +112,15 @@ pub struct Agent {
     shards: Vec<Shard>,
     /// TD3's target smoothing noise for the whole minibatch (batch x act_dim).
     target_noise: Vec<f32>,
-    ws_act: Workspace<f32>,
-    ws_q: Workspace<f32>,
+    ws_act: NetWorkspace<f32>,
+    ws_q: NetWorkspace<f32>,
 }
 
 /// Buffers of the target computation.
 #[derive(Clone, Debug)]
 pub(crate) struct TargetScratch {
-    ws_actor: Workspace<f32>,
-    ws_critic: Workspace<f32>,
+    ws_actor: NetWorkspace<f32>,
+    ws_critic: NetWorkspace<f32>,
     next_actions: Vec<f32>,
     target_q: Vec<f32>,
     pub(crate) y: Vec<f32>,
@@ -126,8 +129,8 @@ pub(crate) struct TargetScratch {
 /// Buffers of the online passes and their gradients.
 #[derive(Clone, Debug)]
 pub(crate) struct LearnScratch {
-    pub(crate) ws_actor: Workspace<f32>,
-    pub(crate) ws_critics: Vec<Workspace<f32>>,
+    pub(crate) ws_actor: NetWorkspace<f32>,
+    pub(crate) ws_critics: Vec<NetWorkspace<f32>>,
     policy_actions: Vec<f32>,
     dq: Vec<Vec<f32>>,
     d_action: Vec<f32>,
@@ -143,8 +146,8 @@ impl TargetScratch {
     /// Buffers for `n` rows.
     pub(crate) fn new(state: &AgentState, n: usize) -> Self {
         TargetScratch {
-            ws_actor: Workspace::new(&state.actor, n),
-            ws_critic: Workspace::new(&state.critic, n),
+            ws_actor: NetWorkspace::new(&state.actor, n),
+            ws_critic: NetWorkspace::new(&state.critic, n),
             next_actions: vec![0.0; n * state.actor.output_dim()],
             target_q: vec![0.0; n],
             y: vec![0.0; n],
@@ -199,8 +202,8 @@ impl LearnScratch {
         let act_dim = state.actor.output_dim();
         let n_critics = state.critics.len();
         LearnScratch {
-            ws_actor: Workspace::new(&state.actor, n),
-            ws_critics: vec![Workspace::new(&state.critic, n); n_critics],
+            ws_actor: NetWorkspace::new(&state.actor, n),
+            ws_critics: vec![NetWorkspace::new(&state.critic, n); n_critics],
             policy_actions: vec![0.0; n * act_dim],
             dq: vec![vec![0.0; n]; n_critics],
             d_action: vec![0.0; n * act_dim],
@@ -299,7 +302,7 @@ fn critic_gradient(
     y: &[f32],
     n: usize,
     k: usize,
-    ws: &mut Workspace<f32>,
+    ws: &mut NetWorkspace<f32>,
     dq: &mut [f32],
     grads: &mut [f32],
 ) -> f64 {
@@ -328,17 +331,31 @@ impl Agent {
     /// A freshly initialised agent for `obs_dim` observations and `act_dim` actions.
     pub fn new(cfg: &Config, obs_dim: usize, act_dim: usize) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x6167_656e_7421);
-        let actor = Mlp::actor(obs_dim, &cfg.actor_hidden, act_dim, cfg.batch_norm);
-        let critic = Mlp::critic(
-            obs_dim,
-            act_dim,
-            &cfg.critic_hidden,
-            cfg.critic_action_layer,
-            cfg.batch_norm,
-        );
-        let output_range = match cfg.output_init {
-            OutputInit::Paper => Some(FINAL_LAYER_INIT),
-            OutputInit::FanIn => None,
+        // Pixels: actor and critic each see them through an encoder of their own.
+        let encoder = cfg.env.image().map(|image| {
+            Encoder::paper(image, cfg.batch_norm).expect("the camera's frames fit the encoder")
+        });
+        let head_in = encoder.as_ref().map_or(obs_dim, Encoder::features);
+        let actor = Network {
+            encoder: encoder.clone(),
+            head: Mlp::actor(head_in, &cfg.actor_hidden, act_dim, cfg.batch_norm),
+        };
+        let critic = Network {
+            head: Mlp::critic(
+                head_in,
+                act_dim,
+                &cfg.critic_hidden,
+                cfg.critic_action_layer,
+                cfg.batch_norm,
+            ),
+            encoder,
+        };
+        assert_eq!(actor.input_dim(), obs_dim, "observations fit the actor");
+        // Lillicrap et al. 2015, supplement 7: the final layers start smaller for pixels.
+        let output_range = match (cfg.output_init, &actor.encoder) {
+            (OutputInit::Paper, None) => Some(FINAL_LAYER_INIT),
+            (OutputInit::Paper, Some(_)) => Some(FINAL_LAYER_INIT_PIXELS),
+            (OutputInit::FanIn, _) => None,
         };
         let actor_params: Vec<f32> = actor.init_params(&mut rng, output_range);
         let n_critics = if cfg.twin_critics { 2 } else { 1 };
@@ -385,8 +402,8 @@ impl Agent {
             pool: None,
             shards: vec![Shard::new(&state, 0..batch)],
             target_noise: vec![0.0; batch * state.actor.output_dim()],
-            ws_act: Workspace::new(&state.actor, 1),
-            ws_q: Workspace::new(&state.critic, 1),
+            ws_act: NetWorkspace::new(&state.actor, 1),
+            ws_q: NetWorkspace::new(&state.critic, 1),
             batch,
             state,
         }

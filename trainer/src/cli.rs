@@ -11,10 +11,11 @@
 //! ```
 
 use crate::agent::Agent;
+use crate::baseline::{Controller, ScoreTable, evaluate_baseline};
 use crate::compare::{self, CompareError, Comparison, CurvePoint};
 use crate::config::{Config, ConfigError, Overrides};
 use crate::environment::EnvName;
-use crate::eval::{EVAL_SEED_BASE, evaluate_agent};
+use crate::eval::{EVAL_SEED_BASE, EvalResult, evaluate_agent};
 use crate::export::{ExportError, ExportOptions, HostPolicy, evaluate_policy, export_run};
 use crate::report::{Report, ReportError};
 use crate::rollout::{Reset, RolloutError, parse_actions, parse_state, rollout, rollout_rendered};
@@ -240,6 +241,54 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Run a reference controller on the evaluation episodes `trainer eval` runs.
+    ///
+    /// ilqg plans with the plant's own model (iLQG, Tassa et al. 2012, as model-predictive
+    /// control; built-in plants only); random draws every action uniformly within the bounds.
+    /// They are the 1 and the 0 of the paper's normalised scores (`trainer scores`). Prints
+    /// what `trainer eval` prints. Examples:
+    ///
+    ///   trainer baseline --controller ilqg --env pendulum --episodes 10
+    ///   trainer baseline --controller random --env cartpole-swingup --json
+    #[command(verbatim_doc_comment)]
+    Baseline {
+        /// The controller.
+        #[arg(long, value_enum)]
+        controller: Controller,
+        /// Environment (iLQG: pendulum, mountain-car, cartpole-swingup or reacher).
+        #[arg(long)]
+        env: String,
+        /// Episodes to run.
+        #[arg(long, default_value_t = 10)]
+        episodes: usize,
+        /// Seed of the first episode.
+        #[arg(long, default_value_t = EVAL_SEED_BASE)]
+        seed: u64,
+        /// Print one JSON object (eval_return_mean, eval_return_std, episodes, returns, seed).
+        #[arg(long)]
+        json: bool,
+    },
+    /// Score finished runs as the paper's Table 1: 0 for a random policy, 1 for iLQG.
+    ///
+    /// Reads every finished run under each DIR as `trainer report` does, runs both baselines
+    /// (`trainer baseline`) on every built-in plant the runs trained on, and prints, per plant
+    /// and setting, from the plant's state or its pixels (scored against the same planner on
+    /// the state): the IQM of the final returns, its normalised score (return - random) /
+    /// (iLQG - random), and the best run's. Example:
+    ///
+    ///   trainer scores runs/sweeps/pixels-pendulum runs/sweeps/pixels-cartpole
+    #[command(verbatim_doc_comment)]
+    Scores {
+        /// Folders of runs.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Evaluation episodes of each baseline.
+        #[arg(long, default_value_t = 10)]
+        episodes: usize,
+        /// Print the table as one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
     /// Replay an action sequence through an environment and print the trajectory as CSV.
     ///
     /// Prints `t,action0..,obs0..,reward,terminated,truncated`: a first row `t=-1` with the
@@ -332,6 +381,22 @@ pub fn main() -> ExitCode {
             eprintln!("trainer: {failure}");
             ExitCode::from(failure.exit_code())
         }
+    }
+}
+
+/// Prints an evaluation as `trainer eval` does: one JSON object, or one line.
+fn print_evaluation(name: &str, result: &EvalResult, json: bool) {
+    if json {
+        println!("{}", serde_json::to_string(result).expect("serialisable"));
+    } else {
+        println!(
+            "{name}: eval return {:.2} ± {:.2} over {} episodes (seeds {}..{})",
+            result.eval_return_mean,
+            result.eval_return_std,
+            result.episodes,
+            result.seed,
+            result.seed + result.episodes as u64 - 1
+        );
     }
 }
 
@@ -490,7 +555,6 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 }
                 (None, None) => unreachable!("clap requires --run or --policy"),
             };
-            let id = name;
             if json {
                 let mut value = serde_json::to_value(&result).expect("serialisable");
                 if let (Some(report), Some(object)) = (&estimates, value.as_object_mut()) {
@@ -499,15 +563,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 }
                 println!("{value}");
             } else {
-                println!(
-                    "{}: eval return {:.2} ± {:.2} over {} episodes (seeds {}..{})",
-                    id,
-                    result.eval_return_mean,
-                    result.eval_return_std,
-                    result.episodes,
-                    seed,
-                    seed + episodes as u64 - 1
-                );
+                print_evaluation(&name, &result, false);
                 if let (Some(r), Some(png)) = (&estimates, &q_vs_return) {
                     let full = match r.full_horizon.states {
                         0 => format!(
@@ -667,6 +723,43 @@ fn run(cli: Cli) -> Result<(), Failure> {
                     statuses.len()
                 )))
             }
+        }
+        Command::Baseline {
+            controller,
+            env,
+            episodes,
+            seed,
+            json,
+        } => {
+            if episodes == 0 {
+                return Err(bad("--episodes must be at least 1".into()));
+            }
+            let name: EnvName = env.parse().map_err(|e| bad(format!("--env {env}: {e}")))?;
+            let result = evaluate_baseline(controller, &name, episodes, seed)
+                .map_err(|e| bad(format!("--env {env}: {e}")))?;
+            print_evaluation(&name.to_string(), &result, json);
+            Ok(())
+        }
+        Command::Scores {
+            dirs,
+            episodes,
+            json,
+        } => {
+            if episodes == 0 {
+                return Err(bad("--episodes must be at least 1".into()));
+            }
+            let reports = dirs
+                .iter()
+                .map(|d| Report::read(d))
+                .collect::<Result<Vec<_>, _>>()?;
+            let table =
+                ScoreTable::new(&reports, episodes, EVAL_SEED_BASE).map_err(TrainError::from)?;
+            if json {
+                println!("{}", serde_json::to_string(&table).expect("serialisable"));
+            } else {
+                print!("{}", table.markdown());
+            }
+            Ok(())
         }
         Command::Report { dir, out, json } => {
             let report = Report::read(&dir)?;

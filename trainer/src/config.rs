@@ -37,6 +37,9 @@ pub enum Preset {
     Tiny,
     /// The TD3 paper's settings for its MuJoCo tasks: "our DDPG", or TD3 with `--algo td3`.
     Fujimoto,
+    /// The `paper` preset's pixel networks (Lillicrap et al. 2015, section 7): on
+    /// `pixels:pendulum`, 200-200 fully connected layers behind the convolutions, batch 16.
+    Pixels,
 }
 
 impl Preset {
@@ -51,6 +54,7 @@ impl Preset {
             Preset::Zoo => "zoo",
             Preset::Tiny => "tiny",
             Preset::Fujimoto => "fujimoto",
+            Preset::Pixels => "pixels",
         }
     }
 }
@@ -75,7 +79,9 @@ pub const PAPER_CARTPOLE_REWARD_SCALE: f64 = 100.0;
 /// ```
 pub fn paper_reward_scale(env: &EnvName) -> f64 {
     match env {
-        EnvName::Native(EnvId::CartpoleSwingup) => PAPER_CARTPOLE_REWARD_SCALE,
+        EnvName::Native(EnvId::CartpoleSwingup) | EnvName::Pixels(EnvId::CartpoleSwingup) => {
+            PAPER_CARTPOLE_REWARD_SCALE
+        }
         _ => 1.0,
     }
 }
@@ -168,15 +174,18 @@ macro_rules! config_fields {
 }
 
 config_fields! {
-    /// Environment to train on: pendulum, mountain-car, cartpole-swingup, reacher, a plant
-    /// the program registered, or gym:<id> for a Gymnasium environment (e.g.
-    /// gym:HalfCheetah-v5; needs the trainer built with the gym feature).
+    /// Environment to train on: pendulum, mountain-car, cartpole-swingup, reacher,
+    /// pixels:<one of them> (seen through its camera: the last 3 frames of 64x64 RGB, each
+    /// action held for 3 plant steps), a plant the program registered, or gym:<id> for a
+    /// Gymnasium environment (e.g. gym:HalfCheetah-v5; needs the trainer built with the gym
+    /// feature).
     #[arg(value_parser = parse_env)]
     env: EnvName,
     /// Preset the settings start from: paper (Lillicrap et al. 2015, with a reward scale per
     /// environment, which --print-config shows), zoo (RL-Zoo's
     /// Pendulum-v1 DDPG, the default), tiny (64-64 actors for the MCU), fujimoto (the TD3
-    /// paper's MuJoCo settings: its "our DDPG", and TD3 with --algo td3).
+    /// paper's MuJoCo settings: its "our DDPG", and TD3 with --algo td3), pixels (the paper's
+    /// pixel networks and batch 16, on pixels:pendulum).
     #[arg(value_enum)]
     preset: Preset,
     /// Algorithm: ddpg, or td3 (switches on twin critics, policy delay 2 and target smoothing,
@@ -185,7 +194,7 @@ config_fields! {
     algo: Algo,
     /// Seed of everything random in the run.
     seed: u64,
-    /// Environment steps to train for.
+    /// Environment steps to train for (on a pixels: task each is 3 plant steps).
     steps: u64,
     /// Actor hidden layer widths, e.g. 64,64.
     #[arg(value_delimiter = ',')]
@@ -305,8 +314,9 @@ pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
 pub const MAX_HIDDEN_WIDTH: usize = 4096;
 /// The most hidden layers of a network (a policy file holds at most 8 layers).
 pub const MAX_HIDDEN_LAYERS: usize = policy_core::format::MAX_FILE_LAYERS - 1;
-/// The most memory the replay buffer may take: 8 GiB of this machine's 24 GiB.
-pub const MAX_REPLAY_BYTES: u64 = 8 << 30;
+/// The most memory the replay buffer may take: half of this machine's 24 GiB, room for the
+/// paper's 1e6 transitions of pixels (11.5 GiB, each frame kept once).
+pub const MAX_REPLAY_BYTES: u64 = 12 << 30;
 /// The largest minibatch.
 pub const MAX_BATCH_SIZE: usize = 1 << 16;
 
@@ -408,6 +418,14 @@ impl Config {
                 output_init: OutputInit::FanIn,
                 ..zoo
             },
+            Preset::Pixels => Config {
+                preset,
+                env: EnvName::Pixels(EnvId::Pendulum),
+                actor_hidden: vec![200, 200],
+                critic_hidden: vec![200, 200],
+                batch_size: 16,
+                ..Config::preset(Preset::Paper)
+            },
         }
     }
 
@@ -487,7 +505,7 @@ impl Config {
         let mut config: Config = table
             .try_into()
             .map_err(|e: toml::de::Error| ConfigError::Toml(in_file(&e.message())))?;
-        if preset == Preset::Paper && !scale_given {
+        if matches!(preset, Preset::Paper | Preset::Pixels) && !scale_given {
             config.reward_scale = paper_reward_scale(&config.env);
         }
         config.validate()?;
@@ -551,6 +569,15 @@ impl Config {
         }
         if self.steps == 0 {
             return bad("steps", "must be at least 1".into());
+        }
+        if self.obs_norm && self.env.image().is_some() {
+            return bad(
+                "obs_norm",
+                format!(
+                    "{} observes pixels, already scaled to [0, 1]; set it false",
+                    self.env
+                ),
+            );
         }
         let min_batch = if self.batch_norm { 2 } else { 1 };
         if !(min_batch..=MAX_BATCH_SIZE).contains(&self.batch_size) {
@@ -620,8 +647,8 @@ impl Config {
     /// Checks that the replay buffer of this environment's transitions fits in
     /// [`MAX_REPLAY_BYTES`].
     pub fn check_replay_memory(&self, spec: &Spec) -> Result<(), ConfigError> {
-        let replay_bytes = (self.buffer_size as u64)
-            .saturating_mul((2 * spec.obs_dim + spec.act_dim + 2) as u64 * 4);
+        let per_transition = crate::replay::Memory::bytes_per_transition(&self.env, spec);
+        let replay_bytes = (self.buffer_size as u64).saturating_mul(per_transition as u64);
         if replay_bytes > MAX_REPLAY_BYTES {
             return Err(ConfigError::Invalid {
                 field: "buffer_size",

@@ -2,7 +2,7 @@
 //! as Stable-Baselines3's `evaluate_policy` does (10 episodes by default, no noise).
 
 use crate::agent::Agent;
-use crate::environment::{EnvFailure, EnvName};
+use crate::environment::{EnvFailure, EnvName, TrainEnv};
 use crate::obs_norm::RunningMeanStd;
 use crate::stats::mean_std;
 use envs::Step;
@@ -64,6 +64,60 @@ pub fn run_episodes(
     episodes: usize,
     seed: u64,
     mut policy: impl FnMut(&[f32], &mut [f32]),
+    on_step: impl FnMut(&Step),
+) -> Result<EvalResult, EnvFailure> {
+    episodes_of(
+        name,
+        episodes,
+        seed,
+        |_, obs, _, act| policy(obs, act),
+        on_step,
+    )
+}
+
+/// [`evaluate`] for a controller that reads the plant's physical state instead of the
+/// observation (a planner with the true model): `policy(state, step of the episode, action)`.
+/// The same episodes as [`evaluate`]'s for the same seed.
+///
+/// ```
+/// use trainer::eval::evaluate_on_state;
+/// let r = evaluate_on_state(&"pendulum".parse().unwrap(), 1, 7, |x, _, a| a[0] = -x[0] as f32);
+/// assert_eq!(r.unwrap().episodes, 1);
+/// let gym = evaluate_on_state(&"gym:Pendulum-v1".parse().unwrap(), 1, 7, |_, _, a| a.fill(0.0));
+/// assert!(gym.is_err());
+/// ```
+pub fn evaluate_on_state(
+    name: &EnvName,
+    episodes: usize,
+    seed: u64,
+    mut policy: impl FnMut(&[f64], usize, &mut [f32]),
+) -> Result<EvalResult, EnvFailure> {
+    let mut missing = false;
+    let result = episodes_of(
+        name,
+        episodes,
+        seed,
+        |env, _, t, act| match env.state() {
+            Some(state) => policy(state, t, act),
+            None => {
+                missing = true;
+                act.fill(0.0);
+            }
+        },
+        |_| {},
+    )?;
+    if missing {
+        return Err(EnvFailure::NoState(name.to_string()));
+    }
+    Ok(result)
+}
+
+/// The episode loop: `policy(environment, observation, step of the episode, action)`.
+fn episodes_of(
+    name: &EnvName,
+    episodes: usize,
+    seed: u64,
+    mut policy: impl FnMut(&dyn TrainEnv, &[f32], usize, &mut [f32]),
     mut on_step: impl FnMut(&Step),
 ) -> Result<EvalResult, EnvFailure> {
     let mut env = name.make()?;
@@ -74,8 +128,8 @@ pub fn run_episodes(
     for i in 0..episodes as u64 {
         env.reset(Some(seed + i), obs)?;
         let mut total = 0.0;
-        loop {
-            policy(obs, act);
+        for t in 0.. {
+            policy(&*env, obs, t, act);
             let step = env.step(act, obs)?;
             on_step(&step);
             total += step.reward;

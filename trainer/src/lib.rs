@@ -5,14 +5,15 @@
 //! firmware simulator (`firmware-sim`).
 //!
 //! The pieces, in the order a run uses them: [`config`] (presets, TOML, flags),
-//! [`environment`] (what a run steps: `envs` plants, Gymnasium, registered plants), [`train`]
+//! [`environment`] (what a run steps: `envs` plants, their cameras ([`pixels`]), Gymnasium,
+//! registered plants), [`train`]
 //! (the loop, run folder, checkpoints), [`agent`] (the update, Algorithm 1), [`nn`] (layers
 //! with explicit backward passes, Adam, soft updates), [`threads`] (how an update uses two
 //! cores), [`replay`], [`noise`], [`obs_norm`],
 //! [`eval`], [`plot`], [`q_estimates`] (the critic against observed returns), [`compare`] (runs
 //! side by side), [`sweep`] (many runs, locally or on Slurm), [`stats`] and [`report`]
-//! (results across seeds), and [`rollout`]
-//! for replaying actions through an environment.
+//! (results across seeds), [`rollout`] for replaying actions through an environment, and
+//! [`ilqg`] and [`baseline`], the planner and random policy DDPG's scores are normalised by.
 //!
 //! ```
 //! use trainer::{agent::Agent, config::Config, replay::Batch};
@@ -26,12 +27,14 @@
 //! ```
 
 pub mod agent;
+pub mod baseline;
 pub mod cli;
 pub mod compare;
 pub mod config;
 pub mod environment;
 pub mod eval;
 pub mod export;
+pub mod ilqg;
 pub mod nn;
 pub mod noise;
 pub mod obs_norm;

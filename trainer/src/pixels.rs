@@ -30,6 +30,7 @@ use crate::replay::Batch;
 use envs::Env;
 use envs::render::{FRAME_BYTES, Frame, Render, SIDE};
 use rand::Rng;
+use serde::{Deserialize, Serialize};
 
 /// Frames per observation (Lillicrap et al. 2015, section 4: "the 3 most recent frames").
 pub const STACK: usize = 3;
@@ -40,6 +41,8 @@ pub const ACTION_REPEAT: usize = 3;
 pub const CHANNELS: usize = 3 * STACK;
 /// Values in one observation: `SIDE x SIDE x CHANNELS`, channels-last, oldest frame first.
 pub const STACKED_LEN: usize = SIDE * SIDE * CHANNELS;
+/// The shape of an observation: height, width, channels.
+pub const IMAGE: [usize; 3] = [SIDE, SIDE, CHANNELS];
 
 /// Writes the observation of `frames` (oldest first) into `out`: each pixel's channels are
 /// the frames' red, green and blue in turn, each byte divided by 255.
@@ -51,6 +54,33 @@ fn stack_into(frames: [&[u8]; STACK], out: &mut [f32]) {
             }
         }
     }
+}
+
+/// The newest frame of an observation, as the bytes it was made of: the inverse of the
+/// scaling in [`FrameStack`] (`b / 255` rounds back to `b` for every byte).
+///
+/// ```
+/// use envs::render::Frame;
+/// use trainer::pixels::{FrameStack, newest_frame};
+/// let mut rgb = [0u8; envs::render::FRAME_BYTES];
+/// rgb.iter_mut().enumerate().for_each(|(i, b)| *b = i as u8);
+/// let frame = Frame::from_rgb(rgb);
+/// let mut stack = FrameStack::new();
+/// stack.reset(&Frame::new());
+/// stack.push(&frame);
+/// assert!(newest_frame(stack.observation()) == frame);
+/// ```
+pub fn newest_frame(obs: &[f32]) -> Frame {
+    let mut rgb = [0u8; FRAME_BYTES];
+    for (pixel, out) in obs[..STACKED_LEN]
+        .chunks_exact(CHANNELS)
+        .zip(rgb.chunks_exact_mut(3))
+    {
+        for (o, v) in out.iter_mut().zip(&pixel[CHANNELS - 3..]) {
+            *o = (v * 255.0).round() as u8;
+        }
+    }
+    Frame::from_rgb(rgb)
 }
 
 /// The live episode's last frames, for acting: the observation the replay buffer rebuilds
@@ -111,13 +141,15 @@ impl FrameStack {
 /// once: an episode of `T` steps takes `T + 1` entries (its frames), each entry also holding
 /// the transition that leaves it, if any.
 ///
-/// Memory is [`FrameReplay::bytes_per_entry`] per entry, reserved at creation; the operating
-/// system backs the pages as they are first written.
+/// Memory is [`FrameReplay::bytes_per_entry`] per entry, taken as entries arrive (and
+/// reserved at creation, so the buffer never moves); a checkpoint holds only the entries held.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FrameReplay {
     capacity: usize,
     act_dim: usize,
     /// Entries pushed since creation; entry `a` lives at `a % capacity`.
     total: u64,
+    #[serde(with = "serde_bytes")]
     frames: Vec<u8>,
     actions: Vec<f32>,
     rewards: Vec<f32>,
@@ -131,29 +163,42 @@ pub struct FrameReplay {
 impl FrameReplay {
     /// Room for `capacity` frames (at least 2) of an environment with `act_dim` actions.
     pub fn new(capacity: usize, act_dim: usize) -> Self {
-        let capacity = capacity.max(2);
-        FrameReplay {
-            capacity,
+        let mut replay = FrameReplay {
+            capacity: capacity.max(2),
             act_dim,
             total: 0,
-            frames: vec![0; capacity * FRAME_BYTES],
-            actions: vec![0.0; capacity * act_dim],
-            rewards: vec![0.0; capacity],
-            terminated: vec![false; capacity],
-            acted: vec![false; capacity],
-            step: vec![0; capacity],
-        }
+            frames: vec![],
+            actions: vec![],
+            rewards: vec![],
+            terminated: vec![],
+            acted: vec![],
+            step: vec![],
+        };
+        replay.reserve_capacity();
+        replay
     }
 
-    /// Bytes each entry (about one transition) takes: its frame, action, reward and flags.
+    /// Reserves the room of every entry not yet held (after reading a checkpoint back).
+    pub fn reserve_capacity(&mut self) {
+        let missing = self.capacity - self.len();
+        self.frames.reserve_exact(missing * FRAME_BYTES);
+        self.actions.reserve_exact(missing * self.act_dim);
+        self.rewards.reserve_exact(missing);
+        self.terminated.reserve_exact(missing);
+        self.acted.reserve_exact(missing);
+        self.step.reserve_exact(missing);
+    }
+
+    /// Bytes each entry (about one transition) takes with `act_dim` actions: its frame,
+    /// action, reward and flags.
     ///
     /// ```
-    /// let replay = trainer::pixels::FrameReplay::new(2, 1);
-    /// assert_eq!(replay.bytes_per_entry(), 64 * 64 * 3 + 4 + 4 + 1 + 1 + 4);
+    /// let bytes = trainer::pixels::FrameReplay::bytes_per_entry(1);
+    /// assert_eq!(bytes, 64 * 64 * 3 + 4 + 4 + 1 + 1 + 4);
     /// ```
-    pub fn bytes_per_entry(&self) -> usize {
+    pub fn bytes_per_entry(act_dim: usize) -> usize {
         FRAME_BYTES
-            + self.act_dim * size_of::<f32>()
+            + act_dim * size_of::<f32>()
             + size_of::<f32>()
             + 2 * size_of::<bool>()
             + size_of::<u32>()
@@ -173,17 +218,26 @@ impl FrameReplay {
         (entry % self.capacity as u64) as usize
     }
 
-    fn append(&mut self, frame: &Frame, step: u32) {
+    fn append(&mut self, frame: &[u8], step: u32) {
         let i = self.slot(self.total);
-        self.frames[i * FRAME_BYTES..(i + 1) * FRAME_BYTES].copy_from_slice(frame.rgb());
-        self.acted[i] = false;
-        self.step[i] = step;
+        if i == self.rewards.len() {
+            self.frames.extend_from_slice(frame);
+            self.actions.extend((0..self.act_dim).map(|_| 0.0));
+            self.rewards.push(0.0);
+            self.terminated.push(false);
+            self.acted.push(false);
+            self.step.push(step);
+        } else {
+            self.frames[i * FRAME_BYTES..(i + 1) * FRAME_BYTES].copy_from_slice(frame);
+            self.acted[i] = false;
+            self.step[i] = step;
+        }
         self.total += 1;
     }
 
     /// Starts an episode with its reset frame.
     pub fn start_episode(&mut self, frame: &Frame) {
-        self.append(frame, 0);
+        self.append(frame.rgb(), 0);
     }
 
     /// Records the transition from the newest frame: the action taken there, the reward,
@@ -200,7 +254,7 @@ impl FrameReplay {
         self.terminated[i] = terminated;
         self.acted[i] = true;
         let step = self.step[i].saturating_add(1);
-        self.append(next, step);
+        self.append(next.rgb(), step);
     }
 
     /// Whether `entry` can be sampled: it has a transition and every frame of its stack is
@@ -310,6 +364,23 @@ static SPECS: [envs::Spec; 4] = {
     ]
 };
 
+/// The pixel task of plant `id`: its spec with stacked frames for observations and the
+/// action repeat in its time base and episode length.
+///
+/// ```
+/// let spec = trainer::pixels::spec(envs::EnvId::CartpoleSwingup);
+/// assert_eq!((spec.name, spec.max_episode_steps), ("pixels:cartpole-swingup", 334));
+/// ```
+pub fn spec(id: envs::EnvId) -> &'static envs::Spec {
+    // SPECS is in the order of the variants.
+    &SPECS[match id {
+        envs::EnvId::Pendulum => 0,
+        envs::EnvId::MountainCar => 1,
+        envs::EnvId::CartpoleSwingup => 2,
+        envs::EnvId::Reacher => 3,
+    }]
+}
+
 impl PixelEnv {
     /// `id`'s plant (with the host's `sin` and `cos`, as every native training) and camera.
     pub fn new(id: envs::EnvId) -> Self {
@@ -353,13 +424,7 @@ impl PixelEnv {
 
 impl TrainEnv for PixelEnv {
     fn spec(&self) -> &'static envs::Spec {
-        // SPECS is in the order of the variants.
-        &SPECS[match self.env {
-            envs::AnyEnv::Pendulum(_) => 0,
-            envs::AnyEnv::MountainCar(_) => 1,
-            envs::AnyEnv::CartpoleSwingup(_) => 2,
-            envs::AnyEnv::Reacher(_) => 3,
-        }]
+        spec(self.env.id())
     }
 
     fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]) -> Result<(), EnvFailure> {

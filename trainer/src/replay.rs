@@ -13,8 +13,96 @@
 //! assert!(batch.obs.iter().all(|o| *o >= 1.0));
 //! ```
 
+use crate::environment::EnvName;
+use crate::pixels::{FrameReplay, newest_frame};
+use envs::Spec;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
+
+/// A run's replay memory: whole transitions, or, for observations that are frame stacks,
+/// each frame once ([`FrameReplay`]).
+///
+/// ```
+/// use trainer::replay::{Batch, Memory, ReplayBuffer};
+/// use rand::SeedableRng;
+/// let mut memory = Memory::Transitions(ReplayBuffer::new(10, 1, 1));
+/// memory.start_episode(&[0.0]);
+/// memory.push(&[0.0], &[0.5], -1.0, &[1.0], false);
+/// let mut batch = Batch::new(2, 1, 1);
+/// memory.sample(&mut rand_chacha::ChaCha8Rng::seed_from_u64(0), &mut batch);
+/// assert_eq!(batch.next_obs, [1.0, 1.0]);
+/// ```
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Memory {
+    /// Every transition whole.
+    Transitions(ReplayBuffer),
+    /// Frames, with stacks rebuilt when sampled.
+    Frames(FrameReplay),
+}
+
+impl Memory {
+    /// An empty memory for `capacity` transitions of `env` (whose spec is `spec`).
+    pub fn new(env: &EnvName, spec: &Spec, capacity: usize) -> Self {
+        match env.image() {
+            Some(_) => Memory::Frames(FrameReplay::new(capacity, spec.act_dim)),
+            None => Memory::Transitions(ReplayBuffer::new(capacity, spec.obs_dim, spec.act_dim)),
+        }
+    }
+
+    /// Bytes one transition takes in the memory [`Memory::new`] makes for `env`.
+    ///
+    /// ```
+    /// use trainer::{environment::EnvName, replay::Memory};
+    /// let pendulum: EnvName = "pendulum".parse().unwrap();
+    /// let spec = pendulum.spec().unwrap();
+    /// assert_eq!(Memory::bytes_per_transition(&pendulum, spec), (3 + 1 + 1 + 3 + 1) * 4);
+    /// ```
+    pub fn bytes_per_transition(env: &EnvName, spec: &Spec) -> usize {
+        match env.image() {
+            Some(_) => FrameReplay::bytes_per_entry(spec.act_dim),
+            None => (2 * spec.obs_dim + spec.act_dim + 2) * size_of::<f32>(),
+        }
+    }
+
+    /// Marks the start of an episode at observation `obs` (a frame memory stores its frame).
+    pub fn start_episode(&mut self, obs: &[f32]) {
+        if let Memory::Frames(f) = self {
+            f.start_episode(&newest_frame(obs));
+        }
+    }
+
+    /// Stores a transition. A frame memory keeps only `next_obs`'s newest frame: `obs` is
+    /// the stack its entries already end in.
+    pub fn push(
+        &mut self,
+        obs: &[f32],
+        action: &[f32],
+        reward: f64,
+        next_obs: &[f32],
+        terminated: bool,
+    ) {
+        match self {
+            Memory::Transitions(r) => r.push(obs, action, reward, next_obs, terminated),
+            Memory::Frames(f) => f.push(action, reward, terminated, &newest_frame(next_obs)),
+        }
+    }
+
+    /// Fills `batch` with transitions drawn uniformly.
+    pub fn sample(&self, rng: &mut impl Rng, batch: &mut Batch) {
+        match self {
+            Memory::Transitions(r) => r.sample(rng, batch),
+            Memory::Frames(f) => f.sample(rng, batch),
+        }
+    }
+
+    /// Restores the reserved capacity after deserialising.
+    pub fn reserve_capacity(&mut self) {
+        match self {
+            Memory::Transitions(r) => r.reserve_capacity(),
+            Memory::Frames(f) => f.reserve_capacity(),
+        }
+    }
+}
 
 /// Transitions `(s, a, r, s', terminated)`, oldest overwritten first once full.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -7,7 +7,7 @@
 //! shard, and independent products inside it may run side by side instead.
 
 use crate::agent::{AgentState, CriticState, LearnScratch, TargetScratch, UpdateRule};
-use crate::nn::{Mlp, join};
+use crate::nn::{Network, join};
 use crate::replay::Batch;
 use std::ops::Range;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -61,8 +61,8 @@ impl<'a> Rows<'a> {
 /// What the passes read: the networks and the update rule, shared by both threads.
 #[derive(Clone, Copy)]
 pub(crate) struct Nets<'a> {
-    pub(crate) actor: &'a Mlp,
-    pub(crate) critic: &'a Mlp,
+    pub(crate) actor: &'a Network,
+    pub(crate) critic: &'a Network,
     pub(crate) actor_params: &'a [f32],
     /// The networks the targets come from: the slow copies, or the online ones without them.
     pub(crate) target_actor: &'a [f32],

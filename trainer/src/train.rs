@@ -29,7 +29,7 @@ use crate::eval::{EVAL_SEED_BASE, EvalResult, evaluate_agent, scale_action};
 use crate::noise::ExplorationNoise;
 use crate::obs_norm::RunningMeanStd;
 use crate::plot::{EpisodePoint, EvalPoint, learning_curve};
-use crate::replay::{Batch, ReplayBuffer};
+use crate::replay::{Batch, Memory};
 use envs::EnvError;
 use policy_core::format::{CRC_LEN, seal, unseal};
 use rand::{Rng, SeedableRng};
@@ -142,8 +142,8 @@ pub struct TrainState {
     pub config: Config,
     /// Networks, optimisers, update count.
     pub agent: AgentState,
-    /// The replay buffer.
-    pub replay: ReplayBuffer,
+    /// The replay memory.
+    pub replay: Memory,
     /// Exploration noise state.
     pub noise: ExplorationNoise,
     /// Observation normalisation statistics, if enabled.
@@ -183,9 +183,10 @@ pub struct TrainState {
     pub stopped_early: bool,
 }
 
+/// Version 4: networks with encoders and a replay [`Memory`] of frames, for pixels.
 /// Version 3: the environment as its [`TrainEnv::snapshot`] (version 2 added a CRC-32
 /// trailer over the postcard bytes).
-const CHECKPOINT_VERSION: u32 = 3;
+const CHECKPOINT_VERSION: u32 = 4;
 /// The largest checkpoint read: the replay buffer's limit and room for the largest networks.
 const MAX_CHECKPOINT_BYTES: u64 = crate::config::MAX_REPLAY_BYTES + (8 << 30);
 
@@ -358,6 +359,8 @@ impl Run {
         config.check_replay_memory(spec)?;
         let mut obs = vec![0.0; spec.obs_dim];
         env.reset(Some(config.seed), &mut obs)?;
+        let mut replay = Memory::new(&config.env, spec, config.buffer_size);
+        replay.start_episode(&obs);
         let mut obs_rms = config.obs_norm.then(|| RunningMeanStd::new(spec.obs_dim));
         if let Some(rms) = obs_rms.as_mut() {
             rms.update(&obs);
@@ -366,7 +369,7 @@ impl Run {
         let state = TrainState {
             version: CHECKPOINT_VERSION,
             agent: agent.state().clone(),
-            replay: ReplayBuffer::new(config.buffer_size, spec.obs_dim, spec.act_dim),
+            replay,
             noise: ExplorationNoise::new(
                 config.noise,
                 spec.act_dim,
@@ -578,6 +581,7 @@ impl Run {
                 self.finish_episode(wall_start, steps_at_start)?;
                 progress.episode(t, self.state.episodes, self.state.last_return);
                 self.env.reset(None, &mut next_obs)?;
+                self.state.replay.start_episode(&next_obs);
                 if let Some(rms) = self.state.obs_rms.as_mut() {
                     rms.update(&next_obs);
                 }

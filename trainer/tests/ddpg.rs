@@ -8,7 +8,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use trainer::agent::{Agent, AgentState};
 use trainer::config::{Config, NoiseKind, Preset};
-use trainer::nn::{Mlp, Norm, Workspace};
+use trainer::nn::{NetWorkspace, Network, Norm};
 use trainer::replay::Batch;
 
 const N: usize = 2;
@@ -68,9 +68,9 @@ fn f64s(v: &[f32]) -> Vec<f64> {
     v.iter().map(|x| f64::from(*x)).collect()
 }
 
-fn forward(mlp: &Mlp, params: &[f64], x: &[f64], extra: Option<&[f64]>) -> Vec<f64> {
-    let mut ws = Workspace::new(mlp, N);
-    mlp.forward(params, Norm::Batch { running: None }, x, extra, &mut ws)
+fn forward(net: &Network, params: &[f64], x: &[f64], extra: Option<&[f64]>) -> Vec<f64> {
+    let mut ws = NetWorkspace::new(net, N);
+    net.forward(params, Norm::Batch { running: None }, x, extra, &mut ws)
         .to_vec()
 }
 

@@ -6,8 +6,8 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use trainer::nn::conv::{Conv2d, ConvScratch};
-use trainer::nn::encoder::{Encoder, EncoderScratch};
-use trainer::nn::{Gradients, Mlp, Norm, Workspace};
+use trainer::nn::encoder::Encoder;
+use trainer::nn::{Gradients, Mlp, NetWorkspace, Network, Norm, Workspace};
 
 const BATCH: usize = 5;
 const H: f64 = 1e-6;
@@ -355,80 +355,115 @@ fn convolutions_of_other_shapes() {
     check_convs(layers, 3, 60, 12);
 }
 
-/// The pixel networks' gradient path: the head's input gradient into the encoder.
-fn check_encoder_and_head(encoder: Encoder, probes: usize, seed: u64) {
+/// The pixel networks' gradient path, through [`Network`]: a critic head (the action entering
+/// at its second layer) behind an encoder, with batch norm on batch statistics if asked, its
+/// parameter gradients (the encoder's from the head's input gradient) and the action's.
+fn check_pixel_network(encoder: Encoder, probes: usize, seed: u64) {
     let batch = 3;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let head = Mlp::actor(encoder.features(), &[6], 2, false);
-    let mut enc_params: Vec<f64> = encoder.init_params(&mut rng);
-    let head_params: Vec<f64> = head.init_params(&mut rng, None);
-    let input_len = encoder.layers[0].input_len();
-    let x: Vec<f64> = (0..batch * input_len)
+    let batch_norm = encoder.batch_norm;
+    let head = Mlp::critic(encoder.features(), 2, &[6, 5], 1, batch_norm);
+    let net = Network {
+        encoder: Some(encoder),
+        head,
+    };
+    let mut params: Vec<f64> = net.init_params(&mut rng, None);
+    // Batch norm's scales and shifts off 1 and 0, so that their paths carry gradients of
+    // a useful size.
+    for p in params.iter_mut() {
+        *p += rng.random_range(-0.1..0.1);
+    }
+    let x: Vec<f64> = (0..batch * net.input_dim())
         .map(|_| rng.random_range(0.0..1.0))
         .collect();
-    let c: Vec<f64> = (0..batch * 2)
+    let mut action: Vec<f64> = (0..batch * 2)
         .map(|_| rng.random_range(-1.0..1.0))
         .collect();
-    let loss = |enc_params: &[f64]| {
-        let mut scratch = EncoderScratch::new(&encoder, batch);
-        let features = encoder.forward(enc_params, &x, &mut scratch).to_vec();
-        let mut ws = Workspace::new(&head, batch);
-        let out = head.forward(
-            &head_params,
+    let c: Vec<f64> = (0..batch).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let loss = |params: &[f64], action: &[f64]| {
+        let mut ws = NetWorkspace::new(&net, batch);
+        let out = net.forward(
+            params,
             Norm::Batch { running: None },
-            &features,
-            None,
+            &x,
+            Some(action),
             &mut ws,
         );
         out.iter().zip(&c).map(|(o, c)| o * c).sum::<f64>()
     };
 
-    let mut scratch = EncoderScratch::new(&encoder, batch);
-    let features = encoder.forward(&enc_params, &x, &mut scratch).to_vec();
-    let mut ws = Workspace::new(&head, batch);
-    head.forward(
-        &head_params,
+    let mut ws = NetWorkspace::new(&net, batch);
+    net.forward(
+        &params,
         Norm::Batch { running: None },
-        &features,
-        None,
+        &x,
+        Some(&action),
         &mut ws,
     );
-    let mut d_features = vec![0.0; features.len()];
-    head.backward(
-        &head_params,
-        &features,
-        None,
+    let mut grads = vec![0.0; net.n_params()];
+    let mut d_action = vec![0.0; action.len()];
+    net.backward(
+        &params,
+        &x,
+        Some(&action),
         &mut ws,
         &c,
         Gradients {
-            params: None,
-            extra: None,
-            input: Some(&mut d_features),
+            params: Some(&mut grads),
+            extra: Some(&mut d_action),
+            input: None,
         },
     );
-    let mut grads = vec![0.0; encoder.n_params()];
-    encoder.backward(&enc_params, &mut scratch, &d_features, &mut grads);
-    for _ in 0..probes {
-        let at = rng.random_range(0..enc_params.len());
-        let orig = enc_params[at];
+    let encoder_params = net.encoder.as_ref().unwrap().n_params();
+    for k in 0..probes {
+        // Half the probes in the encoder, whose parameters are a small share of the whole.
+        let at = if k % 2 == 0 {
+            rng.random_range(0..encoder_params)
+        } else {
+            rng.random_range(0..params.len())
+        };
+        let orig = params[at];
         let numeric = central(
             |v| {
-                enc_params[at] = v;
-                loss(&enc_params)
+                params[at] = v;
+                loss(&params, &action)
             },
             orig,
         );
-        enc_params[at] = orig;
+        params[at] = orig;
         assert!(
             close(grads[at], numeric),
-            "encoder param {at}: analytic {} numeric {numeric}",
+            "param {at}: analytic {} numeric {numeric}",
             grads[at]
+        );
+    }
+    for at in 0..action.len() {
+        let orig = action[at];
+        let numeric = central(
+            |v| {
+                action[at] = v;
+                loss(&params, &action)
+            },
+            orig,
+        );
+        action[at] = orig;
+        assert!(
+            close(d_action[at], numeric),
+            "action {at}: analytic {} numeric {numeric}",
+            d_action[at]
         );
     }
 }
 
 #[test]
 fn the_encoder_learns_from_the_heads_input_gradient() {
-    check_encoder_and_head(Encoder::new([12, 12, 3], &[4, 5], 3, 2).unwrap(), 200, 13);
-    check_encoder_and_head(Encoder::paper([64, 64, 9]).unwrap(), 60, 14);
+    for (batch_norm, seed) in [(false, 13), (true, 15)] {
+        check_pixel_network(
+            Encoder::new([12, 12, 3], &[4, 5], 3, 2, batch_norm).unwrap(),
+            200,
+            seed,
+        );
+    }
+    // The `pixels` preset's networks, batch norm in the encoder and the head.
+    check_pixel_network(Encoder::paper([64, 64, 9], true).unwrap(), 60, 14);
 }

@@ -100,10 +100,18 @@ fn sampled_stacks_are_the_stacks_the_episode_showed() {
 #[test]
 fn a_million_transitions_fit_this_machine() {
     // 24 GiB of RAM; the buffer of a 6-action task must leave most of it to everything else.
-    let per_entry = FrameReplay::new(2, 6).bytes_per_entry();
+    let per_entry = FrameReplay::bytes_per_entry(6);
     assert_eq!(per_entry, 64 * 64 * 3 + 6 * 4 + 4 + 2 + 4);
     let million = 1_000_000 * per_entry as u64;
     assert!(million < 13 << 30, "{million} bytes");
+    // And the trainer takes such a buffer (it refuses the same count of whole transitions).
+    let mut cfg = trainer::config::Config::preset(trainer::config::Preset::Pixels);
+    cfg.buffer_size = 1_000_000;
+    cfg.env = "pixels:reacher".parse().unwrap();
+    for (entries, fits) in [(1_000_000, true), (2_000_000, false)] {
+        cfg.buffer_size = entries;
+        assert_eq!(cfg.validate().is_ok(), fits, "{entries}");
+    }
 }
 
 /// The plant's own frame, scaled as an observation's channels are.

@@ -1,5 +1,5 @@
-//! What a run trains on, chosen by name: one of the `envs` plants (`pendulum`), a Gymnasium
-//! environment (`gym:HalfCheetah-v5`, with the `gym` feature), or a plant that the program
+//! What a run trains on, chosen by name: one of the `envs` plants (`pendulum`), one seen
+//! through its camera (`pixels:pendulum`, [`crate::pixels`]), a Gymnasium environment (`gym:HalfCheetah-v5`, with the `gym` feature), or a plant that the program
 //! embedding the trainer registered with [`register`] (its own `envs::Plant`, no fork of
 //! `envs`).
 //!
@@ -20,6 +20,7 @@
 #[cfg(feature = "gym")]
 pub mod gym;
 
+use crate::pixels::{self, PixelEnv};
 use envs::math::Math;
 use envs::{AnyEnv, Env, EnvError, EnvId, Episode, Plant, Spec, Step};
 use serde::de::DeserializeOwned;
@@ -30,6 +31,9 @@ use std::sync::Mutex;
 /// `gymnasium.make` takes, `module:Name-v0` included.
 pub const GYM_PREFIX: &str = "gym:";
 
+/// The prefix that names a built-in plant seen through its camera: `pixels:<plant>`.
+pub const PIXELS_PREFIX: &str = "pixels:";
+
 /// The longest Gymnasium id accepted (Gymnasium's own ids are under 40 characters).
 pub const MAX_GYM_ID: usize = 200;
 
@@ -38,6 +42,8 @@ pub const MAX_GYM_ID: usize = 200;
 pub enum EnvName {
     /// One of the `envs` crate's plants.
     Native(EnvId),
+    /// One of them observed as stacked camera frames ([`crate::pixels::PixelEnv`]).
+    Pixels(EnvId),
     /// A Gymnasium id, stepped in an embedded Python.
     Gym(String),
     /// A plant registered with [`register`] by the program running the trainer.
@@ -65,6 +71,11 @@ pub enum EnvFailure {
     #[cfg(feature = "gym")]
     #[error(transparent)]
     Gym(#[from] gym::GymError),
+    /// A controller needs the plant's state, and this environment shows none.
+    #[error(
+        "{0} shows no plant state; a controller that plans on the state needs one of the built-in plants"
+    )]
+    NoState(String),
     /// A checkpoint's environment state could not be restored.
     #[error("the checkpointed state of {name} does not restore: {why}")]
     Snapshot {
@@ -88,6 +99,11 @@ pub trait TrainEnv: Send {
     fn step(&mut self, action: &[f32], obs: &mut [f32]) -> Result<Step, EnvFailure>;
     /// Everything needed to continue exactly from here, for a checkpoint.
     fn snapshot(&self) -> Vec<u8>;
+    /// The plant's physical state, if this environment has one to show (a Gymnasium
+    /// environment does not).
+    fn state(&self) -> Option<&[f64]> {
+        None
+    }
 }
 
 // Every `envs` environment: the built-in plants (`AnyEnv`) and registered ones (`Episode<P>`).
@@ -106,6 +122,9 @@ impl<E: Env + Serialize + Send> TrainEnv for E {
     }
     fn snapshot(&self) -> Vec<u8> {
         postcard::to_allocvec(self).expect("an environment always serialises")
+    }
+    fn state(&self) -> Option<&[f64]> {
+        Some(Env::state(self))
     }
 }
 
@@ -173,9 +192,11 @@ where
     Ok(())
 }
 
-/// Every name `--env` takes besides `gym:<id>`: the built-in plants, then registered ones.
+/// Every name `--env` takes besides `gym:<id>`: the built-in plants, the same through their
+/// cameras, then registered ones.
 pub fn known_names() -> Vec<&'static str> {
     let mut names: Vec<&'static str> = EnvId::ALL.iter().map(|id| id.name()).collect();
+    names.extend(EnvId::ALL.iter().map(|id| pixels::spec(*id).name));
     names.extend(registry().iter().map(|r| r.spec.name));
     names
 }
@@ -187,6 +208,7 @@ impl EnvName {
             // Gymnasium's own `sin` and `cos` on this machine, so a native plant gives
             // Gymnasium's bits (`envs::math`).
             EnvName::Native(id) => Ok(Box::new(id.make_with(Math::Host))),
+            EnvName::Pixels(id) => Ok(Box::new(PixelEnv::new(*id))),
             EnvName::Registered(name) => Ok((lookup(name)?.make)()),
             EnvName::Gym(id) => make_gym(id),
         }
@@ -206,6 +228,13 @@ impl EnvName {
                 }
                 Ok(Box::new(env))
             }
+            EnvName::Pixels(id) => {
+                let env = PixelEnv::restore(snapshot).map_err(|e| bad(e.to_string()))?;
+                if env.spec().name != pixels::spec(*id).name {
+                    return Err(bad(format!("it is of {}", env.spec().name)));
+                }
+                Ok(Box::new(env))
+            }
             EnvName::Registered(name) => {
                 (lookup(name)?.restore)(snapshot).map_err(|e| bad(e.to_string()))
             }
@@ -218,12 +247,25 @@ impl EnvName {
     pub fn spec(&self) -> Result<&'static Spec, EnvFailure> {
         match self {
             EnvName::Native(id) => Ok(id.spec()),
+            EnvName::Pixels(id) => Ok(pixels::spec(*id)),
             EnvName::Registered(name) => Ok(lookup(name)?.spec),
             EnvName::Gym(id) => match seen_gym_spec(id) {
                 Some(spec) => Ok(spec),
                 None => Ok(self.make()?.spec()),
             },
         }
+    }
+
+    /// The shape (height, width, channels) of an observation that is an image stack.
+    ///
+    /// ```
+    /// use trainer::environment::EnvName;
+    /// let name: EnvName = "pixels:pendulum".parse().unwrap();
+    /// assert_eq!(name.image(), Some([64, 64, 9]));
+    /// assert_eq!("pendulum".parse::<EnvName>().unwrap().image(), None);
+    /// ```
+    pub fn image(&self) -> Option<[usize; 3]> {
+        matches!(self, EnvName::Pixels(_)).then_some(pixels::IMAGE)
     }
 }
 
@@ -281,6 +323,12 @@ impl std::str::FromStr for EnvName {
                 Err(EnvFailure::Unknown(s.to_string()))
             };
         }
+        if let Some(plant) = s.strip_prefix(PIXELS_PREFIX) {
+            return plant
+                .parse::<EnvId>()
+                .map(EnvName::Pixels)
+                .map_err(|_| EnvFailure::Unknown(s.to_string()));
+        }
         if let Ok(id) = s.parse::<EnvId>() {
             return Ok(EnvName::Native(id));
         }
@@ -296,6 +344,7 @@ impl std::fmt::Display for EnvName {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             EnvName::Native(id) => f.write_str(id.name()),
+            EnvName::Pixels(id) => write!(f, "{PIXELS_PREFIX}{}", id.name()),
             EnvName::Gym(id) => write!(f, "{GYM_PREFIX}{id}"),
             EnvName::Registered(name) => f.write_str(name),
         }
@@ -326,6 +375,7 @@ mod tests {
             "reacher",
             "gym:Pendulum-v1",
             "gym:my_pkg.envs:Arm-v0",
+            "pixels:cartpole-swingup",
         ] {
             assert_eq!(text.parse::<EnvName>().unwrap().to_string(), text);
         }

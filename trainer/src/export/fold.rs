@@ -40,7 +40,7 @@ pub struct FoldedActor {
 impl FoldedActor {
     /// Folds an actor's batch norms and the observation normalisation.
     pub fn from_agent(state: &AgentState, obs_rms: Option<&RunningMeanStd>) -> FoldedActor {
-        let mlp = &state.actor;
+        let mlp = &state.actor.head;
         let p: Vec<f64> = state.actor_params.iter().map(|v| f64::from(*v)).collect();
         let s: Vec<f64> = state.actor_stats.iter().map(|v| f64::from(*v)).collect();
         let obs_dim = mlp.input_dim;

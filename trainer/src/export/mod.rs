@@ -41,6 +41,7 @@ pub use quantize::{golden_vectors, quantize};
 
 use crate::agent::Agent;
 use crate::eval::{EVAL_SEED_BASE, evaluate_agent};
+use crate::replay::Memory;
 use crate::train::{TrainError, load_checkpoint};
 use calibrate::rollout_states;
 use policy_core::format::MAX_ENV_NAME;
@@ -74,6 +75,11 @@ pub enum ExportError {
         /// Why.
         source: LoadError,
     },
+    /// The actor sees pixels: policy files hold fully connected layers only.
+    #[error(
+        "{0} observes pixels, and a policy file holds no convolutions yet; export runs on plant states"
+    )]
+    Pixels(String),
     /// The environment's name does not fit a policy file.
     #[error("the environment's name {0:?} is longer than a policy file's {MAX_ENV_NAME} bytes")]
     EnvNameTooLong(String),
@@ -177,6 +183,9 @@ pub fn export_run(
     if name.to_string().len() > MAX_ENV_NAME {
         return Err(ExportError::EnvNameTooLong(name.to_string()));
     }
+    let (Memory::Transitions(replay), None) = (&state.replay, &state.agent.actor.encoder) else {
+        return Err(ExportError::Pixels(name.to_string()));
+    };
     let spec = name.spec()?;
     let mut actor = FoldedActor::from_agent(&state.agent, state.obs_rms.as_ref());
     // Calibration states: rollouts of the deterministic float actor, the states the deployed
@@ -185,8 +194,7 @@ pub fn export_run(
     let mut agent = Agent::from_state(state.agent.clone(), 1);
     let rms = state.obs_rms.clone();
     let calibration = rollout_states(name, &mut agent, rms.as_ref(), options.calibration_states)?;
-    let held_out: Vec<Vec<f32>> = state
-        .replay
+    let held_out: Vec<Vec<f32>> = replay
         .recent(options.calibration_states)
         .into_iter()
         .map(|o| o.to_vec())

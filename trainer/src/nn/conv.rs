@@ -52,7 +52,7 @@ pub enum ConvShapeError {
 /// assert_eq!(conv.output_shape(), [31, 31, 32]);
 /// assert_eq!(conv.n_params(), 3 * 3 * 9 * 32 + 32);
 /// ```
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Conv2d {
     /// Input height, width and channels.
     pub input: [usize; 3],
@@ -66,6 +66,7 @@ pub struct Conv2d {
 
 /// The im2col matrix of a forward pass (kept for the backward pass) and the backward pass's
 /// patch gradients, sized once for a batch.
+#[derive(Clone, Debug)]
 pub struct ConvScratch<T> {
     batch: usize,
     cols: Vec<T>,
@@ -137,7 +138,7 @@ impl Conv2d {
     }
 
     /// Output pixels per image.
-    fn positions(&self) -> usize {
+    pub fn positions(&self) -> usize {
         let [oh, ow, _] = self.output_shape();
         oh * ow
     }

@@ -3,15 +3,19 @@
 //! in `f64` against finite differences while training runs in `f32`.
 
 mod adam;
+mod batch_norm;
 pub mod conv;
 mod denormals;
 pub mod encoder;
 pub mod gemm;
 mod mlp;
+mod network;
 
 pub use adam::{Adam, soft_update};
 pub use denormals::{DenormalGuard, flush_denormals};
 pub use gemm::Real;
 pub use mlp::{
-    Activation, BN_EPS, FINAL_LAYER_INIT, Gradients, LayerSpec, Mlp, Norm, Workspace, join,
+    Activation, BN_EPS, FINAL_LAYER_INIT, FINAL_LAYER_INIT_PIXELS, Gradients, LayerSpec, Mlp, Norm,
+    Workspace, join,
 };
+pub use network::{NetWorkspace, Network};

@@ -1,0 +1,152 @@
+//! A short training from pixels as a user runs it (`trainer train --preset pixels`): the run's
+//! episodes are the pixel task's, it learns on its convolutional networks, and a run killed
+//! mid-way, with frames in its replay memory, resumes to exactly the uninterrupted run.
+
+mod common;
+use common::TempPath;
+use std::path::Path;
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+/// The `pixels` preset on pendulum, short: 100 random steps, then 260 updates at batch 16.
+const SHORT: &[&str] = &[
+    "--preset",
+    "pixels",
+    "--steps",
+    "360",
+    "--learning-starts",
+    "100",
+    "--eval-freq",
+    "120",
+    "--eval-episodes",
+    "1",
+    "--checkpoint-freq",
+    "120",
+    "--seed",
+    "3",
+    "--quiet",
+];
+
+fn train_args(out: &Path) -> Vec<String> {
+    let mut args = vec![
+        "train".to_string(),
+        "--out".into(),
+        out.display().to_string(),
+    ];
+    args.extend(SHORT.iter().map(|s| s.to_string()));
+    args
+}
+
+fn trainer(args: &[String]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_trainer"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+/// metrics.csv without its two wall-clock columns.
+fn metrics_without_wall_clock(dir: &Path) -> String {
+    std::fs::read_to_string(dir.join("metrics.csv"))
+        .unwrap()
+        .lines()
+        .map(|l| l.rsplitn(3, ',').nth(2).unwrap().to_string())
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+#[test]
+fn a_pixel_run_trains_and_resumes_after_kill_9_exactly() {
+    let whole = TempPath::new("pixels-whole");
+    let out = trainer(&train_args(&whole));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let metrics = metrics_without_wall_clock(&whole);
+    // Pendulum's 200 plant steps are 67 agent steps of 3; every episode row says so, and the
+    // updates left losses in them.
+    let episodes: Vec<&str> = metrics
+        .lines()
+        .filter(|l| l.starts_with("episode,"))
+        .collect();
+    assert_eq!(episodes.len(), 360 / 67);
+    for row in &episodes {
+        let cols: Vec<&str> = row.split(',').collect();
+        assert_eq!(cols[5], "67", "{row}");
+    }
+    let last: Vec<&str> = episodes.last().unwrap().split(',').collect();
+    assert!(last[6].parse::<f64>().unwrap().is_finite(), "{metrics}");
+    let config = std::fs::read_to_string(whole.join("config.toml")).unwrap();
+    assert!(config.contains("env = \"pixels:pendulum\"") && config.contains("batch_size = 16"));
+    // A policy file has no convolutions: export says so, and writes nothing.
+    let policy = whole.join("pendulum.policy");
+    let export = trainer(&[
+        "export".into(),
+        "--run".into(),
+        whole.display().to_string(),
+        "--out".into(),
+        policy.display().to_string(),
+    ]);
+    assert_eq!(export.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&export.stderr).contains("observes pixels"));
+    assert!(!policy.exists());
+
+    let killed = TempPath::new("pixels-killed");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_trainer"))
+        .args(train_args(&killed))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Kill once a checkpoint with frames in it is on disk: the step-0 checkpoint holds one
+    // frame, the step-120 one 120 more (12 KiB each).
+    let checkpoint = killed.join("checkpoint.bin");
+    let size = || std::fs::metadata(&checkpoint).map_or(0, |m| m.len());
+    let start = Instant::now();
+    while size() == 0 && start.elapsed() < Duration::from_secs(120) {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let first = size();
+    while size() < first + 100 * 12_288 && start.elapsed() < Duration::from_secs(120) {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let was_interrupted = !killed.join("summary.json").exists();
+    let resumed = trainer(&[
+        "train".into(),
+        "--resume".into(),
+        killed.display().to_string(),
+        "--quiet".into(),
+    ]);
+    assert!(
+        resumed.status.success(),
+        "{}",
+        String::from_utf8_lossy(&resumed.stderr)
+    );
+    assert_eq!(metrics_without_wall_clock(&killed), metrics);
+    assert!(
+        was_interrupted,
+        "the run finished before it could be killed; the test proved nothing"
+    );
+}
+
+#[test]
+fn observation_normalisation_is_refused_on_pixels() {
+    let out = trainer(&[
+        "train".into(),
+        "--preset".into(),
+        "pixels".into(),
+        "--obs-norm".into(),
+        "true".into(),
+        "--out".into(),
+        TempPath::new("pixels-norm").display().to_string(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("obs_norm") && err.lines().count() == 1,
+        "{err}"
+    );
+}
