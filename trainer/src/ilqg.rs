@@ -40,16 +40,18 @@ pub struct Settings {
 
 impl Settings {
     /// Our settings per plant, chosen so that the plan spans the motion the task needs
-    /// (a swing-up's pumping, a reach) at a cost of seconds per episode.
+    /// (a swing-up, a reach) at a cost of seconds per episode.
     pub fn for_plant(id: EnvId) -> Settings {
         let horizon = match id {
-            // 3 s at 0.05 s: one pumping swing and the rise.
+            // 1.5 s at 0.05 s: measured best of 20, 30, 40, 60, 100 (longer plans, with no
+            // value at their end, settle in worse local optima: -216 at 40, -451 at 100).
             EnvId::Pendulum => 30,
             // 1 s at 0.01 s: DMC's swing-up takes about two.
             EnvId::CartpoleSwingup => 100,
             // 1 s at 0.02 s: the episode itself.
             EnvId::Reacher => 50,
-            // 5 s at 0.1 s... of a task whose reward is flat until the hill top.
+            // A reward flat until the hill top gives a local planner nothing to climb: it
+            // holds still (return 0), however far it looks.
             EnvId::MountainCar => 100,
         };
         Settings {
