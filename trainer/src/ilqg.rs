@@ -337,10 +337,7 @@ impl Ilqg {
 
     /// The backward pass: feedforward `k_t` and feedback `K_t` per step, or `None` if some
     /// `Q_uu + mu fu' fu` is not positive definite at the current `mu`.
-    fn backward(
-        &self,
-        models: &[Option<StepModel>],
-    ) -> Option<Gains> {
+    fn backward(&self, models: &[Option<StepModel>]) -> Option<Gains> {
         let (n, m) = (self.spec.state_dim, self.spec.act_dim);
         let mut vx = DVector::zeros(n);
         let mut vxx = DMatrix::zeros(n, n);
