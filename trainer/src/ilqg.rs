@@ -20,7 +20,7 @@
 //! use trainer::ilqg::{Ilqg, Settings};
 //! let mut planner = Ilqg::new(EnvId::Pendulum, Settings::for_plant(EnvId::Pendulum));
 //! let mut action = [0.0f32];
-//! planner.act(&[0.3, 0.0], &mut action); // near upright, leaning: push it back
+//! planner.act(&[0.1, 0.0], &mut action); // near upright, leaning: push it back
 //! assert!(action[0] < 0.0 && action[0] >= -2.0);
 //! ```
 
