@@ -1,8 +1,24 @@
 //! Puts the board's `memory/<board>.x` where the linker finds it as `memory.x`, and copies
 //! the files to embed: `FIRMWARE_POLICY`, `FIRMWARE_CONFIG` (a deployment config from `firmware-sim bundle`) and
-//! `FIRMWARE_GOLDEN` (paths), by default the repository's 64-64 pendulum fixtures.
+//! `FIRMWARE_GOLDEN` (paths), by default the repository's 64-64 pendulum fixtures, and with
+//! the `pixels` feature `FIRMWARE_PIXEL_POLICY` and `FIRMWARE_PIXEL_GOLDEN`.
 
 use std::path::PathBuf;
+
+/// What the `pixels` binary embeds (with the `pixels` feature): an image policy and its
+/// golden images, by default the repository's `pixels` pendulum fixtures.
+const PIXEL_FILES: [(&str, &str, &str); 2] = [
+    (
+        "FIRMWARE_PIXEL_POLICY",
+        "../tests/fixtures/policies/pendulum-pixels-int8.policy",
+        "pixel-policy.bin",
+    ),
+    (
+        "FIRMWARE_PIXEL_GOLDEN",
+        "../tests/fixtures/policies/pendulum-pixels-int8.policy.golden",
+        "pixel-golden.bin",
+    ),
+];
 
 fn main() {
     let out = PathBuf::from(std::env::var_os("OUT_DIR").expect("cargo sets OUT_DIR"));
@@ -39,7 +55,14 @@ fn main() {
             "../tests/fixtures/policies/pendulum-td3-tiny.policy.golden",
             "golden.bin",
         ),
-    ] {
+    ]
+    .into_iter()
+    .chain(
+        std::env::var_os("CARGO_FEATURE_PIXELS")
+            .map(|_| PIXEL_FILES)
+            .into_iter()
+            .flatten(),
+    ) {
         println!("cargo:rerun-if-env-changed={var}");
         let path = std::env::var(var).unwrap_or_else(|_| default.to_string());
         println!("cargo:rerun-if-changed={path}");

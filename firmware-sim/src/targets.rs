@@ -158,6 +158,26 @@ impl TargetSpec {
     /// Panic locations embed source paths, so the checkout's path is mapped to a fixed one:
     /// the flash size is the same in every clone.
     pub fn build_firmware(&self, firmware_dir: &Path) -> Result<std::path::PathBuf, String> {
+        self.build(firmware_dir, None)
+    }
+
+    /// [`TargetSpec::build_firmware`] with the firmware's cargo feature `feature` too (the
+    /// `pixels` binary's), into a target folder of its own, `target/<machine>-<feature>`, so
+    /// that neither build invalidates the other; returns the folder of its ELFs
+    /// (`target/<machine>-<feature>/<triple>/release`).
+    pub fn build_firmware_with(
+        &self,
+        firmware_dir: &Path,
+        feature: &str,
+    ) -> Result<std::path::PathBuf, String> {
+        self.build(firmware_dir, Some(feature))
+    }
+
+    fn build(
+        &self,
+        firmware_dir: &Path,
+        feature: Option<&str>,
+    ) -> Result<std::path::PathBuf, String> {
         let dir = firmware_dir
             .canonicalize()
             .map_err(|e| format!("{}: {e}", firmware_dir.display()))?;
@@ -166,9 +186,14 @@ impl TargetSpec {
         let status = Command::new(cargo)
             .current_dir(&dir)
             .args(["build", "--release", "--quiet", "--no-default-features"])
-            .args(["--features", self.machine, "--target", self.triple])
+            .arg("--features")
+            .arg(match feature {
+                Some(f) => format!("{},{f}", self.machine),
+                None => self.machine.to_string(),
+            })
+            .args(["--target", self.triple])
             .arg("--target-dir")
-            .arg(Path::new("target").join(self.machine))
+            .arg(self.target_dir(feature))
             // An outer build's settings are for the host.
             .env_remove("CARGO_TARGET_DIR")
             .env_remove("CARGO_BUILD_TARGET")
@@ -184,7 +209,10 @@ impl TargetSpec {
             .status()
             .map_err(|e| format!("cargo: {e}"))?;
         if status.success() {
-            Ok(dir.join(self.elf_dir()))
+            Ok(dir
+                .join(self.target_dir(feature))
+                .join(self.triple)
+                .join("release"))
         } else {
             Err(format!("building the {} firmware failed", self.machine))
         }
@@ -197,10 +225,15 @@ impl TargetSpec {
     /// assert_eq!(t.elf_dir(), std::path::Path::new("target/microbit/thumbv6m-none-eabi/release"));
     /// ```
     pub fn elf_dir(&self) -> std::path::PathBuf {
-        Path::new("target")
-            .join(self.machine)
-            .join(self.triple)
-            .join("release")
+        self.target_dir(None).join(self.triple).join("release")
+    }
+
+    /// The cargo target folder of a build, relative to `firmware/`.
+    fn target_dir(&self, feature: Option<&str>) -> std::path::PathBuf {
+        match feature {
+            Some(f) => Path::new("target").join(format!("{}-{f}", self.machine)),
+            None => Path::new("target").join(self.machine),
+        }
     }
 }
 

@@ -1,4 +1,5 @@
-//! What the firmware's binaries share: SysTick timing calibrated in instructions, the exit
+//! What the firmware's binaries share: SysTick timing calibrated in instructions, the stack's
+//! high-water mark, the exit
 //! through semihosting, and the board's polled UART for the processor-in-the-loop link.
 //!
 //! One build is for one board, chosen by a cargo feature named after its QEMU machine
@@ -31,6 +32,12 @@ impl Timer {
         syst.clear_current();
         syst.enable_counter();
         Timer(syst)
+    }
+
+    /// Raises the SysTick exception at every wrap of the counter, for a binary whose handler
+    /// counts them (spans longer than 2^24 ticks).
+    pub fn interrupt_on_wrap(&mut self) {
+        self.0.enable_interrupt();
     }
 
     /// Ticks spent in `f` (the counter counts down and wraps at 2^24).
@@ -67,6 +74,40 @@ pub fn calibrate(timer: &mut Timer) -> (u32, u32) {
         n
     });
     (2 * CALIBRATION_ITERATIONS, ticks)
+}
+
+/// Stack paint pattern, for the high-water mark.
+const PAINT: u32 = 0xA5A5_A5A5;
+
+unsafe extern "C" {
+    static mut __sheap: u32;
+    static _stack_start: u32;
+}
+
+/// Fills the unused stack (from the end of static data up to just below the current stack
+/// pointer) with `PAINT`.
+pub fn paint_stack() {
+    let start = &raw mut __sheap;
+    let sp = cortex_m::register::msp::read() as *mut u32;
+    let mut p = start;
+    // Leave 64 bytes below the live frame untouched.
+    while (p as usize) < (sp as usize).saturating_sub(64) {
+        // SAFETY: between the end of .bss/.data and the live stack nothing is in use.
+        unsafe { p.write_volatile(PAINT) };
+        p = p.wrapping_add(1);
+    }
+}
+
+/// Bytes of stack ever used: from the stack's top down to the lowest overwritten paint.
+pub fn stack_high_water() -> usize {
+    let start = &raw const __sheap;
+    let top = &raw const _stack_start as usize;
+    let mut p = start;
+    // SAFETY: reads within RAM between static data and the stack top.
+    while (p as usize) < top && unsafe { p.read_volatile() } == PAINT {
+        p = p.wrapping_add(1);
+    }
+    top - p as usize
 }
 
 impl Uart {

@@ -19,7 +19,7 @@ use controller::{Controller, mcu};
 use cortex_m_rt::entry;
 use cortex_m_semihosting::hprintln;
 use envs::{Env, Episode, pendulum::Pendulum};
-use firmware::{Timer, exit};
+use firmware::{Timer, exit, paint_stack, stack_high_water};
 use panic_semihosting as _;
 use policy_core::format::Aligned;
 use policy_core::golden::GoldenVectors;
@@ -168,40 +168,6 @@ fn time_kernel(timer: &mut Timer) {
         core::hint::black_box(&out);
     });
     hprintln!("requant_timing count={} ticks={}", ROWS, ticks);
-}
-
-/// Stack paint pattern, for the high-water mark.
-const PAINT: u32 = 0xA5A5_A5A5;
-
-unsafe extern "C" {
-    static mut __sheap: u32;
-    static _stack_start: u32;
-}
-
-/// Fills the unused stack (from the end of static data up to just below the current stack
-/// pointer) with `PAINT`.
-fn paint_stack() {
-    let start = &raw mut __sheap;
-    let sp = cortex_m::register::msp::read() as *mut u32;
-    let mut p = start;
-    // Leave 64 bytes below the live frame untouched.
-    while (p as usize) < (sp as usize).saturating_sub(64) {
-        // SAFETY: between the end of .bss/.data and the live stack nothing is in use.
-        unsafe { p.write_volatile(PAINT) };
-        p = p.wrapping_add(1);
-    }
-}
-
-/// Bytes of stack ever used: from the stack's top down to the lowest overwritten paint.
-fn stack_high_water() -> usize {
-    let start = &raw const __sheap;
-    let top = &raw const _stack_start as usize;
-    let mut p = start;
-    // SAFETY: reads within RAM between static data and the stack top.
-    while (p as usize) < top && unsafe { p.read_volatile() } == PAINT {
-        p = p.wrapping_add(1);
-    }
-    top - p as usize
 }
 
 #[entry]

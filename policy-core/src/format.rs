@@ -1,23 +1,26 @@
 //! The policy file: what the trainer's export writes and the firmware loads.
 //!
 //! ```text
-//! "DPOL"  u16 version (LE)  postcard(Header)  postcard(Payload)  zeros to a multiple of 4
-//! weights of every layer, input to output                         u32 CRC-32 (LE)
+//! "DPOL"  u16 version (LE)  postcard(Header)  postcard(Payload)  postcard([ConvData])
+//! zeros to a multiple of 4  weights of every convolution, then of every layer   u32 CRC-32 (LE)
 //! ```
 //!
 //! The CRC-32 covers every byte before it: magic, version, header (architecture, environment
 //! name, lengths), payload and weights, so no byte that decides an action goes unchecked. The
-//! header's `payload_len` says where the payload ends; the weights start at the next multiple
+//! header's `payload_len` says where the payload and the convolutions' data (a sequence,
+//! empty for a policy on states, kept apart so that a policy on states holds none of it)
+//! end; the weights start at the next multiple
 //! of four bytes from the file's start ([`WEIGHTS_ALIGN`]), so that a file at an aligned
 //! address has aligned weights (the DSP kernel's loads need it), and each layer's are
 //! [`layout::weights_len`](crate::layout::weights_len) bytes in the kernel's packed layout
-//! ([`crate::layout`]). The payload's arrays are byte slices (little-endian i32 biases and
+//! ([`crate::layout`]); a convolution's are those of a layer whose inputs are one patch
+//! ([`ConvShape::patch_len`]) and whose outputs are its filters. The payload's arrays are byte slices (little-endian i32 biases and
 //! multipliers, little-endian f32 scales) borrowed from the file itself, as the weights are, so
 //! a policy in flash is used in place: loading copies nothing into RAM.
 //!
-//! Versions 1 and 2 (row-major weights inside the payload, TFLite's requantisation) are
-//! refused with [`LoadError::UnsupportedVersion`](crate::LoadError::UnsupportedVersion):
-//! export them again.
+//! Versions 1 to 3 (1 and 2: row-major weights inside the payload, TFLite's requantisation;
+//! 3: no convolutions in the header) are refused with
+//! [`LoadError::UnsupportedVersion`](crate::LoadError::UnsupportedVersion): export them again.
 //!
 //! ```
 //! use policy_core::format::{CRC_LEN, VERSION, encode};
@@ -39,15 +42,24 @@ use serde::{Deserialize, Serialize};
 /// The first four bytes of every policy file.
 pub const MAGIC: [u8; 4] = *b"DPOL";
 /// The format version this crate reads and writes.
-pub const VERSION: u16 = 3;
+pub const VERSION: u16 = 4;
 /// The weights start at a multiple of this many bytes from the file's start.
 pub const WEIGHTS_ALIGN: usize = 4;
 /// Bytes of the trailing CRC-32.
 pub const CRC_LEN: usize = 4;
 /// The most layers a file may declare.
 pub const MAX_FILE_LAYERS: usize = 8;
+/// The most convolutions a file may declare: the paper's three. Each slot costs every
+/// loaded policy 36 bytes, on the micro:bit's 16 KiB too.
+pub const MAX_FILE_CONVS: usize = 3;
 /// The longest environment name a file may carry.
 pub const MAX_ENV_NAME: usize = 32;
+/// Quantisation scale of an image policy's input: the network sees each byte `b` of the
+/// camera's frames as `b / 255`, so its int8 value is exactly `b - 128`
+/// ([`IMAGE_INPUT_ZERO_POINT`]) and quantising the input loses nothing.
+pub const IMAGE_INPUT_SCALE: f32 = 1.0 / 255.0;
+/// Quantisation zero point of an image policy's input: byte 0 is int8 -128.
+pub const IMAGE_INPUT_ZERO_POINT: i8 = -128;
 /// CRC-32 as zlib and PNG use it (ISO-HDLC). A `static`, so that its 1 KiB table is in
 /// flash once however many checks use it (a `const` copies it into each crate that does).
 pub static CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
@@ -106,6 +118,82 @@ impl LayerShape {
     }
 }
 
+/// One convolution's shape: valid padding, channels last (HWC), ReLU after it, its output
+/// the next convolution's input (or, flattened in the same order, the first layer's).
+///
+/// ```
+/// use policy_core::format::ConvShape;
+/// // The `pixels` preset's first layer: 32 filters of 3x3 at stride 2 over 64x64x9.
+/// let c = ConvShape { height: 64, width: 64, channels: 9, filters: 32, kernel: 3, stride: 2 };
+/// assert_eq!(c.output(), [31, 31, 32]);
+/// assert_eq!((c.patch_len(), c.output_len()), (81, 31 * 31 * 32));
+/// assert_eq!(c.macs(), 31 * 31 * 32 * 81);
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ConvShape {
+    /// Input height, pixels.
+    pub height: u16,
+    /// Input width, pixels.
+    pub width: u16,
+    /// Input channels.
+    pub channels: u16,
+    /// Filters: the output's channels.
+    pub filters: u16,
+    /// Kernel side, pixels.
+    pub kernel: u8,
+    /// Step between kernel positions, pixels.
+    pub stride: u8,
+}
+
+impl ConvShape {
+    /// Output height, width and channels (zeros if the kernel does not fit or a size is 0).
+    pub fn output(&self) -> [usize; 3] {
+        let (k, s) = (usize::from(self.kernel), usize::from(self.stride));
+        let side = |n: u16| {
+            let n = usize::from(n);
+            if k == 0 || s == 0 || k > n {
+                0
+            } else {
+                (n - k) / s + 1
+            }
+        };
+        [
+            side(self.height),
+            side(self.width),
+            usize::from(self.filters),
+        ]
+    }
+
+    // The products saturate: on a 32-bit core a file's u16 sizes could overflow `usize`, and
+    // a saturated size never passes the loader's checks.
+
+    /// Values in one input image.
+    pub fn input_len(&self) -> usize {
+        usize::from(self.height)
+            .saturating_mul(usize::from(self.width))
+            .saturating_mul(usize::from(self.channels))
+    }
+
+    /// Values in one output image.
+    pub fn output_len(&self) -> usize {
+        let [h, w, c] = self.output();
+        h.saturating_mul(w).saturating_mul(c)
+    }
+
+    /// Inputs one output pixel reads: `kernel * kernel * channels`, in (kernel row, kernel
+    /// column, channel) order, the order of the weights' columns.
+    pub fn patch_len(&self) -> usize {
+        let k = usize::from(self.kernel);
+        k.saturating_mul(k)
+            .saturating_mul(usize::from(self.channels))
+    }
+
+    /// Multiply-accumulates of the convolution for one image.
+    pub fn macs(&self) -> usize {
+        self.output_len().saturating_mul(self.patch_len())
+    }
+}
+
 /// The header: the architecture, where it came from, and the payload's length.
 ///
 /// ```
@@ -118,10 +206,13 @@ impl LayerShape {
 /// ```
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Header {
-    /// Observation dimension.
+    /// Observation dimension: for a policy with convolutions, the values of its image
+    /// (`height * width * channels` of the first).
     pub obs_dim: u16,
     /// Action dimension.
     pub act_dim: u16,
+    /// The convolutions in front of the layers, input first (none for a policy on states).
+    pub convs: heapless::Vec<ConvShape, MAX_FILE_CONVS>,
     /// The layers, input to output.
     pub layers: heapless::Vec<LayerShape, MAX_FILE_LAYERS>,
     /// The environment the policy was trained on (e.g. `pendulum`).
@@ -211,6 +302,48 @@ pub struct LayerData<'a> {
     pub f32_bias: &'a [u8],
 }
 
+/// One convolution's data: a hidden layer's arrays ([`LayerData`]'s fields of the same
+/// names) for a layer of [`ConvShape::patch_len`] inputs and [`ConvShape::filters`] outputs.
+///
+/// ```
+/// use policy_core::format::ConvData;
+/// # let bytes = policy_core::testing::tiny_pixel_policy_bytes();
+/// let policy = policy_core::PixelPolicy::<4, 64, 512, 64>::load(&bytes).unwrap();
+/// let first: &ConvData = &policy.convs()[0];
+/// assert_eq!(first.weights.len(), 28 * 4); // a 3x3x3 patch, padded to 28, by 4 filters
+/// ```
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ConvData<'a> {
+    /// int8 weights in the packed layout, one row per filter; after the payload, as a
+    /// layer's.
+    #[serde(skip)]
+    pub weights: &'a [u8],
+    /// i32 per padded filter: as [`LayerData::bias`].
+    #[serde(borrow)]
+    pub bias: &'a [u8],
+    /// i32 per padded filter: as [`LayerData::multiplier`].
+    #[serde(borrow)]
+    pub multiplier: &'a [u8],
+    /// As [`LayerData::shift`].
+    pub shift: u8,
+    /// The zero point of the output, which is also ReLU's floor.
+    pub output_zero_point: i8,
+}
+
+impl<'a> ConvData<'a> {
+    /// The same arrays as a hidden layer's.
+    pub fn as_layer(&self) -> LayerData<'a> {
+        LayerData {
+            weights: self.weights,
+            bias: self.bias,
+            multiplier: self.multiplier,
+            shift: self.shift,
+            output_zero_point: self.output_zero_point,
+            ..LayerData::default()
+        }
+    }
+}
+
 /// Everything between the header and the CRC.
 ///
 /// ```
@@ -222,7 +355,8 @@ pub struct LayerData<'a> {
 /// ```
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Payload<'a> {
-    /// The input transform.
+    /// The input transform (for images: empty arrays, and the quantisation of
+    /// [`IMAGE_INPUT_SCALE`] and [`IMAGE_INPUT_ZERO_POINT`]).
     #[serde(borrow)]
     pub input: Input<'a>,
     /// The layers, input to output.
@@ -251,8 +385,8 @@ pub enum EncodeError {
     BufferTooSmall,
     /// The payload is larger than 4 GiB.
     TooLarge,
-    /// A layer's weights are not [`crate::layout::weights_len`] bytes for its shape (or the
-    /// header and payload have different numbers of layers).
+    /// A layer's or convolution's weights are not [`crate::layout::weights_len`] bytes for
+    /// its shape (or the header and payload have different numbers of them).
     Layout,
 }
 
@@ -343,10 +477,9 @@ pub fn sections(header: &Header, payload_start: usize) -> Option<Sections> {
     let payload_end = payload_start.checked_add(usize::try_from(header.payload_len).ok()?)?;
     let weights_start = payload_end.checked_next_multiple_of(WEIGHTS_ALIGN)?;
     let mut len = 0usize;
-    for l in &header.layers {
-        let inputs = crate::layout::padded(usize::from(l.inputs));
-        len =
-            len.checked_add(inputs.checked_mul(crate::layout::padded(usize::from(l.outputs)))?)?;
+    for (inputs, outputs) in weight_shapes(header) {
+        let inputs = crate::layout::padded(inputs);
+        len = len.checked_add(inputs.checked_mul(crate::layout::padded(outputs))?)?;
     }
     Some(Sections {
         payload: payload_start..payload_end,
@@ -354,12 +487,35 @@ pub fn sections(header: &Header, payload_start: usize) -> Option<Sections> {
     })
 }
 
+/// The (inputs, outputs) of every block of packed weights, in the file's order: each
+/// convolution's (a patch in, its filters out), then each layer's.
+///
+/// ```
+/// # let bytes = policy_core::testing::tiny_policy_bytes();
+/// let policy = policy_core::Policy::<4, 64>::load(&bytes).unwrap();
+/// let shapes: Vec<_> = policy_core::format::weight_shapes(policy.header()).collect();
+/// assert_eq!(shapes, [(3, 16), (16, 16), (16, 1)]);
+/// ```
+pub fn weight_shapes(header: &Header) -> impl Iterator<Item = (usize, usize)> + '_ {
+    let convs = header
+        .convs
+        .iter()
+        .map(|c| (c.patch_len(), usize::from(c.filters)));
+    let layers = header
+        .layers
+        .iter()
+        .map(|l| (usize::from(l.inputs), usize::from(l.outputs)));
+    convs.chain(layers)
+}
+
 /// The most bytes a postcard-encoded [`Header`] takes: magic and version aside, every field
 /// at its widest (varints of u16 take 3 bytes, of u32 5).
-const MAX_HEADER_LEN: usize = 3 + 3 + 1 + MAX_FILE_LAYERS * 7 + 1 + MAX_ENV_NAME + 1 + 5;
+const MAX_HEADER_LEN: usize =
+    3 + 3 + 1 + MAX_FILE_CONVS * 14 + 1 + MAX_FILE_LAYERS * 7 + 1 + MAX_ENV_NAME + 1 + 5;
 
 /// Writes a policy file into `out` and returns its length. The header's `payload_len` is
-/// filled in here, and the CRC-32 over everything is appended.
+/// filled in here, and the CRC-32 over everything is appended. A policy on states: for one
+/// with convolutions, [`encode_with_convs`].
 ///
 /// ```
 /// use policy_core::format::{CRC32, CRC_LEN, Header, Payload, encode};
@@ -374,11 +530,26 @@ pub fn encode(
     payload: &Payload<'_>,
     out: &mut [u8],
 ) -> Result<usize, EncodeError> {
+    encode_with_convs(header, payload, &[], out)
+}
+
+/// [`encode`] for a policy whose header declares convolutions, with their data.
+pub fn encode_with_convs(
+    header: &Header,
+    payload: &Payload<'_>,
+    convs: &[ConvData<'_>],
+    out: &mut [u8],
+) -> Result<usize, EncodeError> {
     let shapes_fit = header.layers.len() == payload.layers.len()
-        && header.layers.iter().zip(&payload.layers).all(|(l, d)| {
-            d.weights.len()
-                == crate::layout::weights_len(usize::from(l.inputs), usize::from(l.outputs))
-        });
+        && header.convs.len() == convs.len()
+        && weight_shapes(header)
+            .zip(
+                convs
+                    .iter()
+                    .map(|c| c.weights)
+                    .chain(payload.layers.iter().map(|l| l.weights)),
+            )
+            .all(|((inputs, outputs), w)| w.len() == crate::layout::weights_len(inputs, outputs));
     if !shapes_fit {
         return Err(EncodeError::Layout);
     }
@@ -389,6 +560,13 @@ pub fn encode(
     let payload_len = postcard::to_slice(payload, tail)
         .map_err(|_| EncodeError::BufferTooSmall)?
         .len();
+    let tail = tail
+        .get_mut(payload_len..)
+        .ok_or(EncodeError::BufferTooSmall)?;
+    let payload_len = payload_len
+        + postcard::to_slice(convs, tail)
+            .map_err(|_| EncodeError::BufferTooSmall)?
+            .len();
     let header = Header {
         payload_len: u32::try_from(payload_len).map_err(|_| EncodeError::TooLarge)?,
         ..header.clone()
@@ -406,9 +584,10 @@ pub fn encode(
     out.copy_within(reserve..reserve + payload_len, start);
     out[sections.payload.end..sections.weights.start].fill(0);
     let mut at = sections.weights.start;
-    for d in &payload.layers {
-        out[at..at + d.weights.len()].copy_from_slice(d.weights);
-        at += d.weights.len();
+    let conv_weights = convs.iter().map(|c| c.weights);
+    for w in conv_weights.chain(payload.layers.iter().map(|l| l.weights)) {
+        out[at..at + w.len()].copy_from_slice(w);
+        at += w.len();
     }
     seal(out, sections.weights.end).ok_or(EncodeError::BufferTooSmall)
 }

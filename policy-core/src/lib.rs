@@ -2,6 +2,9 @@
 //! int8 inference that turns an observation into an action, with no heap, no panics and
 //! identical bits on x86-64 and Cortex-M.
 //!
+//! A [`PixelPolicy`] is the same with convolutions in front, over a camera's bytes
+//! ([`pixels`]), its feature maps in a [`PixelScratch`] whose sizes are const generics too.
+//!
 //! Not here: training and quantisation (the `trainer` crate's export writes policy files),
 //! the plants (`envs`) and the safety filter (`safety-filter`).
 //!
@@ -35,11 +38,13 @@ pub mod format;
 pub mod golden;
 pub mod kernel;
 pub mod layout;
+pub mod pixels;
 mod policy;
 pub mod quant;
 #[doc(hidden)]
 pub mod testing;
 
+pub use pixels::{PixelPolicy, PixelScratch};
 pub use policy::{ActError, Buffers, LoadError, Policy, Scratch, ScratchF32};
 
 /// `tanh` of the output layer: libm's `tanhf` (bit-exact everywhere), or with the

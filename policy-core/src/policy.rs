@@ -11,7 +11,8 @@
 //! ```
 
 use crate::format::{
-    Activation, CRC_LEN, Header, LayerData, LayerShape, MAGIC, Payload, VERSION, sections, unseal,
+    Activation, CRC_LEN, ConvShape, Header, IMAGE_INPUT_SCALE, IMAGE_INPUT_ZERO_POINT, LayerData,
+    LayerShape, MAGIC, Payload, VERSION, sections, unseal, weight_shapes,
 };
 use crate::kernel::{self, Requant};
 use crate::layout::{self, padded};
@@ -63,6 +64,21 @@ pub enum LoadError {
     },
     /// The header and payload disagree, or a value is out of range; says which part.
     Inconsistent(&'static str),
+    /// The policy observes images (it has convolutions): load it as a
+    /// [`PixelPolicy`](crate::PixelPolicy).
+    Images,
+    /// The policy observes states (no convolutions): load it as a [`Policy`].
+    NoImages,
+    /// An image policy needs more of a [`PixelScratch`](crate::PixelScratch) buffer than this
+    /// build's capacity.
+    ScratchTooSmall {
+        /// Which buffer (`maps` or `patch`).
+        buffer: &'static str,
+        /// Elements the policy needs.
+        needs: usize,
+        /// Compiled capacity.
+        capacity: usize,
+    },
 }
 
 impl core::fmt::Display for LoadError {
@@ -91,6 +107,20 @@ impl core::fmt::Display for LoadError {
                 )
             }
             LoadError::Inconsistent(what) => write!(f, "policy file is inconsistent: {what}"),
+            LoadError::Images => f.write_str(
+                "policy observes images (it has convolutions): load it as a PixelPolicy",
+            ),
+            LoadError::NoImages => {
+                f.write_str("policy observes states, not images: load it as a Policy")
+            }
+            LoadError::ScratchTooSmall {
+                buffer,
+                needs,
+                capacity,
+            } => write!(
+                f,
+                "policy needs {needs} elements of scratch `{buffer}`; this build holds {capacity}"
+            ),
         }
     }
 }
@@ -170,8 +200,8 @@ impl core::error::Error for ActError {}
 /// ```
 #[repr(C, align(4))]
 pub struct Scratch<const WIDTH: usize> {
-    x: [i16; WIDTH],
-    acc: [i32; WIDTH],
+    pub(crate) x: [i16; WIDTH],
+    pub(crate) acc: [i32; WIDTH],
 }
 
 impl<const WIDTH: usize> Scratch<WIDTH> {
@@ -235,6 +265,8 @@ impl<T: Copy + Default, const WIDTH: usize> Default for Buffers<T, WIDTH> {
 pub struct Policy<'a, const LAYERS: usize, const WIDTH: usize> {
     header: Header,
     payload: Payload<'a>,
+    /// See [`Policy::conv_bytes`].
+    convs: (&'a [u8], &'a [u8]),
 }
 
 fn f32s(bytes: &[u8]) -> impl Iterator<Item = f32> + '_ {
@@ -278,8 +310,19 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
     /// inference cannot fail on the file's account.
     // Out of line: its temporaries then share no stack frame with the caller's (on the
     // micro:bit the controller's boot is the deepest the stack goes).
+    ///
+    /// A file with convolutions is refused ([`LoadError::Images`]): it is a
+    /// [`PixelPolicy`](crate::PixelPolicy)'s.
     #[inline(never)]
     pub fn load(bytes: &'a [u8]) -> Result<Self, LoadError> {
+        Self::parse(bytes, false)
+    }
+
+    /// [`Policy::load`]'s checks, for a file with convolutions if `images`, else without.
+    // Inlined into each loader, so that the policy is built where the loader returns it: a
+    // copy fewer of it on the stack (on the micro:bit's 16 KiB, the boot is the deepest).
+    #[inline(always)]
+    pub(crate) fn parse(bytes: &'a [u8], images: bool) -> Result<Self, LoadError> {
         const {
             assert!(
                 WIDTH.is_multiple_of(layout::GROUP),
@@ -316,9 +359,20 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
                 found: sealed.computed,
             });
         }
+        match (images, header.convs.is_empty()) {
+            (false, false) => return Err(LoadError::Images),
+            (true, true) => return Err(LoadError::NoImages),
+            _ => {}
+        }
         Self::check_architecture(&header)?;
         let payload = bytes.get(s.payload.clone()).ok_or(LoadError::Truncated)?;
-        let mut payload: Payload<'a> = postcard::from_bytes(payload).map_err(decode_error)?;
+        let (mut payload, convs): (Payload<'a>, &'a [u8]) =
+            postcard::take_from_bytes(payload).map_err(decode_error)?;
+        // A policy on states has an empty sequence of convolution data.
+        require(
+            images || convs == [0],
+            "convolution data on a policy on states",
+        )?;
         let padding = bytes.get(s.payload.end..s.weights.start).unwrap_or(&[]);
         require(
             padding.iter().all(|b| *b == 0),
@@ -326,12 +380,31 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
         )?;
         let mut weights = bytes.get(s.weights).ok_or(LoadError::Truncated)?;
         require(payload.layers.len() == header.layers.len(), "layer count")?;
-        for (d, l) in payload.layers.iter_mut().zip(&header.layers) {
-            let len = layout::weights_len(usize::from(l.inputs), usize::from(l.outputs));
-            (d.weights, weights) = weights.split_at_checked(len).ok_or(LoadError::Truncated)?;
+        let conv_len: usize = weight_shapes(&header)
+            .take(header.convs.len())
+            .map(|(inputs, outputs)| layout::weights_len(inputs, outputs))
+            .sum();
+        let conv_weights;
+        (conv_weights, weights) = weights
+            .split_at_checked(conv_len)
+            .ok_or(LoadError::Truncated)?;
+        let shapes = weight_shapes(&header).skip(header.convs.len());
+        for (l, (inputs, outputs)) in payload.layers.iter_mut().zip(shapes) {
+            let len = layout::weights_len(inputs, outputs);
+            (l.weights, weights) = weights.split_at_checked(len).ok_or(LoadError::Truncated)?;
         }
         Self::check_payload(&header, &payload)?;
-        Ok(Policy { header, payload })
+        Ok(Policy {
+            header,
+            payload,
+            convs: (convs, conv_weights),
+        })
+    }
+
+    /// An image policy's convolution data, still encoded, and their packed weights (empty
+    /// slices for a policy on states): [`PixelPolicy`](crate::PixelPolicy) decodes them.
+    pub(crate) fn conv_bytes(&self) -> (&'a [u8], &'a [u8]) {
+        self.convs
     }
 
     fn check_architecture(h: &Header) -> Result<(), LoadError> {
@@ -342,10 +415,16 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
             });
         }
         require(!h.layers.is_empty(), "no layers")?;
-        for w in [h.obs_dim, h.act_dim]
+        // Observations of states are the first layer's input; images go through the
+        // convolutions, whose filters and last output are in the dense scratch.
+        let dense_obs = h.convs.is_empty().then_some(h.obs_dim);
+        let filters = h.convs.iter().map(|c| c.filters);
+        let widths = dense_obs
             .into_iter()
-            .chain(h.layers.iter().map(|l| l.outputs))
-        {
+            .chain([h.act_dim])
+            .chain(filters)
+            .chain(h.layers.iter().map(|l| l.inputs.max(l.outputs)));
+        for w in widths {
             if usize::from(w) > WIDTH {
                 return Err(LoadError::TooWide {
                     found: usize::from(w),
@@ -357,7 +436,10 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
             h.obs_dim > 0 && h.act_dim > 0,
             "empty observation or action",
         )?;
-        let mut width = h.obs_dim;
+        let mut width = match Self::check_convs(h)? {
+            Some(features) => features,
+            None => h.obs_dim,
+        };
         for l in &h.layers {
             require(
                 l.inputs == width && l.outputs > 0,
@@ -382,9 +464,44 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
         )
     }
 
+    /// The convolutions chain, each kernel fits its image, and the first reads the whole
+    /// observation; returns the last one's output length (the features), if any.
+    fn check_convs(h: &Header) -> Result<Option<u16>, LoadError> {
+        let Some(first) = h.convs.first() else {
+            return Ok(None);
+        };
+        require(
+            first.input_len() == usize::from(h.obs_dim),
+            "the first convolution does not read the observation",
+        )?;
+        let mut input = (first.height, first.width, first.channels);
+        for c in &h.convs {
+            require(
+                (c.height, c.width, c.channels) == input,
+                "convolutions do not chain",
+            )?;
+            require(
+                c.filters > 0 && c.channels > 0 && c.stride > 0 && c.output_len() > 0,
+                "a convolution's kernel does not fit its image",
+            )?;
+            let [oh, ow, f] = c.output();
+            input = (
+                u16::try_from(oh).map_err(|_| LoadError::Inconsistent("convolution size"))?,
+                u16::try_from(ow).map_err(|_| LoadError::Inconsistent("convolution size"))?,
+                u16::try_from(f).map_err(|_| LoadError::Inconsistent("convolution size"))?,
+            );
+        }
+        let features = h.convs.last().map_or(0, ConvShape::output_len);
+        u16::try_from(features)
+            .map(Some)
+            .map_err(|_| LoadError::Inconsistent("convolution features wider than a layer"))
+    }
+
     fn check_payload(h: &Header, p: &Payload<'a>) -> Result<(), LoadError> {
+        if !h.convs.is_empty() {
+            return Self::check_image_payload(h, p);
+        }
         let obs = usize::from(h.obs_dim);
-        let act = usize::from(h.act_dim);
         let finite = |b: &[u8]| f32s(b).all(f32::is_finite);
         let inp = &p.input;
         require(
@@ -405,6 +522,30 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
             inp.quant_scale.is_finite() && inp.quant_scale > 0.0,
             "input quantisation scale",
         )?;
+        Self::check_action_bounds(h, p)?;
+        Self::check_layers(h, p)
+    }
+
+    /// An image policy: its input is the fixed image quantisation, with no transform, and
+    /// it carries no f32 weights (its convolutions are checked by `PixelPolicy::load`).
+    fn check_image_payload(h: &Header, p: &Payload<'a>) -> Result<(), LoadError> {
+        let inp = &p.input;
+        require(
+            [inp.scale, inp.offset, inp.low, inp.high]
+                .iter()
+                .all(|b| b.is_empty())
+                && inp.quant_scale == IMAGE_INPUT_SCALE
+                && inp.zero_point == IMAGE_INPUT_ZERO_POINT,
+            "image input transform",
+        )?;
+        require(!h.has_f32, "f32 weights on an image policy")?;
+        Self::check_action_bounds(h, p)?;
+        Self::check_layers(h, p)
+    }
+
+    fn check_action_bounds(h: &Header, p: &Payload<'a>) -> Result<(), LoadError> {
+        let act = usize::from(h.act_dim);
+        let finite = |b: &[u8]| f32s(b).all(f32::is_finite);
         require(
             p.action_low.len() == 4 * act && p.action_high.len() == 4 * act,
             "action bounds length",
@@ -418,22 +559,26 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
                 .zip(f32s(p.action_high))
                 .all(|(lo, hi)| lo <= hi),
             "action bounds out of order",
-        )?;
+        )
+    }
+
+    fn check_layers(h: &Header, p: &Payload<'a>) -> Result<(), LoadError> {
         // The layer count was checked when the weights were placed.
         let last = h.layers.len() - 1;
         for (i, (shape, data)) in h.layers.iter().zip(&p.layers).enumerate() {
-            Self::check_layer(shape, data, i == last, h.has_f32)?;
+            let (inputs, outputs) = (usize::from(shape.inputs), usize::from(shape.outputs));
+            Self::check_layer(inputs, outputs, data, i == last, h.has_f32)?;
         }
         Ok(())
     }
 
-    fn check_layer(
-        shape: &LayerShape,
+    pub(crate) fn check_layer(
+        inputs: usize,
+        out: usize,
         d: &LayerData<'_>,
         is_output: bool,
         has_f32: bool,
     ) -> Result<(), LoadError> {
-        let (inputs, out) = (usize::from(shape.inputs), usize::from(shape.outputs));
         let rows = padded(out);
         require(
             layout::padding_is_zero(d.weights, inputs, out),
@@ -468,7 +613,7 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
             require(i32s(d.multiplier).all(|m| m >= 0), "negative multiplier")?;
             require(quant::SHIFTS.contains(&d.shift), "shift out of range")?;
         }
-        let n = shape.macs();
+        let n = inputs * out;
         if has_f32 {
             require(
                 d.f32_weights.len() == 4 * n && d.f32_bias.len() == 4 * out,
@@ -511,7 +656,14 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
 
     /// Multiply-accumulates of one inference.
     pub fn macs(&self) -> usize {
-        self.header.layers.iter().map(LayerShape::macs).sum()
+        let convs: usize = self.header.convs.iter().map(ConvShape::macs).sum();
+        convs
+            + self
+                .header
+                .layers
+                .iter()
+                .map(LayerShape::macs)
+                .sum::<usize>()
     }
 
     fn check_io(&self, obs: &[f32], action: &[f32]) -> Result<(), ActError> {
@@ -584,14 +736,23 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
         self.check_io(obs, action)?;
         let inp = &self.payload.input;
         let inv = 1.0 / inp.quant_scale;
-        let Scratch { x, acc } = scratch;
-        let obs_dim = usize::from(self.header.obs_dim);
-        for (q, v) in x.iter_mut().zip(self.normalized(obs)) {
+        for (q, v) in scratch.x.iter_mut().zip(self.normalized(obs)) {
             *q = i16::from(saturate_round_i8(v * inv + f32::from(inp.zero_point)));
         }
-        x.get_mut(obs_dim..padded(obs_dim))
-            .unwrap_or(&mut [])
-            .fill(0);
+        self.run_layers(usize::from(self.header.obs_dim), scratch, action);
+        Ok(())
+    }
+
+    /// The layers over the first `inputs` int8 values in `scratch.x` (the quantised
+    /// observation, or an image policy's features), the output layer onto the action.
+    pub(crate) fn run_layers(
+        &self,
+        inputs: usize,
+        scratch: &mut Scratch<WIDTH>,
+        action: &mut [f32],
+    ) {
+        let Scratch { x, acc } = scratch;
+        x.get_mut(inputs..padded(inputs)).unwrap_or(&mut []).fill(0);
         let n_layers = self.header.layers.len();
         for (i, (shape, d)) in self
             .header
@@ -615,7 +776,7 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
                 for (((a, acc), scale), (lo, hi)) in slots {
                     *a = onto_bounds(*acc as f32 * scale, shape.activation, lo, hi);
                 }
-                return Ok(());
+                return;
             }
             let floor = if shape.activation == Activation::Relu {
                 d.output_zero_point
@@ -635,7 +796,6 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
                 .unwrap_or(&mut [])
                 .fill(0);
         }
-        Ok(())
     }
 
     /// The f32 reference path: the same network in float (needs a file exported with f32

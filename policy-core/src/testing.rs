@@ -1,7 +1,11 @@
 //! Synthetic policies for documentation examples, property tests and the fuzzer: a valid
-//! 3-16-16-1 int8 network with f32 weights, built without a heap.
+//! 3-16-16-1 int8 network with f32 weights, and an image policy (12x12x3, two convolutions,
+//! 32-16-1), built without a heap.
 
-use crate::format::{Activation, Header, Input, LayerData, LayerShape, Payload, encode};
+use crate::format::{
+    Activation, ConvData, ConvShape, Header, IMAGE_INPUT_SCALE, IMAGE_INPUT_ZERO_POINT, Input,
+    LayerData, LayerShape, Payload, encode, encode_with_convs,
+};
 use crate::layout::{pack, padded, weights_len};
 use crate::quant::{layer_shift, multiplier};
 
@@ -107,6 +111,7 @@ pub fn tiny_policy_bytes() -> heapless::Vec<u8, TINY_CAPACITY> {
     let header = Header {
         obs_dim: 3,
         act_dim: 1,
+        convs: heapless::Vec::new(),
         layers: shapes,
         env: heapless::String::try_from("pendulum").unwrap_or_default(),
         has_f32: true,
@@ -140,5 +145,130 @@ pub fn tiny_golden_bytes() -> heapless::Vec<u8, TINY_GOLDEN_CAPACITY> {
         &mut buf,
     )
     .unwrap_or(0);
+    heapless::Vec::from_slice(&buf[..n]).unwrap_or_default()
+}
+
+/// Capacity of [`tiny_pixel_policy_bytes`]' buffer.
+pub const TINY_PIXEL_CAPACITY: usize = 4096;
+
+/// The convolutions of [`tiny_pixel_policy_bytes`]: 12x12x3, 4 filters of 3x3 at stride 2
+/// (5x5x4), 8 of 3x3 at stride 2 (2x2x8: 32 features).
+pub const TINY_PIXEL_CONVS: [ConvShape; 2] = [
+    ConvShape {
+        height: 12,
+        width: 12,
+        channels: 3,
+        filters: 4,
+        kernel: 3,
+        stride: 2,
+    },
+    ConvShape {
+        height: 5,
+        width: 5,
+        channels: 4,
+        filters: 8,
+        kernel: 3,
+        stride: 2,
+    },
+];
+
+/// Encoded bytes of a valid image policy: [`TINY_PIXEL_CONVS`], then 32-16-1 with `tanh`
+/// output onto `[-2, 2]`.
+pub fn tiny_pixel_policy_bytes() -> heapless::Vec<u8, TINY_PIXEL_CAPACITY> {
+    // (inputs, outputs) of each block: the two convolutions, then the two layers.
+    const BLOCKS: [(usize, usize); 4] = [(27, 4), (36, 8), (32, 16), (16, 1)];
+    let mut seed = 54_321u32;
+    let mut weights = [[0u8; 640]; 4];
+    let mut bias = [[0u8; 64]; 4];
+    let mut mult = [[0u8; 64]; 3];
+    let mut shift = [0u8; 3];
+    for (b, &(n_in, n_out)) in BLOCKS.iter().enumerate() {
+        let mut rows = [0i8; 640];
+        for w in rows.iter_mut().take(n_in * n_out) {
+            *w = (lcg(&mut seed) as i8) / 4;
+        }
+        let _ = pack(
+            &rows[..n_in * n_out],
+            n_in,
+            &mut weights[b][..weights_len(n_in, n_out)],
+        );
+        let mut reals = [0.0f64; 16];
+        for j in 0..n_out {
+            let v = i32::from(lcg(&mut seed) as i8) * 8;
+            bias[b][4 * j..4 * j + 4].copy_from_slice(&v.to_le_bytes());
+            reals[j] = 0.0005 + f64::from(lcg(&mut seed)) * 4e-6;
+        }
+        if b < 3 {
+            shift[b] = layer_shift(reals.iter().copied().fold(0.0, f64::max));
+            for (j, r) in reals[..n_out].iter().enumerate() {
+                mult[b][4 * j..4 * j + 4].copy_from_slice(&multiplier(*r, shift[b]).to_le_bytes());
+            }
+        }
+    }
+    let data = |b: usize| {
+        let (n_in, n_out) = BLOCKS[b];
+        let hidden = b < 3;
+        let rows = padded(n_out);
+        LayerData {
+            weights: &weights[b][..weights_len(n_in, n_out)],
+            bias: &bias[b][..4 * rows],
+            multiplier: if hidden { &mult[b][..4 * rows] } else { &[] },
+            shift: if hidden { shift[b] } else { 0 },
+            output_zero_point: if hidden { -128 } else { 0 },
+            dequant: &[],
+            f32_weights: &[],
+            f32_bias: &[],
+        }
+    };
+    let dequant = 0.002f32.to_le_bytes();
+    let mut convs: heapless::Vec<ConvData<'_>, 2> = heapless::Vec::new();
+    let mut layers = heapless::Vec::new();
+    for b in 0..2 {
+        let d = data(b);
+        let _ = convs.push(ConvData {
+            weights: d.weights,
+            bias: d.bias,
+            multiplier: d.multiplier,
+            shift: d.shift,
+            output_zero_point: d.output_zero_point,
+        });
+    }
+    let _ = layers.push(data(2));
+    let _ = layers.push(LayerData {
+        dequant: &dequant,
+        ..data(3)
+    });
+    let mut shapes = heapless::Vec::new();
+    let _ = shapes.push(LayerShape {
+        inputs: 32,
+        outputs: 16,
+        activation: Activation::Relu,
+    });
+    let _ = shapes.push(LayerShape {
+        inputs: 16,
+        outputs: 1,
+        activation: Activation::Tanh,
+    });
+    let payload = Payload {
+        input: Input {
+            quant_scale: IMAGE_INPUT_SCALE,
+            zero_point: IMAGE_INPUT_ZERO_POINT,
+            ..Input::default()
+        },
+        layers,
+        action_low: &(-2.0f32).to_le_bytes(),
+        action_high: &2.0f32.to_le_bytes(),
+    };
+    let header = Header {
+        obs_dim: 12 * 12 * 3,
+        act_dim: 1,
+        convs: heapless::Vec::from_slice(&TINY_PIXEL_CONVS).unwrap_or_default(),
+        layers: shapes,
+        env: heapless::String::try_from("pixels:pendulum").unwrap_or_default(),
+        has_f32: false,
+        payload_len: 0,
+    };
+    let mut buf = [0u8; TINY_PIXEL_CAPACITY];
+    let n = encode_with_convs(&header, &payload, &convs, &mut buf).unwrap_or(0);
     heapless::Vec::from_slice(&buf[..n]).unwrap_or_default()
 }

@@ -4,6 +4,10 @@
 //! and the instruction counts, flash and RAM against the target's table in
 //! `firmware/budgets.toml`.
 //!
+//! The `pixels` binary, a camera-fed policy (three convolutions over 64x64x9 frames), runs
+//! on the cores with the flash for it and its golden images: its actions bit for bit against
+//! the host's, and its instructions, flash and RAM against the same table.
+//!
 //! Ignored (the test counts say so) when `qemu-system-arm` is missing on a developer's
 //! machine; under `CI=true` a missing QEMU fails it. `.ci/run` installs QEMU.
 
@@ -17,8 +21,8 @@ use e2e_tests::{build_firmware, firmware_dir, fixture, target};
 use envs::{Env, Episode, pendulum::Pendulum};
 use firmware_sim::targets::TargetSpec;
 use object::{Object, ObjectSection, ObjectSymbol};
-use policy_core::Scratch;
 use policy_core::golden::GoldenVectors;
+use policy_core::{PixelPolicy, PixelScratch, Scratch};
 
 /// The firmware's closed-loop episode: Gymnasium's 200 steps.
 const EPISODE_STEPS: u32 = 200;
@@ -169,6 +173,9 @@ fn check_timing_model(
 fn slack(key: &str, budget: u64) -> u64 {
     match key {
         "tick_instructions" => budget / 1000,
+        // Millions of instructions from ticks: the calibration's one-tick resolution is
+        // 3 parts in a million of them.
+        "pixel_inference_instructions" => budget / 100_000 + 16,
         k if k.ends_with("_instructions") => 16,
         _ => 128,
     }
@@ -387,6 +394,104 @@ fn bit_exact_and_within_budget(machine: &str) {
         ("flash_bytes", flash),
         ("ram_bytes", static_ram + stack),
         ("policy_core_code_bytes", policy_core_code),
+    ] {
+        within_budget(&budgets, machine, key, figure, &mut failures);
+    }
+    assert!(failures.is_empty(), "{failures:#?}");
+}
+
+macro_rules! camera_on_target {
+    ($($name:ident: $machine:literal,)*) => {$(
+        #[test]
+        #[cfg_attr(
+            no_qemu,
+            ignore = "qemu-system-arm not found: install it (apt-get install -y qemu-system-arm, as .ci/run does)"
+        )]
+        fn $name() {
+            camera_policy_bit_exact_and_within_budget($machine);
+        }
+    )*};
+}
+
+// The M0's 256 KiB and the M55's 512 KiB hold the 380 KB policy but not its golden images too.
+camera_on_target! {
+    pixels_cortex_m3_mps2_an385: "mps2-an385",
+    pixels_cortex_m4f_netduinoplus2: "netduinoplus2",
+    pixels_cortex_m7_mps2_an500: "mps2-an500",
+    pixels_cortex_m33_mps2_an505: "mps2-an505",
+}
+
+/// The firmware's capacities (`firmware/src/bin/pixels.rs`), which its export named.
+type Camera<'a> = PixelPolicy<'a, 3, 1568, { 31 * 31 * 32 + 15 * 15 * 32 }, 288>;
+
+fn camera_policy_bit_exact_and_within_budget(machine: &str) {
+    e2e_tests::require_qemu();
+    let spec = target(machine);
+    let elf = spec
+        .build_firmware_with(&firmware_dir(), "pixels")
+        .unwrap_or_else(|e| panic!("{e}"))
+        .join("pixels");
+    let (code, stdout) = run_qemu(spec, &elf);
+    assert_eq!(code, Some(0), "pixels firmware exited {code:?}:\n{stdout}");
+
+    let policy_bytes = fixture("pendulum-pixels-int8.policy");
+    let golden_bytes = fixture("pendulum-pixels-int8.policy.golden");
+    let parity: serde_json::Value =
+        serde_json::from_slice(&fixture("pendulum-pixels-int8.policy.parity.json")).unwrap();
+    assert_eq!(
+        parity["scratch"], "PixelPolicy<3, 1568, 37952, 288> with PixelScratch<1568, 37952, 288>",
+        "the firmware's capacities are not the ones the export reports"
+    );
+    let policy = Camera::load(&policy_bytes).unwrap();
+    let golden = GoldenVectors::parse(&golden_bytes).unwrap();
+    let mut scratch = Box::new(PixelScratch::new());
+    let rows = records(&stdout, "golden");
+    assert_eq!(rows.len(), golden.len(), "{stdout}");
+    assert!(golden.len() >= 8, "{} golden images", golden.len());
+    for (i, row) in rows.iter().enumerate() {
+        let (mut expected, mut action) = ([0u32; 1], [0.0f32; 1]);
+        let image = golden.image(i, &mut expected).unwrap();
+        policy.act(image, &mut scratch, &mut action).unwrap();
+        assert_eq!(
+            num(row, "match"),
+            1,
+            "golden image {i} mismatched on the target"
+        );
+        assert_eq!(
+            num(row, "action_bits") as u32,
+            action[0].to_bits(),
+            "golden image {i}: target vs host"
+        );
+        assert_eq!(
+            action[0].to_bits(),
+            expected[0],
+            "golden image {i}: host vs export"
+        );
+    }
+
+    let calib = &records(&stdout, "calibration")[0];
+    let per_tick = num(calib, "instructions") as f64 / num(calib, "ticks") as f64;
+    let summary = &records(&stdout, "golden_summary")[0];
+    let inference = (num(summary, "ticks_max") as f64 * per_tick).round() as u64;
+    let macs = num(&records(&stdout, "boot")[0], "macs");
+    assert_eq!(macs as usize, policy.macs());
+    let stack = num(&records(&stdout, "memory")[0], "stack_bytes");
+    let (flash, static_ram, _) = sizes(&elf);
+    println!(
+        "{} ({machine}): camera policy inference {inference} instructions for {macs} MACs = {:.3} per MAC; \
+         flash {flash} B, RAM {} B ({static_ram} static + {stack} stack)",
+        spec.core,
+        inference as f64 / macs as f64,
+        static_ram + stack,
+    );
+    let budgets: toml::Value =
+        toml::from_str(&std::fs::read_to_string(firmware_dir().join("budgets.toml")).unwrap())
+            .unwrap();
+    let mut failures = Vec::new();
+    for (key, figure) in [
+        ("pixel_inference_instructions", inference),
+        ("pixel_flash_bytes", flash),
+        ("pixel_ram_bytes", static_ram + stack),
     ] {
         within_budget(&budgets, machine, key, figure, &mut failures);
     }

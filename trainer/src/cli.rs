@@ -123,14 +123,17 @@ enum Command {
     },
     /// Export a run's actor as a policy-core int8 policy file.
     ///
-    /// Folds batch norm and observation normalisation into the layers, calibrates activation
-    /// ranges on rollouts of the float actor, quantises per output channel, and writes OUT
-    /// (atomically), OUT.golden (observations and exact int8 actions, for bit-exactness checks
-    /// on the target) and OUT.parity.json (int8 against float: action errors, and the mean
-    /// return's change (int8 - float) / |float|, "better" or "worse"), whose figures it also
-    /// prints. OUT may not be one of the run's own files. Example:
+    /// Folds batch norm and observation normalisation into the layers (and convolutions, for a
+    /// run on pixels), calibrates activation ranges on rollouts of the float actor, quantises
+    /// per output channel (per filter), and writes OUT (atomically), OUT.golden (observations
+    /// or images, and exact int8 actions, for bit-exactness checks on the target) and
+    /// OUT.parity.json (int8 against float: action errors, the mean return's change
+    /// (int8 - float) / |float|, "better" or "worse", and the firmware's policy and scratch
+    /// types), whose figures it also prints. A run on pixels is calibrated on 1024 images and
+    /// its file has no f32 weights. OUT may not be one of the run's own files. Examples:
     ///
     ///   trainer export --run runs/pendulum --out pendulum.policy
+    ///   trainer export --run runs/pixels-pendulum --out camera.policy --golden 8 --episodes 50
     #[command(verbatim_doc_comment)]
     Export {
         /// The run folder.
@@ -145,6 +148,10 @@ enum Command {
         /// Evaluation episodes for the parity report.
         #[arg(long, default_value_t = 10)]
         episodes: usize,
+        /// Golden vectors in OUT.golden (an image's record is 36,868 bytes in the `pixels`
+        /// preset).
+        #[arg(long, default_value_t = 64)]
+        golden: usize,
     },
     /// Compare runs on one environment: each run's final and best evaluation, grouped by
     /// settings, and the groups' evaluation curves in one PNG.
@@ -461,6 +468,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             out,
             int8_only,
             episodes,
+            golden,
         } => {
             if episodes == 0 {
                 return Err(bad("--episodes must be at least 1".into()));
@@ -468,6 +476,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             let options = ExportOptions {
                 int8_only,
                 episodes,
+                golden,
                 ..ExportOptions::default()
             };
             let r = export_run(&run, &out, &options)?;

@@ -276,6 +276,22 @@ impl FrameReplay {
         })
     }
 
+    /// The observations of the newest `n` entries whose whole stack is held, newest first
+    /// (held-out states for an export's action errors).
+    pub fn recent(&self, n: usize) -> Vec<Vec<f32>> {
+        let oldest = self.total - self.len() as u64;
+        (oldest..self.total)
+            .rev()
+            .filter(|&e| e >= oldest + u64::from(self.step[self.slot(e)]).min(STACK as u64 - 1))
+            .take(n)
+            .map(|e| {
+                let mut obs = vec![0.0; STACKED_LEN];
+                stack_into(self.stack_of(e), &mut obs);
+                obs
+            })
+            .collect()
+    }
+
     /// Fills `batch` (observations of [`STACKED_LEN`]) with transitions drawn uniformly.
     ///
     /// Panics if no transition can be sampled yet.

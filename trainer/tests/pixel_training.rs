@@ -1,12 +1,14 @@
 //! A short training from pixels as a user runs it (`trainer train --preset pixels`): the run's
-//! episodes are the pixel task's, it learns on its convolutional networks, and a run killed
-//! mid-way, with frames in its replay memory, resumes to exactly the uninterrupted run.
+//! episodes are the pixel task's, it learns on its convolutional networks, its actor exports
+//! to an int8 policy file with convolutions that acts as the float actor does, and a run
+//! killed mid-way, with frames in its replay memory, resumes to exactly the uninterrupted run.
 
 mod common;
 use common::TempPath;
 use std::path::Path;
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
+use trainer::export::HostPolicy;
 
 /// The `pixels` preset on pendulum, short: 100 random steps, then 260 updates at batch 16.
 const SHORT: &[&str] = &[
@@ -79,18 +81,7 @@ fn a_pixel_run_trains_and_resumes_after_kill_9_exactly() {
     assert!(last[6].parse::<f64>().unwrap().is_finite(), "{metrics}");
     let config = std::fs::read_to_string(whole.join("config.toml")).unwrap();
     assert!(config.contains("env = \"pixels:pendulum\"") && config.contains("batch_size = 16"));
-    // A policy file has no convolutions: export says so, and writes nothing.
-    let policy = whole.join("pendulum.policy");
-    let export = trainer(&[
-        "export".into(),
-        "--run".into(),
-        whole.display().to_string(),
-        "--out".into(),
-        policy.display().to_string(),
-    ]);
-    assert_eq!(export.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&export.stderr).contains("observes pixels"));
-    assert!(!policy.exists());
+    exports_to_an_int8_camera_policy(&whole);
 
     let killed = TempPath::new("pixels-killed");
     let mut child = Command::new(env!("CARGO_BIN_EXE_trainer"))
@@ -149,4 +140,68 @@ fn observation_normalisation_is_refused_on_pixels() {
         err.contains("obs_norm") && err.lines().count() == 1,
         "{err}"
     );
+}
+
+/// `trainer export` of the short run: a policy file with the three convolutions, whose int8
+/// path follows the float actor (batch norms folded per filter, calibrated on pixel rollouts,
+/// quantised per filter) and whose golden images replay bit for bit.
+fn exports_to_an_int8_camera_policy(run: &Path) {
+    let policy = run.join("camera.policy");
+    let export = trainer(&[
+        "export".into(),
+        "--run".into(),
+        run.display().to_string(),
+        "--out".into(),
+        policy.display().to_string(),
+        "--episodes".into(),
+        "3".into(),
+        "--golden".into(),
+        "4".into(),
+    ]);
+    assert!(
+        export.status.success(),
+        "{}",
+        String::from_utf8_lossy(&export.stderr)
+    );
+    let bytes = std::fs::read(&policy).unwrap();
+    let loaded = HostPolicy::load(&bytes).unwrap();
+    let h = loaded.header();
+    assert!(loaded.sees_images() && !h.has_f32);
+    assert_eq!(
+        (h.convs.len(), h.layers.len(), h.obs_dim),
+        (3, 3, 64 * 64 * 9)
+    );
+    let report: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(run.join("camera.policy.parity.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(
+        report["scratch"],
+        "PixelPolicy<3, 1568, 37952, 288> with PixelScratch<1568, 37952, 288>"
+    );
+    assert!(report["f32_path"].is_null());
+    // Pendulum's torque spans 4 N m; the int8 actor's actions on the run's own frames stay
+    // close to the float actor's (a wrong fold, layout or scale puts them metres apart).
+    let mean = report["mean_abs_error"].as_f64().unwrap();
+    let float = report["float_actor"]["eval_return_mean"].as_f64().unwrap();
+    let int8 = report["int8_path"]["eval_return_mean"].as_f64().unwrap();
+    println!(
+        "camera policy: mean |int8 - float| {mean:.4} N m; return float {float:.2}, int8 {int8:.2}"
+    );
+    assert!(mean < 0.1, "mean action error {mean}");
+    assert!(
+        (int8 - float).abs() < 0.05 * float.abs(),
+        "return float {float}, int8 {int8}"
+    );
+    let golden = std::fs::read(run.join("camera.policy.golden")).unwrap();
+    let golden = policy_core::golden::GoldenVectors::parse(&golden).unwrap();
+    assert!(golden.is_images() && golden.len() == 4);
+    let mut scratch = trainer::export::HostScratch::new();
+    for i in 0..golden.len() {
+        let (mut bits, mut action) = ([0u32], [0.0f32]);
+        let image = golden.image(i, &mut bits).unwrap();
+        let obs: Vec<f32> = image.iter().map(|b| f32::from(*b) / 255.0).collect();
+        loaded.act(&obs, &mut scratch, &mut action).unwrap();
+        assert_eq!(action[0].to_bits(), bits[0], "golden image {i}");
+    }
 }

@@ -1,8 +1,11 @@
-//! Stage 1, **fold**: batch norm (eval statistics) into the linear layer before it, the
-//! actor's input batch norm into its first layer, and observation normalisation into the
-//! input transform, leaving a plain float MLP.
+//! Stage 1, **fold**: batch norm (eval statistics) into the linear layer or convolution
+//! before it (per output, per filter), the actor's input batch norm into its first layer,
+//! and observation normalisation into the input transform, leaving plain float
+//! convolutions (if the actor sees pixels) and a plain float MLP.
 
 use crate::agent::AgentState;
+use crate::nn::conv::{Conv2d, ConvScratch};
+use crate::nn::encoder::Encoder;
 use crate::nn::{BN_EPS, Mlp};
 use crate::obs_norm::{CLIP, EPSILON, RunningMeanStd};
 use policy_core::format::Activation;
@@ -22,10 +25,60 @@ pub struct FloatLayer {
     pub activation: Activation,
 }
 
+/// A convolution with its batch norm folded in, ReLU after it: `layer` holds one row of
+/// `patch_len` weights per filter (the (kernel row, kernel column, channel) order of
+/// [`Conv2d`]'s patches).
+#[derive(Clone, Debug, PartialEq)]
+pub struct FoldedConv {
+    /// The geometry.
+    pub shape: Conv2d,
+    /// Weights (`filters x patch_len`) and biases.
+    pub layer: FloatLayer,
+}
+
+/// Images a batch of [`FoldedConv::forward`] holds.
+const CONV_BATCH: usize = 16;
+
+impl FoldedConv {
+    /// The pre-activations (before ReLU) of `images` (each [`Conv2d::input_len`] values),
+    /// with `weights` in `layer`'s layout instead of its own if given (the quantised ones).
+    pub fn forward(&self, images: &[Vec<f32>], weights: Option<&[f64]>) -> Vec<Vec<f32>> {
+        let (patch, filters) = (self.shape.patch_len(), self.shape.filters);
+        let w = weights.unwrap_or(&self.layer.weights);
+        // Conv2d's layout: (patch x filters) row-major, then the biases.
+        let mut params = vec![0.0f64; self.shape.n_params()];
+        for j in 0..filters {
+            for k in 0..patch {
+                params[k * filters + j] = w[j * patch + k];
+            }
+        }
+        params[patch * filters..].copy_from_slice(&self.layer.bias);
+        let mut out = Vec::with_capacity(images.len());
+        let (n_in, n_out) = (self.shape.input_len(), self.shape.output_len());
+        for chunk in images.chunks(CONV_BATCH) {
+            let mut scratch = ConvScratch::new(&self.shape, chunk.len());
+            let x: Vec<f64> = chunk
+                .iter()
+                .flat_map(|i| i[..n_in].iter().map(|v| f64::from(*v)))
+                .collect();
+            let mut y = vec![0.0f64; chunk.len() * n_out];
+            self.shape.forward(&params, &x, &mut scratch, &mut y);
+            out.extend(
+                y.chunks_exact(n_out)
+                    .map(|o| o.iter().map(|v| *v as f32).collect()),
+            );
+        }
+        out
+    }
+}
+
 /// The actor with batch norm folded away, and its observation transform.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FoldedActor {
-    /// Per observation component: `x = clamp(obs * scale + offset, low, high)`.
+    /// The convolutions in front of the layers (empty for an actor on states).
+    pub convs: Vec<FoldedConv>,
+    /// Per input of the first layer: `x = clamp(obs * scale + offset, low, high)` (the
+    /// identity on an image actor's features).
     pub input_scale: Vec<f64>,
     /// See `input_scale`.
     pub input_offset: Vec<f64>,
@@ -43,6 +96,14 @@ impl FoldedActor {
         let mlp = &state.actor.head;
         let p: Vec<f64> = state.actor_params.iter().map(|v| f64::from(*v)).collect();
         let s: Vec<f64> = state.actor_stats.iter().map(|v| f64::from(*v)).collect();
+        let (convs, p, s) = match &state.actor.encoder {
+            Some(e) => (
+                fold_encoder(e, &p, &s),
+                &p[e.n_params()..],
+                &s[e.n_stats()..],
+            ),
+            None => (vec![], &p[..], &s[..]),
+        };
         let obs_dim = mlp.input_dim;
         let (input_scale, input_offset, clip): (Vec<f64>, Vec<f64>, f64) = match obs_rms {
             Some(rms) => (
@@ -59,12 +120,12 @@ impl FoldedActor {
             ),
             None => (vec![1.0; obs_dim], vec![0.0; obs_dim], f64::INFINITY),
         };
-        let bn = mlp_affines(mlp, &p, &s);
+        let bn = mlp_affines(mlp, p, s);
         let mut layers = Vec::new();
         let n = mlp.layers.len();
         for (i, l) in mlp.layers.iter().enumerate() {
             let (n_in, n_out) = (l.main_in, l.outputs);
-            let (w, b) = layer_params(mlp, &p, i);
+            let (w, b) = layer_params(mlp, p, i);
             let mut weights = vec![0.0; n_in * n_out];
             let mut bias = b.to_vec();
             // The input batch norm x' = a x + c feeds layer 0: W' = diag(a) W, b' = b + c W.
@@ -101,6 +162,7 @@ impl FoldedActor {
             });
         }
         FoldedActor {
+            convs,
             input_scale,
             input_offset,
             input_low: vec![-clip; obs_dim],
@@ -143,7 +205,8 @@ impl FoldedActor {
         }
     }
 
-    /// The normalised input for a raw observation.
+    /// The first layer's input for a raw observation of a state (for an image actor: for
+    /// its features).
     pub fn normalize(&self, obs: &[f32]) -> Vec<f64> {
         obs.iter()
             .zip(self.input_scale.iter().zip(&self.input_offset))
@@ -152,9 +215,10 @@ impl FoldedActor {
             .collect()
     }
 
-    /// Every layer's output for one raw observation (the last is the tanh output in `[-1, 1]`).
-    pub fn activations(&self, obs: &[f32]) -> Vec<Vec<f64>> {
-        let mut x = self.normalize(obs);
+    /// Every layer's output for the first layer's input `x` (the last is the tanh output
+    /// in `[-1, 1]`).
+    pub fn activations(&self, x: &[f64]) -> Vec<Vec<f64>> {
+        let mut x = x.to_vec();
         let mut out = Vec::with_capacity(self.layers.len());
         for l in &self.layers {
             let y: Vec<f64> = (0..l.outputs)
@@ -175,6 +239,46 @@ impl FoldedActor {
         }
         out
     }
+}
+
+/// An encoder's convolutions with each batch norm (eval statistics) folded in per filter:
+/// `y = a_f z + c_f` makes the filter's weights `a_f w` and its bias `a_f b + c_f`.
+fn fold_encoder(e: &Encoder, p: &[f64], s: &[f64]) -> Vec<FoldedConv> {
+    let (mut at, mut stats) = (0, 0);
+    let mut convs = Vec::with_capacity(e.layers.len());
+    for conv in &e.layers {
+        let (patch, f) = (conv.patch_len(), conv.filters);
+        let (w, rest) = p[at..].split_at(patch * f);
+        let mut weights: Vec<f64> = (0..f * patch)
+            .map(|i| w[(i % patch) * f + i / patch])
+            .collect();
+        let mut bias = rest[..f].to_vec();
+        at += conv.n_params();
+        if e.batch_norm {
+            let (gamma, beta) = (&p[at..at + f], &p[at + f..at + 2 * f]);
+            let (mean, var) = (&s[stats..stats + f], &s[stats + f..stats + 2 * f]);
+            for j in 0..f {
+                let a = gamma[j] / (var[j] + BN_EPS).sqrt();
+                weights[j * patch..(j + 1) * patch]
+                    .iter_mut()
+                    .for_each(|w| *w *= a);
+                bias[j] = a * (bias[j] - mean[j]) + beta[j];
+            }
+            at += 2 * f;
+            stats += 2 * f;
+        }
+        convs.push(FoldedConv {
+            shape: *conv,
+            layer: FloatLayer {
+                inputs: patch,
+                outputs: f,
+                weights,
+                bias,
+                activation: Activation::Relu,
+            },
+        });
+    }
+    convs
 }
 
 /// Per-feature affine maps `y = a z + c` of an MLP's batch norms in eval mode.

@@ -31,29 +31,26 @@
 
 pub mod calibrate;
 pub mod fold;
+pub mod host;
 pub mod parity;
 pub mod quantize;
 
 pub use calibrate::CALIBRATION_SEED_BASE;
-pub use fold::{FloatLayer, FoldedActor};
+pub use fold::{FloatLayer, FoldedActor, FoldedConv};
+pub use host::{
+    HOST_LAYERS, HOST_MAPS, HOST_PATCH, HOST_WIDTH, HostPolicy, HostScratch, image_bytes,
+};
 pub use parity::{ParityReport, ReturnChange, evaluate_policy};
-pub use quantize::{golden_vectors, quantize};
+pub use quantize::quantize;
 
 use crate::agent::Agent;
 use crate::eval::{EVAL_SEED_BASE, evaluate_agent};
 use crate::replay::Memory;
 use crate::train::{TrainError, load_checkpoint};
 use calibrate::rollout_states;
+use policy_core::LoadError;
 use policy_core::format::MAX_ENV_NAME;
-use policy_core::{LoadError, Policy};
 use std::path::{Path, PathBuf};
-
-/// Layer capacity the host uses to load exported policies.
-pub const HOST_LAYERS: usize = 8;
-/// Width capacity the host uses to load exported policies.
-pub const HOST_WIDTH: usize = 1024;
-/// A policy as the host loads it.
-pub type HostPolicy<'a> = Policy<'a, HOST_LAYERS, HOST_WIDTH>;
 
 /// Why an export failed.
 #[derive(Debug, thiserror::Error)]
@@ -75,11 +72,6 @@ pub enum ExportError {
         /// Why.
         source: LoadError,
     },
-    /// The actor sees pixels: policy files hold fully connected layers only.
-    #[error(
-        "{0} observes pixels, and a policy file holds no convolutions yet; export runs on plant states"
-    )]
-    Pixels(String),
     /// The environment's name does not fit a policy file.
     #[error("the environment's name {0:?} is longer than a policy file's {MAX_ENV_NAME} bytes")]
     EnvNameTooLong(String),
@@ -106,8 +98,9 @@ pub struct ExportOptions {
     pub int8_only: bool,
     /// States from rollouts of the deterministic actor that calibrate activation ranges and
     /// bias correction; as many of the newest replay states are held out for the parity
-    /// report's action errors.
-    pub calibration_states: usize,
+    /// report's action errors. `None`: [`CALIBRATION_STATES`], or [`CALIBRATION_IMAGES`] for
+    /// an actor on pixels.
+    pub calibration_states: Option<usize>,
     /// Evaluation episodes in the parity report.
     pub episodes: usize,
     /// Golden vectors written beside the policy.
@@ -118,12 +111,19 @@ impl Default for ExportOptions {
     fn default() -> Self {
         ExportOptions {
             int8_only: false,
-            calibration_states: 8192,
+            calibration_states: None,
             episodes: 10,
             golden: 64,
         }
     }
 }
+
+/// Calibration states of an actor on states, unless asked otherwise.
+pub const CALIBRATION_STATES: usize = 8192;
+/// Calibration images of an actor on pixels, unless asked otherwise: each gives a filter
+/// hundreds of positions (961 in the `pixels` preset's first layer), and each costs 5.4M
+/// multiply-accumulates twice in f64.
+pub const CALIBRATION_IMAGES: usize = 1024;
 
 /// Fewer held-out states than this make the action-error figures a warning's matter.
 const MIN_HELD_OUT: usize = 1000;
@@ -183,22 +183,29 @@ pub fn export_run(
     if name.to_string().len() > MAX_ENV_NAME {
         return Err(ExportError::EnvNameTooLong(name.to_string()));
     }
-    let (Memory::Transitions(replay), None) = (&state.replay, &state.agent.actor.encoder) else {
-        return Err(ExportError::Pixels(name.to_string()));
-    };
     let spec = name.spec()?;
+    let images = state.agent.actor.encoder.is_some();
+    let count = options.calibration_states.unwrap_or(if images {
+        CALIBRATION_IMAGES
+    } else {
+        CALIBRATION_STATES
+    });
+    let with_f32 = !options.int8_only && !images;
     let mut actor = FoldedActor::from_agent(&state.agent, state.obs_rms.as_ref());
     // Calibration states: rollouts of the deterministic float actor, the states the deployed
     // policy visits. Held-out states: the newest in the replay buffer (the final policy with
     // exploration noise), for the action-error figures.
     let mut agent = Agent::from_state(state.agent.clone(), 1);
     let rms = state.obs_rms.clone();
-    let calibration = rollout_states(name, &mut agent, rms.as_ref(), options.calibration_states)?;
-    let held_out: Vec<Vec<f32>> = replay
-        .recent(options.calibration_states)
-        .into_iter()
-        .map(|o| o.to_vec())
-        .collect();
+    let calibration = rollout_states(name, &mut agent, rms.as_ref(), count)?;
+    let held_out: Vec<Vec<f32>> = match &state.replay {
+        Memory::Transitions(replay) => replay
+            .recent(count)
+            .into_iter()
+            .map(|o| o.to_vec())
+            .collect(),
+        Memory::Frames(replay) => replay.recent(count),
+    };
     if held_out.is_empty() {
         return Err(ExportError::NoSteps(run.to_path_buf()));
     }
@@ -210,14 +217,16 @@ pub fn export_run(
             held_out.len()
         ));
     }
-    actor.rescale_inputs(&calibration);
+    if !images {
+        actor.rescale_inputs(&calibration);
+    }
     let bytes = quantize(
         &actor,
         &calibration,
         &name.to_string(),
         spec.action_low,
         spec.action_high,
-        !options.int8_only,
+        with_f32,
     );
     let policy = HostPolicy::load(&bytes).map_err(|source| ExportError::DoesNotLoad {
         path: out.to_path_buf(),
@@ -225,7 +234,7 @@ pub fn export_run(
     })?;
 
     // Parity over held-out states: the trainer's own float actor against both paths.
-    let errors = parity::action_errors(&policy, &held_out, !options.int8_only, |obs, action| {
+    let errors = parity::action_errors(&policy, &held_out, with_f32, |obs, action| {
         let mut x = obs.to_vec();
         if let Some(r) = &rms {
             r.normalize(&mut x);
@@ -241,30 +250,36 @@ pub fn export_run(
         EVAL_SEED_BASE,
     )?;
     let int8_path = evaluate_policy(&policy, options.episodes, EVAL_SEED_BASE, false)?;
-    let f32_path = if options.int8_only {
-        None
-    } else {
+    let f32_path = if with_f32 {
         Some(evaluate_policy(
             &policy,
             options.episodes,
             EVAL_SEED_BASE,
             true,
         )?)
+    } else {
+        None
     };
-    let int8_bytes: usize = policy
-        .header()
+    let h = policy.header();
+    let conv_bytes = h.convs.iter().map(|c| {
+        let f = usize::from(c.filters);
+        c.patch_len() * f + 9 * f
+    });
+    let layer_bytes = h
         .layers
         .iter()
-        .map(|l| l.macs() + 9 * usize::from(l.outputs))
-        .sum();
+        .map(|l| l.macs() + 9 * usize::from(l.outputs));
+    let int8_bytes: usize = conv_bytes.chain(layer_bytes).sum();
     let report = ParityReport {
         env: name.to_string(),
         widths: std::iter::once(spec.obs_dim)
+            .chain(actor.convs.iter().map(|c| c.shape.output_len()))
             .chain(actor.layers.iter().map(|l| l.outputs))
             .collect(),
         macs: policy.macs(),
         file_bytes: bytes.len(),
         int8_bytes,
+        scratch: host::scratch_type(h),
         held_out_states: held_out.len(),
         max_abs_error: errors.max,
         mean_abs_error: errors.mean,
@@ -279,7 +294,8 @@ pub fn export_run(
         int8_path,
     };
     let golden: Vec<Vec<f32>> = held_out.iter().take(options.golden).cloned().collect();
-    let golden = golden_vectors(&policy, &golden)
+    let golden = policy
+        .golden_vectors(&golden)
         .expect("held-out replay states are finite and the buffer is sized for them");
     let io = |p: &Path| {
         let p = p.to_path_buf();

@@ -1,9 +1,8 @@
 //! Stage 4, **parity**: the int8 and f32 paths against the trainer's float actor, in action
 //! error and in return.
 
-use super::{ExportError, HOST_WIDTH, HostPolicy};
+use super::{ExportError, HostPolicy, HostScratch};
 use crate::eval::{EvalResult, evaluate};
-use policy_core::{Scratch, ScratchF32};
 use serde::Serialize;
 
 /// What `export` measured and wrote.
@@ -19,6 +18,8 @@ pub struct ParityReport {
     pub file_bytes: usize,
     /// Of which int8 weights, int32 biases and requantisation parameters, bytes.
     pub int8_bytes: usize,
+    /// The smallest firmware build's policy and scratch types (`policy-core`).
+    pub scratch: String,
     /// Held-out states compared.
     pub held_out_states: usize,
     /// Largest |int8 action - float actor action| over the held-out states, action units.
@@ -113,8 +114,7 @@ pub fn action_errors(
     mut float_action: impl FnMut(&[f32], &mut [f32]),
 ) -> ActionErrors {
     let act_dim = usize::from(policy.header().act_dim);
-    let mut scratch = Box::new(Scratch::<HOST_WIDTH>::new());
-    let mut scratch_f32 = Box::new(ScratchF32::<HOST_WIDTH>::new());
+    let mut scratch = HostScratch::new();
     let (mut float, mut int8, mut f32_path) = (
         vec![0.0f32; act_dim],
         vec![0.0f32; act_dim],
@@ -132,7 +132,7 @@ pub fn action_errors(
             sum += d;
             count += 1;
         }
-        if with_f32 && policy.act_f32(obs, &mut scratch_f32, &mut f32_path).is_ok() {
+        if with_f32 && policy.act_f32(obs, &mut scratch, &mut f32_path).is_ok() {
             for (f, q) in float.iter().zip(&f32_path) {
                 e.f32_max = e.f32_max.max(f64::from((f - q).abs()));
             }
@@ -154,12 +154,11 @@ pub fn evaluate_policy(
         .parse()
         .map_err(|_| ExportError::UnknownEnv(policy.env().to_string()))?;
     let spec = name.spec()?;
-    let mut scratch = Box::new(Scratch::<HOST_WIDTH>::new());
-    let mut scratch_f32 = Box::new(ScratchF32::<HOST_WIDTH>::new());
+    let mut scratch = HostScratch::new();
     Ok(evaluate(&name, episodes, seed, |obs, act| {
         // The policy writes the environment's units, which go to the plant unchanged.
         let r = if f32_path {
-            policy.act_f32(obs, &mut scratch_f32, act)
+            policy.act_f32(obs, &mut scratch, act)
         } else {
             policy.act(obs, &mut scratch, act)
         };

@@ -143,8 +143,8 @@ impl Conv2d {
         oh * ow
     }
 
-    /// Inputs one output pixel reads.
-    fn patch_len(&self) -> usize {
+    /// Inputs one output pixel reads: a row of the weight matrix.
+    pub fn patch_len(&self) -> usize {
         self.kernel * self.kernel * self.input[2]
     }
 
