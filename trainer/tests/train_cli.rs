@@ -465,9 +465,12 @@ fn export_refuses_to_overwrite_the_runs_own_files_and_a_flipped_header_bit_is_re
         stdout.contains("better") || stdout.contains("worse") || stdout.contains("the same"),
         "{stdout}"
     );
-    // A flipped bit in the header (an activation, a width, the env name) no longer loads.
+    // A flipped bit in the header (an activation, a width, the env name) no longer loads:
+    // byte 12 is the first layer's activation (after magic, version, the two dimensions, the
+    // empty list of convolutions, the layer count and the first layer's widths), and ReLU
+    // flipped to Identity still decodes, so the CRC is what refuses it.
     let mut bytes = std::fs::read(&policy).unwrap();
-    bytes[11] ^= 0x02;
+    bytes[12] ^= 0x02;
     std::fs::write(&policy, &bytes).unwrap();
     refused(&["eval", "--policy", p, "--f32"], "CRC mismatch");
     refused(&["eval", "--policy", "/dev/zero"], "not a regular file");

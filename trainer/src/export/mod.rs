@@ -1,15 +1,18 @@
 //! `trainer export`: from a trained actor to a `policy-core` int8 policy file.
 //!
-//! 1. **Fold.** Batch norm (eval statistics) folds into the linear layer before it, and the
-//!    actor's input batch norm into its first layer. Observation normalisation becomes the
-//!    file's input transform. What remains is a plain float MLP: ReLU hidden layers and a tanh
-//!    output.
+//! 1. **Fold.** Batch norm (eval statistics) folds into the linear layer before it (per
+//!    output; after a convolution, per filter), and the actor's input batch norm into its
+//!    first layer. Observation normalisation becomes the file's input transform. What remains
+//!    is plain float convolutions, for an actor on pixels, and a plain float MLP: ReLU hidden
+//!    layers and a tanh output.
 //! 2. **Calibrate.** Rollouts of the deterministic float actor (on seeds of their own,
 //!    [`CALIBRATION_SEED_BASE`]) give the states the deployed policy visits; they run through
 //!    the folded network. Each input component's range is mapped onto `[-1, 1]` (folded into
 //!    the first layer), and every activation tensor's range (its minimum and maximum, always
 //!    including 0) sets its int8 scale and zero point, asymmetric per tensor as in TFLite.
-//! 3. **Quantise.** Weights are symmetric int8 per output channel (`[-127, 127]`). Biases are
+//!    An image's bytes need none of it: `b / 255` is int8 `b - 128` exactly.
+//! 3. **Quantise.** Weights are symmetric int8 per output channel (`[-127, 127]`; a
+//!    convolution's per filter). Biases are
 //!    int32 in accumulator units, with the input zero point folded in and corrected for the
 //!    mean shift that quantisation leaves in each output over the calibration states (bias
 //!    correction). The weights go into the kernel's packed layout (`policy_core::layout`).
@@ -21,7 +24,8 @@
 //!    action errors over the newest replay states (the final policy with its exploration
 //!    noise), and returns over the evaluation seeds.
 //!
-//! Each stage is a module: [`fold`], [`calibrate`], [`quantize`], [`parity`].
+//! Each stage is a module: [`fold`], [`calibrate`], [`quantize`], [`parity`]; [`host`] loads
+//! either kind of file on the host.
 //!
 //! ```no_run
 //! use trainer::export::{ExportOptions, export_run};
