@@ -23,7 +23,7 @@ use crate::sweep::{self, Sweep, SweepError, Tally, local, slurm};
 use crate::train::{Run, RunOptions, TrainError, load_checkpoint};
 use crate::{plot, q_estimates};
 use artifacts::exit;
-use clap::{Parser, Subcommand};
+use clap::{Args, Parser, Subcommand};
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -41,7 +41,35 @@ struct Cli {
 
 // Parsed once at start-up: the size of the `train` variant's flags costs nothing.
 #[allow(clippy::large_enum_variant)]
+/// The evaluation episodes of `trainer eval` and `trainer baseline`, and how they print.
+#[derive(Args)]
+pub struct EvalEpisodes {
+    /// Episodes to run.
+    #[arg(long, default_value_t = 10)]
+    episodes: usize,
+    /// Seed of the first episode.
+    #[arg(long, default_value_t = EVAL_SEED_BASE)]
+    seed: u64,
+    /// Print one JSON object (eval_return_mean, eval_return_std, episodes, returns, seed;
+    /// `eval --q-vs-return` adds q_vs_return: gamma, and for all states and for those with a
+    /// full horizon, states, correlation and mean_bias).
+    #[arg(long)]
+    json: bool,
+}
+
+impl EvalEpisodes {
+    /// `(episodes, seed, json)`, refusing zero episodes.
+    fn checked(&self) -> Result<(usize, u64, bool), Failure> {
+        if self.episodes == 0 {
+            return Err(Failure::Usage("--episodes must be at least 1".into()));
+        }
+        Ok((self.episodes, self.seed, self.json))
+    }
+}
+
 #[derive(Subcommand)]
+// One value per process, parsed once: `train`'s many flags cost nothing worth boxing.
+#[allow(clippy::large_enum_variant)]
 enum Command {
     /// Train a policy with DDPG or TD3 and write a run folder.
     ///
@@ -102,17 +130,8 @@ enum Command {
         /// With --policy: use the f32 reference path instead of int8.
         #[arg(long)]
         f32: bool,
-        /// Episodes to run.
-        #[arg(long, default_value_t = 10)]
-        episodes: usize,
-        /// Seed of the first episode.
-        #[arg(long, default_value_t = EVAL_SEED_BASE)]
-        seed: u64,
-        /// Print one JSON object (eval_return_mean, eval_return_std, episodes, returns, seed;
-        /// with --q-vs-return also q_vs_return: gamma, and for all states and for those with
-        /// a full horizon, states, correlation and mean_bias).
-        #[arg(long)]
-        json: bool,
+        #[command(flatten)]
+        episodes: EvalEpisodes,
         /// With --run: also plot the critic's estimate Q(s, mu(s)) against the discounted
         /// return observed from each state of the episodes (the paper's Figure 3) into this
         /// PNG, and report their correlation and mean bias (estimate minus return), over all
@@ -265,15 +284,8 @@ enum Command {
         /// Environment (iLQG: pendulum, mountain-car, cartpole-swingup or reacher).
         #[arg(long)]
         env: String,
-        /// Episodes to run.
-        #[arg(long, default_value_t = 10)]
-        episodes: usize,
-        /// Seed of the first episode.
-        #[arg(long, default_value_t = EVAL_SEED_BASE)]
-        seed: u64,
-        /// Print one JSON object (eval_return_mean, eval_return_std, episodes, returns, seed).
-        #[arg(long)]
-        json: bool,
+        #[command(flatten)]
+        episodes: EvalEpisodes,
     },
     /// Score finished runs as the paper's Table 1: 0 for a random policy, 1 for iLQG.
     ///
@@ -505,13 +517,9 @@ fn run(cli: Cli) -> Result<(), Failure> {
             policy,
             f32,
             episodes,
-            seed,
-            json,
             q_vs_return,
         } => {
-            if episodes == 0 {
-                return Err(bad("--episodes must be at least 1".into()));
-            }
+            let (episodes, seed, json) = episodes.checked()?;
             // Checked here: clap's `requires` did not refuse these combinations (clap 4.6).
             if f32 && policy.is_none() {
                 return Err(bad(
@@ -737,12 +745,8 @@ fn run(cli: Cli) -> Result<(), Failure> {
             controller,
             env,
             episodes,
-            seed,
-            json,
         } => {
-            if episodes == 0 {
-                return Err(bad("--episodes must be at least 1".into()));
-            }
+            let (episodes, seed, json) = episodes.checked()?;
             let name: EnvName = env.parse().map_err(|e| bad(format!("--env {env}: {e}")))?;
             let result = evaluate_baseline(controller, &name, episodes, seed)
                 .map_err(|e| bad(format!("--env {env}: {e}")))?;
