@@ -331,6 +331,24 @@ pub struct ConvData<'a> {
 }
 
 impl<'a> ConvData<'a> {
+    /// A hidden layer's arrays as a convolution's (its output-layer and f32 arrays, which a
+    /// convolution has none of, left behind).
+    ///
+    /// ```
+    /// use policy_core::format::{ConvData, LayerData};
+    /// let layer = LayerData { shift: 32, output_zero_point: -128, ..LayerData::default() };
+    /// assert_eq!(ConvData::from_hidden(&layer).as_layer(), layer);
+    /// ```
+    pub fn from_hidden(layer: &LayerData<'a>) -> Self {
+        ConvData {
+            weights: layer.weights,
+            bias: layer.bias,
+            multiplier: layer.multiplier,
+            shift: layer.shift,
+            output_zero_point: layer.output_zero_point,
+        }
+    }
+
     /// The same arrays as a hidden layer's.
     pub fn as_layer(&self) -> LayerData<'a> {
         LayerData {

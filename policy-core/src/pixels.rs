@@ -229,20 +229,8 @@ impl<'a, const LAYERS: usize, const WIDTH: usize, const MAPS: usize, const PATCH
         scratch: &mut PixelScratch<WIDTH, MAPS, PATCH>,
         action: &mut [f32],
     ) -> Result<(), ActError> {
+        self.policy.check_lengths(image.len(), action.len())?;
         let h = self.header();
-        let (obs, act) = (usize::from(h.obs_dim), usize::from(h.act_dim));
-        if image.len() != obs {
-            return Err(ActError::ObservationLength {
-                expected: obs,
-                got: image.len(),
-            });
-        }
-        if action.len() != act {
-            return Err(ActError::ActionLength {
-                expected: act,
-                got: action.len(),
-            });
-        }
         let PixelScratch { dense, patch, maps } = scratch;
         let (front, back) = maps.split_at_mut(self.split.min(MAPS));
         let last = h.convs.len().saturating_sub(1);

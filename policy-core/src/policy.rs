@@ -666,23 +666,29 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
                 .sum::<usize>()
     }
 
-    fn check_io(&self, obs: &[f32], action: &[f32]) -> Result<(), ActError> {
+    /// The observation (or image) and action buffers have the header's lengths.
+    pub(crate) fn check_lengths(&self, obs: usize, action: usize) -> Result<(), ActError> {
         let (od, ad) = (
             usize::from(self.header.obs_dim),
             usize::from(self.header.act_dim),
         );
-        if obs.len() != od {
+        if obs != od {
             return Err(ActError::ObservationLength {
                 expected: od,
-                got: obs.len(),
+                got: obs,
             });
         }
-        if action.len() != ad {
+        if action != ad {
             return Err(ActError::ActionLength {
                 expected: ad,
-                got: action.len(),
+                got: action,
             });
         }
+        Ok(())
+    }
+
+    fn check_io(&self, obs: &[f32], action: &[f32]) -> Result<(), ActError> {
+        self.check_lengths(obs.len(), action.len())?;
         match obs.iter().position(|x| !x.is_finite()) {
             Some(index) => Err(ActError::NonFiniteObservation { index }),
             None => Ok(()),

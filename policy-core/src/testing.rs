@@ -224,14 +224,7 @@ pub fn tiny_pixel_policy_bytes() -> heapless::Vec<u8, TINY_PIXEL_CAPACITY> {
     let mut convs: heapless::Vec<ConvData<'_>, 2> = heapless::Vec::new();
     let mut layers = heapless::Vec::new();
     for b in 0..2 {
-        let d = data(b);
-        let _ = convs.push(ConvData {
-            weights: d.weights,
-            bias: d.bias,
-            multiplier: d.multiplier,
-            shift: d.shift,
-            output_zero_point: d.output_zero_point,
-        });
+        let _ = convs.push(ConvData::from_hidden(&data(b)));
     }
     let _ = layers.push(data(2));
     let _ = layers.push(LayerData {

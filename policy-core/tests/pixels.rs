@@ -157,18 +157,7 @@ fn encode_net(net: &Net) -> Vec<u8> {
         action_low: &low,
         action_high: &high,
     };
-    let convs: Vec<ConvData> = (0..last)
-        .map(|i| {
-            let d = data(i);
-            ConvData {
-                weights: d.weights,
-                bias: d.bias,
-                multiplier: d.multiplier,
-                shift: d.shift,
-                output_zero_point: d.output_zero_point,
-            }
-        })
-        .collect();
+    let convs: Vec<ConvData> = (0..last).map(|i| ConvData::from_hidden(&data(i))).collect();
     let header = Header {
         obs_dim: net.convs[0].input_len() as u16,
         act_dim: act as u16,

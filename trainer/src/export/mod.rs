@@ -265,15 +265,9 @@ pub fn export_run(
         None
     };
     let h = policy.header();
-    let conv_bytes = h.convs.iter().map(|c| {
-        let f = usize::from(c.filters);
-        c.patch_len() * f + 9 * f
-    });
-    let layer_bytes = h
-        .layers
-        .iter()
-        .map(|l| l.macs() + 9 * usize::from(l.outputs));
-    let int8_bytes: usize = conv_bytes.chain(layer_bytes).sum();
+    let int8_bytes: usize = policy_core::format::weight_shapes(h)
+        .map(|(inputs, outputs)| inputs * outputs + 9 * outputs)
+        .sum();
     let report = ParityReport {
         env: name.to_string(),
         widths: std::iter::once(spec.obs_dim)

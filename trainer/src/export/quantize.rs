@@ -397,13 +397,7 @@ pub fn quantize(
     };
     let conv_data: Vec<ConvData<'_>> = convs
         .iter()
-        .map(|b| ConvData {
-            weights: &b.weights,
-            bias: &b.bias,
-            multiplier: &b.multiplier,
-            shift: b.shift,
-            output_zero_point: b.zero_point,
-        })
+        .map(|b| ConvData::from_hidden(&data(b)))
         .collect();
     let obs_dim = match actor.convs.first() {
         Some(c) => c.shape.input_len(),
