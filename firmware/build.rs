@@ -2,6 +2,10 @@
 //! the files to embed: `FIRMWARE_POLICY`, `FIRMWARE_CONFIG` (a deployment config from `firmware-sim bundle`) and
 //! `FIRMWARE_GOLDEN` (paths), by default the repository's 64-64 pendulum fixtures, and with
 //! the `pixels` feature `FIRMWARE_PIXEL_POLICY` and `FIRMWARE_PIXEL_GOLDEN`.
+//!
+//! The build links the one plant model the deployment config names: it writes `plant.rs`,
+//! the `Plant` type the control task is built with (an `envs::Episode` of that plant, or
+//! `envs::AnyEnv` for a plant that has no model of its own here).
 
 use std::path::PathBuf;
 
@@ -19,6 +23,31 @@ const PIXEL_FILES: [(&str, &str, &str); 2] = [
         "pixel-golden.bin",
     ),
 ];
+
+/// The built-in plants with a model of their own (`envs::Model` for their `Episode`), by the
+/// name a deployment config gives.
+const PLANTS: [(&str, &str); 2] = [
+    ("pendulum", "envs::Episode<envs::pendulum::Pendulum>"),
+    (
+        "cartpole-swingup",
+        "envs::Episode<envs::cartpole_swingup::CartpoleSwingup>",
+    ),
+];
+
+/// Writes `plant.rs`: the `Plant` type for the deployment config at `config`.
+fn write_plant(config: &std::path::Path, out: &std::path::Path) {
+    let bytes = std::fs::read(config).unwrap_or_else(|e| panic!("{}: {e}", config.display()));
+    let plant = controller::deployment::plant_of(&bytes)
+        .unwrap_or_else(|e| panic!("FIRMWARE_CONFIG={}: {e}", config.display()));
+    let ty = PLANTS
+        .iter()
+        .find(|(name, _)| *name == plant.as_str())
+        .map_or("envs::AnyEnv", |(_, ty)| ty);
+    let text = format!(
+        "/// The plant the deployment config names (`{plant}`): the one model this build links.\npub type Plant = {ty};\n"
+    );
+    std::fs::write(out.join("plant.rs"), text).unwrap_or_else(|e| panic!("plant.rs: {e}"));
+}
 
 fn main() {
     let out = PathBuf::from(std::env::var_os("OUT_DIR").expect("cargo sets OUT_DIR"));
@@ -68,4 +97,5 @@ fn main() {
         println!("cargo:rerun-if-changed={path}");
         std::fs::copy(&path, out.join(name)).unwrap_or_else(|e| panic!("{var}={path}: {e}"));
     }
+    write_plant(&out.join("config.bin"), &out);
 }

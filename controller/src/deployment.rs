@@ -24,12 +24,14 @@ use serde::{Deserialize, Serialize};
 
 /// The first four bytes of a deployment config.
 pub const MAGIC: [u8; 4] = *b"DCFG";
-/// The format version this crate reads and writes.
-pub const VERSION: u16 = 1;
+/// The format version this crate reads and writes (2: the prediction's steps per period and
+/// the latency compensation replaced the plant step and its substeps).
+pub const VERSION: u16 = 2;
 /// The longest plant name.
 pub const MAX_PLANT_NAME: usize = 32;
-/// The most plant steps per tick the prediction integrates (a 1 kHz model over a 100 s tick).
-pub const MAX_SUBSTEPS: u32 = 100_000;
+/// The most RK4 steps per control period the prediction integrates (a 1 kHz model over a
+/// 100 s tick).
+pub const MAX_PREDICTION_STEPS: u32 = 100_000;
 
 /// One sensor channel as the firmware sees it: the ADC's range, whether it wraps (an angle),
 /// and how far a reading may be from the model's prediction before it is rejected.
@@ -65,10 +67,13 @@ pub struct Deployment {
     pub plant: heapless::String<MAX_PLANT_NAME>,
     /// Control period, s.
     pub control_period_s: f64,
-    /// The model's integration step for prediction, s.
-    pub plant_dt_s: f64,
-    /// Integration steps per control period.
-    pub substeps: u32,
+    /// RK4 steps per control period of the estimator's prediction (one is within a few
+    /// millionths of a radian of a 1 kHz integration on the pendulum: `controller::estimator`).
+    pub prediction_steps: u32,
+    /// Whether the estimate acted on is predicted forward from the sample's time to the tick's,
+    /// over the `latency_ticks` commands still in flight (a Smith-predictor-style forward
+    /// prediction); without it the policy acts on the state `latency_ticks` periods old.
+    pub compensate_latency: bool,
     /// The action applied when no estimate is usable or the policy or filter fails, actuator
     /// units.
     pub safe_action: f64,
@@ -173,12 +178,12 @@ impl Deployment {
     /// ```
     pub fn check_for(&self, spec: &Spec) -> Result<(), DeploymentError> {
         require(
-            positive(self.control_period_s) && positive(self.plant_dt_s),
-            "control period and plant step must be positive and finite",
+            positive(self.control_period_s),
+            "control period must be positive and finite",
         )?;
         require(
-            (1..=MAX_SUBSTEPS).contains(&self.substeps),
-            "substeps out of range",
+            (1..=MAX_PREDICTION_STEPS).contains(&self.prediction_steps),
+            "prediction steps out of range",
         )?;
         require(spec.act_dim == 1, "the controller drives one-input plants")?;
         let [lo, hi] = self.actuator;
@@ -286,6 +291,29 @@ pub fn decode_for<M: Model>(bytes: &[u8]) -> Result<Deployment, DeploymentError>
 /// assert_eq!(model.spec().name, "pendulum");
 /// ```
 pub fn decode_with<M: Model>(bytes: &[u8]) -> Result<(Deployment, M), DeploymentError> {
+    let config = unpack(bytes)?;
+    let model = M::named(&config.plant).ok_or(DeploymentError::Invalid(
+        "a plant this build has no model of",
+    ))?;
+    config.check_for(model.spec())?;
+    Ok((config, model))
+}
+
+/// The plant a deployment config names, after its magic, version and CRC are checked (its
+/// values are not: that needs the plant's model), e.g. for a firmware build to pick the one
+/// plant it links.
+///
+/// ```
+/// use controller::deployment::plant_of;
+/// # let config = controller::testing::pendulum_deployment_bytes();
+/// assert_eq!(plant_of(&config).unwrap(), "pendulum");
+/// ```
+pub fn plant_of(bytes: &[u8]) -> Result<heapless::String<MAX_PLANT_NAME>, DeploymentError> {
+    unpack(bytes).map(|config| config.plant)
+}
+
+/// Magic, version, CRC and postcard: the config as written, its values unchecked.
+fn unpack(bytes: &[u8]) -> Result<Deployment, DeploymentError> {
     let magic = bytes.get(..4).ok_or(if MAGIC.starts_with(bytes) {
         DeploymentError::Truncated
     } else {
@@ -310,7 +338,5 @@ pub fn decode_with<M: Model>(bytes: &[u8]) -> Result<(Deployment, M), Deployment
     if !rest.is_empty() {
         return Err(DeploymentError::Malformed);
     }
-    let model = M::named(&config.plant).ok_or(DeploymentError::Invalid("unknown plant"))?;
-    config.check_for(model.spec())?;
-    Ok((config, model))
+    Ok(config)
 }

@@ -191,6 +191,8 @@ pub struct Controller<
     filter: Option<BarrierFilter>,
     estimator: Estimator<QUEUE, M>,
     last_command: f64,
+    /// The actuator's largest change in one control period (its slew limit times the period).
+    slew_per_tick: Option<f64>,
     obs: [f32; MAX_OBS_DIM],
 }
 
@@ -272,6 +274,7 @@ impl<'a, const LAYERS: usize, const WIDTH: usize, const QUEUE: usize, M: Model>
             model,
             filter,
             last_command: config.safe_action,
+            slew_per_tick: config.rate_limit.map(|r| r * config.control_period_s),
             obs: [0.0; MAX_OBS_DIM],
             config,
         });
@@ -309,14 +312,11 @@ impl<'a, const LAYERS: usize, const WIDTH: usize, const QUEUE: usize, M: Model>
     /// The actuator's reachable range from the previous command.
     fn reachable(&self) -> [f64; 2] {
         let [lo, hi] = self.config.actuator;
-        match self.config.rate_limit {
-            Some(r) => {
-                let step = r * self.config.control_period_s;
-                [
-                    (self.last_command - step).max(lo).min(hi),
-                    (self.last_command + step).min(hi).max(lo),
-                ]
-            }
+        match self.slew_per_tick {
+            Some(step) => [
+                (self.last_command - step).max(lo).min(hi),
+                (self.last_command + step).min(hi).max(lo),
+            ],
             None => [lo, hi],
         }
     }
@@ -326,7 +326,7 @@ impl<'a, const LAYERS: usize, const WIDTH: usize, const QUEUE: usize, M: Model>
     pub fn tick(&mut self, sample: Option<&[f64]>) -> Tick {
         let bounds = self.reachable();
         let mut tick = self.decide(sample, bounds);
-        tick.command = tick.command.clamp(bounds[0], bounds[1]);
+        tick.command = envs::real::clamp(tick.command, bounds[0], bounds[1]);
         self.estimator.commanded(&self.config, tick.command);
         self.last_command = tick.command;
         tick
@@ -346,10 +346,10 @@ impl<'a, const LAYERS: usize, const WIDTH: usize, const QUEUE: usize, M: Model>
             state: heapless::Vec::new(),
             margin: 0.0,
         };
-        let mut x = [0.0; MAX_STATE_DIM];
+        let mut single = [0.0f32; MAX_STATE_DIM];
         let n = match estimate {
             Some(e) => {
-                x[..e.len()].copy_from_slice(e);
+                single[..e.len()].copy_from_slice(e);
                 e.len()
             }
             None => {
@@ -357,8 +357,12 @@ impl<'a, const LAYERS: usize, const WIDTH: usize, const QUEUE: usize, M: Model>
                 return tick;
             }
         };
+        let mut x = [0.0f64; MAX_STATE_DIM];
+        for (d, s) in x.iter_mut().zip(&single) {
+            *d = f64::from(*s);
+        }
         let obs = &mut self.obs[..self.model.spec().obs_dim];
-        if self.model.reset_to_state(&x[..n], obs).is_err() {
+        if !observe(&mut self.model, &single[..n], &x[..n], obs) {
             tick.status.set(Status::NO_ESTIMATE);
             return tick;
         }
@@ -374,7 +378,7 @@ impl<'a, const LAYERS: usize, const WIDTH: usize, const QUEUE: usize, M: Model>
         let u_policy = f64::from(action[0]);
         tick.policy_action = u_policy;
         let (Some(filter), Some(model)) = (&self.filter, self.model.control_affine()) else {
-            tick.command = u_policy.clamp(bounds[0], bounds[1]);
+            tick.command = envs::real::clamp(u_policy, bounds[0], bounds[1]);
             return tick;
         };
         // Single precision where it is provably safe (the MCU's FPU), f64 otherwise.
@@ -393,4 +397,17 @@ impl<'a, const LAYERS: usize, const WIDTH: usize, const QUEUE: usize, M: Model>
         }
         tick
     }
+}
+
+/// The policy's observation of the estimate (`single`, and `double` the same values in f64):
+/// in f32 where the plant has an f32 form (an MCU's FPU is single precision; libm's f64 sine
+/// and cosine cost about 2,500 instructions each in software on the Cortex-M4F), else
+/// through the plant in f64. `false` for a state the plant refuses (beyond
+/// [`envs::MAX_STATE_MAGNITUDE`]).
+fn observe<M: Model>(model: &mut M, single: &[f32], double: &[f64], obs: &mut [f32]) -> bool {
+    const LIMIT: f32 = envs::MAX_STATE_MAGNITUDE as f32;
+    if single.iter().any(|v| !v.is_finite() || v.abs() > LIMIT) {
+        return false;
+    }
+    model.observe_f32(single, obs) || model.reset_to_state(double, obs).is_ok()
 }

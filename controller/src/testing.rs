@@ -32,8 +32,8 @@ pub fn pendulum_deployment() -> Deployment {
     Deployment {
         plant: heapless::String::try_from("pendulum").unwrap_or_default(),
         control_period_s: 0.05,
-        plant_dt_s: 0.001,
-        substeps: 50,
+        prediction_steps: 1,
+        compensate_latency: true,
         safe_action: 0.0,
         actuator: [-2.0, 2.0],
         rate_limit: Some(40.0),

@@ -220,6 +220,14 @@ impl crate::Model for AnyEnv {
     fn step_reward(&self, before: &[f64], action: &[f32], after: &[f64]) -> Option<f64> {
         AnyEnv::step_reward(self, before, action, after)
     }
+
+    fn observe_f32(&self, state: &[f32], obs: &mut [f32]) -> bool {
+        use crate::Plant;
+        let spec = Env::spec(self);
+        state.len() == spec.state_dim
+            && obs.len() == spec.obs_dim
+            && each_env!(self, e => e.plant().observe_f32(state, obs))
+    }
 }
 
 impl Env for AnyEnv {

@@ -202,6 +202,15 @@ impl Plant for CartpoleSwingup {
         obs[4] = thdot as f32;
     }
 
+    fn observe_f32(&self, state: &[f32], obs: &mut [f32]) -> bool {
+        obs[0] = state[0];
+        obs[1] = crate::bounded::cos(state[1]);
+        obs[2] = crate::bounded::sin(state[1]);
+        obs[3] = state[2];
+        obs[4] = state[3];
+        true
+    }
+
     fn advance(&mut self, action: &[f32]) -> (f64, bool) {
         let u = f64::from(action[0].clamp(-1.0, 1.0));
         let mut next = rk4(&self.state, DT, |x| self.derivative(x, FORCE_GAIN * u));
@@ -224,57 +233,83 @@ impl StepReward for CartpoleSwingup {
     }
 }
 
-impl CartpoleSwingup {
-    /// `f(x)`, in any [`Real`].
-    fn drift_in<R: Real>(&self, x: &[R], f: &mut [R]) {
-        let (s, c) = (x[1].sin(), x[1].cos());
-        let (mt, ml, j) = (
-            R::constant(self.cart_mass + self.pole_mass),
-            R::constant(self.pole_mass * self.lc()),
-            R::constant(self.hinge_inertia()),
-        );
-        let det = mt * j - ml * ml * c * c;
-        let r1 = ml * s * x[3] * x[3] - R::constant(self.slider_damping) * x[2];
-        let r2 = ml * R::constant(self.gravity) * s - R::constant(self.hinge_damping) * x[3];
-        f[0] = x[2];
-        f[1] = x[3];
-        f[2] = (j * r1 - ml * c * r2) / det;
-        f[3] = (mt * r2 - ml * c * r1) / det;
-    }
+/// The cartpole's model coefficients in one arithmetic.
+#[derive(Clone, Copy)]
+struct Coefficients<R> {
+    /// Total mass, kg.
+    mt: R,
+    /// Pole mass times its centre's distance from the hinge, kg m.
+    ml: R,
+    /// The pole's inertia about the hinge, kg m^2.
+    j: R,
+    gravity: R,
+    slider_damping: R,
+    hinge_damping: R,
+    force_gain: R,
+}
 
-    /// `g(x)`, in any [`Real`].
-    fn input_matrix_in<R: Real>(&self, x: &[R], g: &mut [R]) {
-        let c = x[1].cos();
-        let (mt, ml, j) = (
-            R::constant(self.cart_mass + self.pole_mass),
-            R::constant(self.pole_mass * self.lc()),
-            R::constant(self.hinge_inertia()),
-        );
-        let det = mt * j - ml * ml * c * c;
-        let gain = R::constant(FORCE_GAIN);
-        g[0] = R::constant(0.0);
-        g[1] = R::constant(0.0);
-        g[2] = gain * j / det;
-        g[3] = -gain * ml * c / det;
+impl CartpoleSwingup {
+    fn coefficients<R: Real>(&self) -> Coefficients<R> {
+        Coefficients {
+            mt: R::constant(self.cart_mass + self.pole_mass),
+            ml: R::constant(self.pole_mass * self.lc()),
+            j: R::constant(self.hinge_inertia()),
+            gravity: R::constant(self.gravity),
+            slider_damping: R::constant(self.slider_damping),
+            hinge_damping: R::constant(self.hinge_damping),
+            force_gain: R::constant(FORCE_GAIN),
+        }
     }
+}
+
+/// `f(x)`, in any [`Real`].
+fn drift_in<R: Real>(k: &Coefficients<R>, x: &[R], f: &mut [R]) {
+    let (s, c) = (x[1].sin(), x[1].cos());
+    let (mt, ml, j) = (k.mt, k.ml, k.j);
+    let det = mt * j - ml * ml * c * c;
+    let r1 = ml * s * x[3] * x[3] - k.slider_damping * x[2];
+    let r2 = ml * k.gravity * s - k.hinge_damping * x[3];
+    f[0] = x[2];
+    f[1] = x[3];
+    f[2] = (j * r1 - ml * c * r2) / det;
+    f[3] = (mt * r2 - ml * c * r1) / det;
+}
+
+/// `g(x)`, in any [`Real`].
+fn input_matrix_in<R: Real>(k: &Coefficients<R>, x: &[R], g: &mut [R]) {
+    let c = x[1].cos();
+    let (mt, ml, j) = (k.mt, k.ml, k.j);
+    let det = mt * j - ml * ml * c * c;
+    g[0] = R::constant(0.0);
+    g[1] = R::constant(0.0);
+    g[2] = k.force_gain * j / det;
+    g[3] = -k.force_gain * ml * c / det;
 }
 
 impl ControlAffine for CartpoleSwingup {
     fn drift(&self, x: &[f64], f: &mut [f64]) {
-        self.drift_in(x, f);
+        drift_in(&self.coefficients(), x, f);
     }
 
     fn input_matrix(&self, x: &[f64], g: &mut [f64]) {
-        self.input_matrix_in(x, g);
+        input_matrix_in(&self.coefficients(), x, g);
     }
 
     fn drift_bounded(&self, x: &[Bounded], f: &mut [Bounded]) -> bool {
-        self.drift_in(x, f);
+        drift_in(&self.coefficients(), x, f);
         true
     }
 
     fn input_matrix_bounded(&self, x: &[Bounded], g: &mut [Bounded]) -> bool {
-        self.input_matrix_in(x, g);
+        input_matrix_in(&self.coefficients(), x, g);
         true
+    }
+
+    fn rk4_f32(&self, x: &mut [f32], u: &[f32], dt: f32, steps: u32) -> bool {
+        let k = self.coefficients();
+        crate::rk4_steps_in::<_, 4>(x, u, dt, steps, |x, f, g| {
+            drift_in(&k, x, f);
+            input_matrix_in(&k, x, g);
+        })
     }
 }

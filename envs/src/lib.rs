@@ -220,6 +220,19 @@ pub trait Plant {
     fn state(&self) -> &[f64];
     /// Writes the observation of the current state (length `SPEC.obs_dim`).
     fn observe(&self, obs: &mut [f32]);
+    /// Writes the observation of `state` computed in f32 alone (length `SPEC.state_dim` and
+    /// `SPEC.obs_dim`), for a controller on an MCU whose FPU is single precision; `false` if
+    /// the plant has no such form. It may differ from [`Plant::observe`] in the last bits.
+    ///
+    /// ```
+    /// use envs::{Plant, pendulum::Pendulum};
+    /// let mut obs = [0.0f32; 3];
+    /// assert!(Pendulum::default().observe_f32(&[0.0, 2.0], &mut obs));
+    /// assert_eq!(obs, [1.0, 0.0, 2.0]);
+    /// ```
+    fn observe_f32(&self, _state: &[f32], _obs: &mut [f32]) -> bool {
+        false
+    }
     /// Applies one action (length `SPEC.act_dim`, finite, not yet clipped) for one step;
     /// returns the reward and whether the new state is terminal.
     fn advance(&mut self, action: &[f32]) -> (f64, bool);
@@ -273,6 +286,9 @@ pub trait Model: Env + Clone {
     /// The plant's reward for a step from `before` to `after` under `action`, if its reward
     /// is a function of those ([`StepReward`]).
     fn step_reward(&self, before: &[f64], action: &[f32], after: &[f64]) -> Option<f64>;
+    /// The plant's [`Plant::observe_f32`]: the observation of `state` in f32 alone, `false`
+    /// if it has none. Lengths are checked: `false` on a wrong one.
+    fn observe_f32(&self, state: &[f32], obs: &mut [f32]) -> bool;
 }
 
 impl<P> Model for Episode<P>
@@ -289,6 +305,12 @@ where
 
     fn step_reward(&self, before: &[f64], action: &[f32], after: &[f64]) -> Option<f64> {
         Some(self.plant.step_reward(before, action, after))
+    }
+
+    fn observe_f32(&self, state: &[f32], obs: &mut [f32]) -> bool {
+        state.len() == P::SPEC.state_dim
+            && obs.len() == P::SPEC.obs_dim
+            && self.plant.observe_f32(state, obs)
     }
 }
 
@@ -476,6 +498,22 @@ pub trait ControlAffine {
     fn input_matrix_bounded(&self, _x: &[bounded::Bounded], _g: &mut [bounded::Bounded]) -> bool {
         false
     }
+    /// `steps` RK4 steps of `dt` seconds under the held input `u`, in plain f32 and in place,
+    /// for a prediction on an MCU's single-precision FPU; `false`, and `x` unchanged, if the
+    /// model has no f32 form (the prediction then computes in f64). The model's coefficients
+    /// are worked out once per call, not once per evaluation: on the Cortex-M4F each f64
+    /// parameter converted to f32 costs about 35 instructions.
+    ///
+    /// ```
+    /// use envs::{ControlAffine, pendulum::Pendulum, rk4_control_affine};
+    /// let (mut x, mut y) = ([0.5f32, 1.0], [0.5f64, 1.0]);
+    /// assert!(Pendulum::default().rk4_f32(&mut x, &[1.0], 0.05, 1));
+    /// rk4_control_affine(&Pendulum::default(), &mut y, &[1.0], 0.05);
+    /// assert!((f64::from(x[0]) - y[0]).abs() < 1e-6 && (f64::from(x[1]) - y[1]).abs() < 1e-5);
+    /// ```
+    fn rk4_f32(&self, _x: &mut [f32], _u: &[f32], _dt: f32, _steps: u32) -> bool {
+        false
+    }
 }
 
 /// The 2x2 mass matrix and the generalised forces of a two-degree-of-freedom system.
@@ -504,7 +542,7 @@ fn hard_stop(x: &mut [f64; 4], k: usize, limit: f64, mass: impl Fn(&[f64; 4]) ->
     if libm::fabs(x[k]) < limit {
         return;
     }
-    x[k] = x[k].clamp(-limit, limit);
+    x[k] = real::clamp(x[k], -limit, limit);
     if x[k] * x[2 + k] > 0.0 {
         let [[a, b], [c, d]] = mass(x);
         let det = a * d - b * c;
@@ -517,24 +555,26 @@ fn hard_stop(x: &mut [f64; 4], k: usize, limit: f64, mass: impl Fn(&[f64; 4]) ->
     }
 }
 
-/// One classic fourth-order Runge-Kutta step of `x_dot = deriv(x)` over `dt` seconds.
+/// One classic fourth-order Runge-Kutta step of `x_dot = deriv(x)` over `dt` seconds, in any
+/// [`Real`](real::Real) (f64 for the plants, f32 for the controller's prediction on an MCU).
 ///
 /// ```
 /// // x_dot = -x from 1 over 0.1 s: within 1e-7 of exp(-0.1).
 /// let x = envs::rk4(&[1.0], 0.1, |x| [-x[0]]);
 /// assert!((x[0] - (-0.1f64).exp()).abs() < 1e-7);
 /// ```
-pub fn rk4<const N: usize>(
-    x: &[f64; N],
-    dt: f64,
-    deriv: impl Fn(&[f64; N]) -> [f64; N],
-) -> [f64; N] {
-    let add = |a: &[f64; N], k: &[f64; N], h: f64| core::array::from_fn(|i| a[i] + h * k[i]);
+pub fn rk4<R: real::Real, const N: usize>(
+    x: &[R; N],
+    dt: R,
+    deriv: impl Fn(&[R; N]) -> [R; N],
+) -> [R; N] {
+    let add = |a: &[R; N], k: &[R; N], h: R| core::array::from_fn(|i| a[i] + h * k[i]);
+    let (two, six) = (R::constant(2.0), R::constant(6.0));
     let k1 = deriv(x);
-    let k2 = deriv(&add(x, &k1, dt / 2.0));
-    let k3 = deriv(&add(x, &k2, dt / 2.0));
+    let k2 = deriv(&add(x, &k1, dt / two));
+    let k3 = deriv(&add(x, &k2, dt / two));
     let k4 = deriv(&add(x, &k3, dt));
-    core::array::from_fn(|i| x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]))
+    core::array::from_fn(|i| x[i] + dt / six * (k1[i] + two * k2[i] + two * k3[i] + k4[i]))
 }
 
 /// One RK4 step of a control-affine model, `x_dot = f(x) + g(x) u` with `u` held, over
@@ -549,34 +589,85 @@ pub fn rk4<const N: usize>(
 /// assert_eq!(x, [0.0, 0.0]);
 /// ```
 pub fn rk4_control_affine(model: &dyn ControlAffine, x: &mut [f64], u: &[f64], dt: f64) {
+    rk4_affine_in(x, u, dt, |x, f, g| {
+        model.drift(x, f);
+        model.input_matrix(x, g);
+    });
+}
+
+/// `steps` RK4 steps of a one-input model `x_dot = f(x) + g(x) u` of `N` states, with
+/// `model` writing `f(x)` and `g(x)`: a plant's [`ControlAffine::rk4_f32`]. `false`, and `x`
+/// unchanged, unless `x` has `N` components and `u` one.
+pub(crate) fn rk4_steps_in<R: real::Real, const N: usize>(
+    x: &mut [R],
+    u: &[R],
+    dt: R,
+    steps: u32,
+    model: impl Fn(&[R], &mut [R], &mut [R]),
+) -> bool {
+    let (Ok(state), &[u]) = (<&mut [R; N]>::try_from(x), u) else {
+        return false;
+    };
+    let zero = R::constant(0.0);
+    for _ in 0..steps {
+        *state = rk4(state, dt, |x| {
+            let (mut f, mut g) = ([zero; N], [zero; N]);
+            model(x, &mut f, &mut g);
+            core::array::from_fn(|i| f[i] + g[i] * u)
+        });
+    }
+    true
+}
+
+/// The RK4 step of `x_dot = f(x) + g(x) u`, with `model` writing `f(x)` and `g(x)`.
+fn rk4_affine_in<R: real::Real>(
+    x: &mut [R],
+    u: &[R],
+    dt: R,
+    model: impl Fn(&[R], &mut [R], &mut [R]),
+) {
+    let zero = R::constant(0.0);
     let n = x.len().min(MAX_STATE_DIM);
     let m = u.len().min(MAX_ACT_DIM);
-    let mut padded = [0.0; MAX_STATE_DIM];
+    let mut padded = [zero; MAX_STATE_DIM];
     padded[..n].copy_from_slice(&x[..n]);
     let next = rk4(&padded, dt, |x| {
-        let (mut f, mut g) = ([0.0; MAX_STATE_DIM], [0.0; MAX_STATE_DIM * MAX_ACT_DIM]);
-        model.drift(&x[..n], &mut f[..n]);
-        model.input_matrix(&x[..n], &mut g[..n * m]);
+        let (mut f, mut g) = ([zero; MAX_STATE_DIM], [zero; MAX_STATE_DIM * MAX_ACT_DIM]);
+        model(&x[..n], &mut f[..n], &mut g[..n * m]);
         for (i, fi) in f.iter_mut().enumerate().take(n) {
-            *fi += (0..m).map(|j| g[i * m + j] * u[j]).sum::<f64>();
+            // Summed from -0 first, as f64's `Sum` does: the plants' bits are unchanged.
+            let gu = (0..m).fold(R::constant(-0.0), |acc, j| acc + g[i * m + j] * u[j]);
+            *fi = *fi + gu;
         }
         f
     });
     x[..n].copy_from_slice(&next[..n]);
 }
 
-/// Wraps `v` into `[low, high)`, as an angle sensor or an angle state wraps.
+/// Wraps `v` into `[low, high)`, as an angle sensor or an angle state wraps: in f64 (the
+/// simulated sensors) or f32 (the controller's estimator).
 ///
 /// ```
 /// use core::f64::consts::PI;
 /// assert!((envs::wrap(3.0 * PI, -PI, PI) + PI).abs() < 1e-12);
 /// assert_eq!(envs::wrap(-0.5, 0.0, 2.0), 1.5);
+/// assert_eq!(envs::wrap(7.0f32, -4.0, 4.0), -1.0);
 /// ```
-pub fn wrap(v: f64, low: f64, high: f64) -> f64 {
+pub fn wrap<T>(v: T, low: T, high: T) -> T
+where
+    T: Copy + Default + PartialOrd + core::ops::Add<Output = T> + core::ops::Sub<Output = T>,
+    T: core::ops::Rem<Output = T> + core::ops::Neg<Output = T>,
+{
+    // Already inside: as it is (and a tenth of the cost in software f64 on an MCU).
+    if low <= v && v < high {
+        return v;
+    }
     // `rem_euclid` is std-only; this is its definition.
+    let zero = T::default();
     let span = high - low;
     let r = (v - low) % span;
-    low + if r < 0.0 { r + span.abs() } else { r }
+    let magnitude = if span < zero { -span } else { span };
+    low + if r < zero { r + magnitude } else { r }
 }
 
 /// DeepMind Control Suite's `rewards.tolerance` with `bounds = (0, 0)`: 1 at zero, falling to

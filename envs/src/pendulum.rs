@@ -175,6 +175,13 @@ impl Plant for Pendulum {
         obs[2] = thdot as f32;
     }
 
+    fn observe_f32(&self, state: &[f32], obs: &mut [f32]) -> bool {
+        obs[0] = crate::bounded::cos(state[0]);
+        obs[1] = crate::bounded::sin(state[0]);
+        obs[2] = state[1];
+        true
+    }
+
     fn advance(&mut self, action: &[f32]) -> (f64, bool) {
         let [th, thdot] = self.state;
         let u = action[0].clamp(-MAX_TORQUE, MAX_TORQUE);
@@ -203,36 +210,58 @@ impl StepReward for Pendulum {
     }
 }
 
-impl Pendulum {
-    /// `f(x)`, in any [`Real`].
-    fn drift_in<R: Real>(&self, x: &[R], f: &mut [R]) {
-        f[0] = x[1];
-        f[1] = self.gravity_gain_in::<R>() * x[0].sin();
-    }
+/// The pendulum's model coefficients in one arithmetic: `3 g / (2 l)` and `3 / (m l^2)`.
+#[derive(Clone, Copy)]
+struct Gains<R> {
+    gravity: R,
+    torque: R,
+}
 
-    /// `g(x)`, in any [`Real`].
-    fn input_matrix_in<R: Real>(&self, g: &mut [R]) {
-        g[0] = R::constant(0.0);
-        g[1] = self.torque_gain_in();
+impl Pendulum {
+    fn gains<R: Real>(&self) -> Gains<R> {
+        Gains {
+            gravity: self.gravity_gain_in(),
+            torque: self.torque_gain_in(),
+        }
     }
+}
+
+/// `f(x)`, in any [`Real`].
+fn drift_in<R: Real>(k: Gains<R>, x: &[R], f: &mut [R]) {
+    f[0] = x[1];
+    f[1] = k.gravity * x[0].sin();
+}
+
+/// `g(x)`, in any [`Real`].
+fn input_matrix_in<R: Real>(k: Gains<R>, g: &mut [R]) {
+    g[0] = R::constant(0.0);
+    g[1] = k.torque;
 }
 
 impl ControlAffine for Pendulum {
     fn drift(&self, x: &[f64], f: &mut [f64]) {
-        self.drift_in(x, f);
+        drift_in(self.gains(), x, f);
     }
 
     fn input_matrix(&self, _x: &[f64], g: &mut [f64]) {
-        self.input_matrix_in(g);
+        input_matrix_in(self.gains(), g);
     }
 
     fn drift_bounded(&self, x: &[Bounded], f: &mut [Bounded]) -> bool {
-        self.drift_in(x, f);
+        drift_in(self.gains(), x, f);
         true
     }
 
     fn input_matrix_bounded(&self, _x: &[Bounded], g: &mut [Bounded]) -> bool {
-        self.input_matrix_in(g);
+        input_matrix_in(self.gains(), g);
         true
+    }
+
+    fn rk4_f32(&self, x: &mut [f32], u: &[f32], dt: f32, steps: u32) -> bool {
+        let k = self.gains();
+        crate::rk4_steps_in::<_, 2>(x, u, dt, steps, |x, f, g| {
+            drift_in(k, x, f);
+            input_matrix_in(k, g);
+        })
     }
 }

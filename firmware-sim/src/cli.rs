@@ -84,7 +84,9 @@ enum Command {
         #[arg(long)]
         target: Option<String>,
         /// The PIL firmware the target runs (default: where `firmware-sim build-firmware`
-        /// puts it for the target, firmware/target/<machine>/<triple>/release/pil).
+        /// puts it for the target and the scenario's plant,
+        /// firmware/target/<machine>-<plant>/<triple>/release/pil). The run's deadline is
+        /// then judged for that core: its measured instructions per tick at its clock.
         #[arg(long)]
         firmware: Option<PathBuf>,
     },
@@ -92,18 +94,55 @@ enum Command {
     /// processor-in-the-loop binary `pil`) for one target, with its board feature, Rust target
     /// and CPU; prints the folder of the ELFs.
     ///
+    /// The build embeds the scenario's deployment config and links the one plant model it
+    /// names.
+    ///
     /// Examples:
     ///
     ///   firmware-sim build-firmware --target qemu:mps2-an500
     ///
     ///   firmware-sim run --policy p.policy --scenario pendulum --target qemu:mps2-an500 --report out/
+    ///
+    ///   firmware-sim build-firmware --target qemu:netduinoplus2 --scenario cartpole-swingup
     BuildFirmware {
         /// `qemu:<machine>`, as for `run --target`.
         #[arg(long)]
         target: String,
+        /// Built-in scenario or a TOML file whose deployment the firmware embeds.
+        #[arg(long, default_value = "pendulum")]
+        scenario: String,
+        /// The policy file the `firmware` binary flies in closed loop (default: the
+        /// repository's pendulum fixture; the `pil` binary takes its policy over the link).
+        #[arg(long)]
+        policy: Option<PathBuf>,
         /// The firmware's folder.
         #[arg(long, default_value = "firmware")]
         firmware_dir: PathBuf,
+    },
+    /// Which MCU can host this deployment: for each of the six cores, the policy's tick
+    /// through the core's measured timing model at its board's clock against the scenario's
+    /// budget, and the firmware's flash and RAM against the board's, with a verdict. Exit 1
+    /// when no core fits. Pick a board before buying one.
+    ///
+    /// Examples:
+    ///
+    ///   firmware-sim fit --policy runs/pendulum.policy --scenario pendulum
+    ///
+    ///   firmware-sim fit --policy cp.policy --scenario cartpole-swingup --json
+    Fit {
+        /// The int8 policy file (`trainer export`).
+        #[arg(long)]
+        policy: PathBuf,
+        /// Built-in scenario or a TOML file: the deployment (control period, budget share,
+        /// filter).
+        #[arg(long)]
+        scenario: String,
+        /// Cost the tick without the safety filter (as `run --filter none`).
+        #[arg(long)]
+        no_filter: bool,
+        /// Print the verdicts as JSON.
+        #[arg(long)]
+        json: bool,
     },
     /// Write a scenario's deployment config: the controller's part of it (sensor channels,
     /// latency, prediction horizon, actuator range and slew, safe action, barriers and filter
@@ -161,12 +200,42 @@ fn execute<M: Model>(cli: Cli) -> Result<u8, String> {
         ),
         Command::BuildFirmware {
             target,
+            scenario,
+            policy,
             firmware_dir,
         } => {
             let spec = crate::pil::machine(&target).map_err(|e| e.to_string())?;
-            let dir = spec.build_firmware(&firmware_dir)?;
+            let scenario = Scenario::load(&scenario)
+                .and_then(Scenario::resolve_for::<M>)
+                .map_err(|e| e.to_string())?;
+            let config = scenario.deployment_bytes(true);
+            let dir = spec.build_firmware_for(&firmware_dir, &config, policy.as_deref())?;
             println!("{}", dir.display());
             return Ok(exit::OK);
+        }
+        Command::Fit {
+            policy,
+            scenario,
+            no_filter,
+            json,
+        } => {
+            let scenario = Scenario::load(&scenario)
+                .and_then(Scenario::resolve_for::<M>)
+                .map_err(|e| e.to_string())?;
+            let bytes =
+                artifacts::read_bounded(&policy, MAX_POLICY_BYTES).map_err(|e| e.to_string())?;
+            let rows = crate::fit::fit(&scenario, &bytes, !no_filter).map_err(|e| e.to_string())?;
+            let text = if json {
+                serde_json::to_string_pretty(&rows).expect("the verdicts serialise") + "\n"
+            } else {
+                fit_table(&rows, scenario.env.spec().name)
+            };
+            let _ = std::io::Write::write_all(&mut std::io::stdout().lock(), text.as_bytes());
+            return Ok(if rows.iter().any(|r| r.fits) {
+                exit::OK
+            } else {
+                exit::CHECK_FAILED
+            });
         }
         Command::Bundle {
             scenario,
@@ -200,7 +269,11 @@ fn execute<M: Model>(cli: Cli) -> Result<u8, String> {
                 let elf = firmware.clone().unwrap_or_else(|| {
                     crate::pil::machine(&t).map_or_else(
                         |_| PathBuf::new(),
-                        |m| PathBuf::from("firmware").join(m.elf_dir()).join("pil"),
+                        |m| {
+                            PathBuf::from("firmware")
+                                .join(m.elf_dir(&scenario.scenario.plant))
+                                .join("pil")
+                        },
                     )
                 });
                 crate::pil::Target::parse(&t, &elf)
@@ -223,6 +296,42 @@ fn execute<M: Model>(cli: Cli) -> Result<u8, String> {
     } else {
         exit::CHECK_FAILED
     })
+}
+
+fn fit_table(rows: &[crate::fit::Fit], plant: &str) -> String {
+    use std::fmt::Write;
+    let mut out = String::from(
+        "core        machine        clock    instructions/tick  tick us / budget us   flash KiB / board   RAM KiB / board  verdict\n",
+    );
+    for r in rows {
+        let _ = writeln!(
+            out,
+            "{:<11} {:<14} {:>3} MHz  {:>17.0}  {:>8.1} / {:<8.0} {:>7.1} / {:<8.0} {:>6.1} / {:<7.0} {}{}",
+            r.core,
+            r.machine,
+            r.clock_hz / 1_000_000,
+            r.tick_instructions,
+            r.tick_us,
+            r.budget_us,
+            r.flash_bytes as f64 / 1024.0,
+            r.board_flash_bytes as f64 / 1024.0,
+            r.ram_bytes as f64 / 1024.0,
+            r.board_ram_bytes as f64 / 1024.0,
+            if r.fits { "fits" } else { "does not fit" },
+            if r.measured_for_plant {
+                ""
+            } else {
+                " (pendulum's figures)"
+            }
+        );
+    }
+    let fitting = rows.iter().filter(|r| r.fits).count();
+    let _ = writeln!(
+        out,
+        "{fitting} of {} cores host this {plant} deployment",
+        rows.len()
+    );
+    out
 }
 
 fn summary(r: &crate::report::Report, dir: &std::path::Path) -> String {
@@ -261,15 +370,29 @@ fn summary(r: &crate::report::Report, dir: &std::path::Path) -> String {
             );
         }
         if let Some(t) = &r.timing {
+            // In the loop the deadline is the measured one (the line below).
+            let misses = match &r.pil {
+                None => format!(", {} deadline misses", r.deadline_misses),
+                Some(_) => String::new(),
+            };
+            let unmeasured = if t.io_measured {
+                String::new()
+            } else {
+                format!(
+                    " (its estimator costed as the {}'s: {} is measured on no core; run it in the loop with --target)",
+                    crate::targets::FALLBACK_PLANT,
+                    r.plant
+                )
+            };
             let _ = writeln!(
                 out,
-                "tick on {}: {} MACs, {:.1} us of a {:.0} us budget ({:.1}%), {} deadline misses",
+                "tick on {} (modelled, {}): {} MACs, {:.1} us of a {:.0} us budget ({:.1}%){misses}{unmeasured}",
                 r.plant,
+                t.target,
                 t.ops.macs,
                 t.tick_us,
                 t.budget_us,
                 100.0 * t.budget_used,
-                r.deadline_misses
             );
         }
         if let Some(q) = &r.qp {
@@ -302,6 +425,16 @@ fn summary(r: &crate::report::Report, dir: &std::path::Path) -> String {
                 p.ticks - p.mismatched_ticks,
                 p.ticks,
                 p.wall_s
+            );
+            let _ = writeln!(
+                out,
+                "tick on {} at {:.0} MHz: at most {:.1} us of a {:.0} us budget ({:.1}%), {} deadline misses",
+                p.target,
+                f64::from(p.clock_hz) / 1e6,
+                p.worst_tick_us,
+                p.budget_us,
+                100.0 * p.worst_tick_us / p.budget_us,
+                p.deadline_misses
             );
         }
         for f in &r.faults {

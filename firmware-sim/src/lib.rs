@@ -20,6 +20,7 @@
 
 pub mod cli;
 pub mod firmware;
+pub mod fit;
 pub mod pil;
 pub mod qp;
 pub mod report;

@@ -64,7 +64,7 @@ pub enum PilError {
     UnknownTarget(String),
     /// The firmware ELF is missing.
     #[error(
-        "{}: no PIL firmware there; build it with `firmware-sim build-firmware --target qemu:{machine}`", elf.display()
+        "{}: no PIL firmware there; build it with `firmware-sim build-firmware --target qemu:{machine} --scenario <the run's scenario>`", elf.display()
     )]
     NoFirmware {
         /// Where it was looked for.

@@ -113,6 +113,14 @@ pub struct PilReport {
     pub first_mismatch: Option<String>,
     /// Instructions per tick of the control task on the target (QEMU `-icount`, SysTick).
     pub instructions: Option<InstructionStats>,
+    /// The core's clock the ticks are timed at, Hz (its board's, `firmware_sim::targets`).
+    pub clock_hz: u32,
+    /// The longest tick at that clock, microseconds (one instruction per cycle).
+    pub worst_tick_us: f64,
+    /// The tick's budget, microseconds.
+    pub budget_us: f64,
+    /// Ticks longer than the budget on this core: the run's deadline misses.
+    pub deadline_misses: u64,
     /// The timing model's estimate of a tick, in cycles (one instruction per cycle would make
     /// them equal).
     pub model_tick_cycles: f64,
@@ -324,7 +332,8 @@ pub struct Report {
     pub fallback_ticks: u64,
     /// Of those, ticks on which the filter itself failed.
     pub filter_failures: u64,
-    /// Ticks over the time budget.
+    /// Ticks over the time budget: in the loop, measured on the core there at its clock;
+    /// otherwise modelled for the scenario's target.
     pub deadline_misses: u64,
     /// clarabel's solves, with `--filter cbf-qp`.
     pub qp: Option<QpStats>,

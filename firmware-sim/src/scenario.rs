@@ -88,9 +88,43 @@ pub struct Scenario {
     pub safety: Safety,
     /// The initial-state distribution.
     pub initial: Initial,
+    /// The firmware's state estimator.
+    #[serde(default)]
+    pub estimator: Estimator,
     /// Faults to inject.
     #[serde(default)]
     pub faults: Vec<Fault>,
+}
+
+/// How the firmware predicts the plant between samples (`controller::estimator`).
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Estimator {
+    /// RK4 steps per control period of the prediction (default 1).
+    #[serde(default = "default_prediction_steps")]
+    pub prediction_steps: u32,
+    /// Predict the estimate forward over the sensor latency, through the commands still in
+    /// flight, before acting on it (default on: on the pendulum with one tick of latency it
+    /// made the unfiltered task return 23% better, with three 24%; BENCHMARKS.md).
+    #[serde(default = "default_compensate_latency")]
+    pub compensate_latency: bool,
+}
+
+impl Default for Estimator {
+    fn default() -> Self {
+        Estimator {
+            prediction_steps: default_prediction_steps(),
+            compensate_latency: default_compensate_latency(),
+        }
+    }
+}
+
+fn default_prediction_steps() -> u32 {
+    1
+}
+
+fn default_compensate_latency() -> bool {
+    true
 }
 
 fn default_episodes() -> u32 {
@@ -445,8 +479,8 @@ impl<M: Model> Resolved<M> {
         Deployment {
             plant: heapless::String::try_from(self.env.spec().name).unwrap_or_default(),
             control_period_s: sc.control_period_s,
-            plant_dt_s: sc.plant_dt_s,
-            substeps: self.substeps,
+            prediction_steps: sc.estimator.prediction_steps,
+            compensate_latency: sc.estimator.compensate_latency,
             safe_action: sc.safe_action[0],
             actuator: [self.actuator_low[0], self.actuator_high[0]],
             rate_limit: sc.actuator.rate_limit.as_ref().map(|r| r[0]),
@@ -588,6 +622,18 @@ impl Scenario {
             return Err(field(
                 "ticks",
                 format!("must be 1 to {MAX_TICKS}, got {}", self.ticks),
+            ));
+        }
+        if !(1..=controller::deployment::MAX_PREDICTION_STEPS)
+            .contains(&self.estimator.prediction_steps)
+        {
+            return Err(field(
+                "estimator.prediction_steps",
+                format!(
+                    "must be 1 to {}, got {}",
+                    controller::deployment::MAX_PREDICTION_STEPS,
+                    self.estimator.prediction_steps
+                ),
             ));
         }
         if self.episodes == 0 {

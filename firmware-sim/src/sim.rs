@@ -166,7 +166,8 @@ pub fn run<M: Model>(
     };
     let mut instructions =
         hdrhistogram::Histogram::<u64>::new(3).expect("3 significant digits is valid");
-    let (mut pil_ticks, mut mismatched, mut first_mismatch) = (0u64, 0u64, None);
+    let (mut pil_ticks, mut mismatched, mut first_mismatch, mut pil_misses) =
+        (0u64, 0u64, None, 0u64);
     if corrupt.is_some() {
         report
             .failures
@@ -175,11 +176,13 @@ pub fn run<M: Model>(
     report.policy_env = firmware.policy().env().to_string();
 
     let filtered = options.filter != FilterKind::None && !scenario.barriers().is_empty();
+    let plant = scenario.env.spec().name;
     let cost = TickCost::model(
         OpCount::of(firmware.policy().header()),
         &sc.mcu,
         filtered,
         sc.control_period_s,
+        plant,
     );
     report.timing = Some(cost);
 
@@ -289,10 +292,15 @@ pub fn run<M: Model>(
                 ];
             }
             let out = firmware.tick(sample.as_deref());
-            if let Some((p, _)) = pil.as_mut() {
+            // The deadline: for the core in the loop, its measured instructions at its clock;
+            // otherwise the scenario's target's timing model.
+            let mut missed = cost.misses();
+            if let Some((p, t)) = pil.as_mut() {
                 let remote = p.tick(sample.as_deref())?;
                 pil_ticks += 1;
                 let _ = instructions.record(remote.instructions);
+                missed = t.spec.tick_us(remote.instructions) > cost.budget_us;
+                pil_misses += u64::from(missed);
                 let agrees = remote.command.to_bits() == out.u_command.to_bits()
                     && remote.policy_action.to_bits() == out.u_policy.to_bits()
                     && remote.status == out.status.0;
@@ -349,7 +357,7 @@ pub fn run<M: Model>(
             if out.infeasible {
                 report.infeasible_ticks += 1;
             }
-            if cost.misses() {
+            if missed {
                 report.deadline_misses += 1;
             }
 
@@ -425,6 +433,10 @@ pub fn run<M: Model>(
         mismatched_ticks: mismatched,
         first_mismatch,
         instructions: InstructionStats::of(&instructions),
+        clock_hz: t.spec.clock_hz,
+        worst_tick_us: t.spec.tick_us(instructions.max()),
+        budget_us: cost.budget_us,
+        deadline_misses: pil_misses,
         // The model of the target the ticks ran on, not the scenario's.
         model_tick_cycles: TickCost::model(
             cost.ops,
@@ -435,6 +447,7 @@ pub fn run<M: Model>(
             },
             filtered,
             sc.control_period_s,
+            plant,
         )
         .tick_cycles,
         wall_s: started.elapsed().as_secs_f64(),

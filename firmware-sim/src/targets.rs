@@ -111,6 +111,19 @@ pub const TARGETS: [TargetSpec; 6] = [
     },
 ];
 
+impl TargetSpec {
+    /// How long `instructions` take at this core's clock, microseconds (one instruction per
+    /// cycle: no flash wait states or pipeline effects).
+    ///
+    /// ```
+    /// let m0 = firmware_sim::targets::find("microbit").unwrap();
+    /// assert_eq!(m0.tick_us(16_000), 1000.0);
+    /// ```
+    pub fn tick_us(&self, instructions: u64) -> f64 {
+        instructions as f64 / f64::from(self.clock_hz) * 1e6
+    }
+}
+
 /// The target with this QEMU machine name.
 pub fn find(machine: &str) -> Option<&'static TargetSpec> {
     TARGETS.iter().find(|t| t.machine == machine)
@@ -151,14 +164,43 @@ impl TargetSpec {
         cmd
     }
 
-    /// Builds this target's firmware (every binary) with `cargo` in `firmware_dir`: its board
-    /// feature, triple and CPU, into `target/<machine>/` (one folder per board, since two
-    /// boards share a triple). Returns the folder of the ELFs.
+    /// Builds this target's firmware (every binary) with `cargo` in `firmware_dir` for the
+    /// repository's pendulum fixtures (the policy, `pendulum.config` and golden vectors
+    /// `firmware/build.rs` embeds by default): its board feature, triple and CPU, into
+    /// `target/<machine>-pendulum/`. Returns the folder of the ELFs.
     ///
     /// Panic locations embed source paths, so the checkout's path is mapped to a fixed one:
     /// the flash size is the same in every clone.
     pub fn build_firmware(&self, firmware_dir: &Path) -> Result<std::path::PathBuf, String> {
-        self.build(firmware_dir, None)
+        self.build(firmware_dir, "pendulum", None, None)
+    }
+
+    /// [`TargetSpec::build_firmware`] for a deployment config (`firmware-sim bundle`'s bytes)
+    /// and, for the `firmware` binary's closed loop, a policy file of its plant (default: the
+    /// pendulum fixture's): the firmware embeds them and links the one plant model the config
+    /// names, into `target/<machine>-<plant>/`. The processor-in-the-loop binary of that build
+    /// runs any bundle for the same plant.
+    pub fn build_firmware_for(
+        &self,
+        firmware_dir: &Path,
+        config: &[u8],
+        policy: Option<&Path>,
+    ) -> Result<std::path::PathBuf, String> {
+        let plant = controller::deployment::plant_of(config).map_err(|e| e.to_string())?;
+        let folder = firmware_dir.join(self.target_dir(&plant));
+        std::fs::create_dir_all(&folder).map_err(|e| format!("{}: {e}", folder.display()))?;
+        let path = folder.join("deployment.config");
+        artifacts::write_atomic(&path, config).map_err(|e| format!("{}: {e}", path.display()))?;
+        let path = path
+            .canonicalize()
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+        let policy = policy
+            .map(|p| {
+                p.canonicalize()
+                    .map_err(|e| format!("{}: {e}", p.display()))
+            })
+            .transpose()?;
+        self.build(firmware_dir, &plant, Some((&path, policy.as_deref())), None)
     }
 
     /// [`TargetSpec::build_firmware`] with the firmware's cargo feature `feature` too (the
@@ -170,12 +212,14 @@ impl TargetSpec {
         firmware_dir: &Path,
         feature: &str,
     ) -> Result<std::path::PathBuf, String> {
-        self.build(firmware_dir, Some(feature))
+        self.build(firmware_dir, feature, None, Some(feature))
     }
 
     fn build(
         &self,
         firmware_dir: &Path,
+        folder: &str,
+        embed: Option<(&Path, Option<&Path>)>,
         feature: Option<&str>,
     ) -> Result<std::path::PathBuf, String> {
         let dir = firmware_dir
@@ -183,8 +227,8 @@ impl TargetSpec {
             .map_err(|e| format!("{}: {e}", firmware_dir.display()))?;
         let repo = dir.parent().unwrap_or(&dir);
         let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-        let status = Command::new(cargo)
-            .current_dir(&dir)
+        let mut cmd = Command::new(cargo);
+        cmd.current_dir(&dir)
             .args(["build", "--release", "--quiet", "--no-default-features"])
             .arg("--features")
             .arg(match feature {
@@ -193,11 +237,13 @@ impl TargetSpec {
             })
             .args(["--target", self.triple])
             .arg("--target-dir")
-            .arg(self.target_dir(feature))
+            .arg(self.target_dir(folder))
             // An outer build's settings are for the host.
             .env_remove("CARGO_TARGET_DIR")
             .env_remove("CARGO_BUILD_TARGET")
             .env_remove("RUSTFLAGS")
+            .env_remove("FIRMWARE_CONFIG")
+            .env_remove("FIRMWARE_POLICY")
             .env(
                 "CARGO_ENCODED_RUSTFLAGS",
                 format!(
@@ -205,41 +251,41 @@ impl TargetSpec {
                     self.rustc_cpu,
                     repo.display()
                 ),
-            )
-            .status()
-            .map_err(|e| format!("cargo: {e}"))?;
+            );
+        if let Some((config, policy)) = embed {
+            cmd.env("FIRMWARE_CONFIG", config);
+            if let Some(policy) = policy {
+                cmd.env("FIRMWARE_POLICY", policy);
+            }
+        }
+        let status = cmd.status().map_err(|e| format!("cargo: {e}"))?;
         if status.success() {
-            Ok(dir
-                .join(self.target_dir(feature))
-                .join(self.triple)
-                .join("release"))
+            Ok(dir.join(self.elf_dir(folder)))
         } else {
             Err(format!("building the {} firmware failed", self.machine))
         }
     }
 
-    /// The folder of this target's firmware ELFs, relative to `firmware/`.
+    /// The folder of this target's firmware ELFs for a plant (or the `pixels` build),
+    /// relative to `firmware/`.
     ///
     /// ```
     /// let t = firmware_sim::targets::find("microbit").unwrap();
-    /// assert_eq!(t.elf_dir(), std::path::Path::new("target/microbit/thumbv6m-none-eabi/release"));
+    /// assert_eq!(t.elf_dir("pendulum"), std::path::Path::new("target/microbit-pendulum/thumbv6m-none-eabi/release"));
     /// ```
-    pub fn elf_dir(&self) -> std::path::PathBuf {
-        self.target_dir(None).join(self.triple).join("release")
+    pub fn elf_dir(&self, plant: &str) -> std::path::PathBuf {
+        self.target_dir(plant).join(self.triple).join("release")
     }
 
     /// The cargo target folder of a build, relative to `firmware/`.
-    fn target_dir(&self, feature: Option<&str>) -> std::path::PathBuf {
-        match feature {
-            Some(f) => Path::new("target").join(format!("{}-{f}", self.machine)),
-            None => Path::new("target").join(self.machine),
-        }
+    fn target_dir(&self, folder: &str) -> std::path::PathBuf {
+        Path::new("target").join(format!("{}-{folder}", self.machine))
     }
 }
 
 /// A target's measured cost model, from `firmware/timing.toml`: instructions, counted under
 /// QEMU, at one per cycle (no flash wait states or pipeline effects).
-#[derive(Clone, Copy, Debug, PartialEq, serde::Deserialize, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct TimingModel {
     /// The int8 kernel's inner loop, per multiply-accumulate.
@@ -250,8 +296,36 @@ pub struct TimingModel {
     pub per_inference: f64,
     /// One call of the embedded safety filter.
     pub per_filter_call: f64,
-    /// The rest of a control tick (the pendulum deployment's estimator and checks).
-    pub per_tick: f64,
+    /// The rest of a control tick (sample checks, the estimator's prediction, actuator
+    /// limits) for each plant's built-in deployment, by plant name: measured per plant, since
+    /// each plant's model costs differently.
+    pub per_tick: std::collections::BTreeMap<String, f64>,
+}
+
+/// The plant whose rest-of-tick figure costs a plant measured on no core.
+pub const FALLBACK_PLANT: &str = "pendulum";
+
+impl TimingModel {
+    /// The rest of a tick for `plant`, and whether it was measured for that plant (else it is
+    /// the [`FALLBACK_PLANT`]'s).
+    ///
+    /// ```
+    /// let m4f = firmware_sim::targets::find("netduinoplus2").unwrap().timing().unwrap();
+    /// assert!(m4f.rest_of_tick("cartpole-swingup").1);
+    /// assert!(!m4f.rest_of_tick("dc-motor").1);
+    /// ```
+    pub fn rest_of_tick(&self, plant: &str) -> (f64, bool) {
+        match self.per_tick.get(plant) {
+            Some(c) => (*c, true),
+            None => (
+                self.per_tick
+                    .get(FALLBACK_PLANT)
+                    .copied()
+                    .unwrap_or(f64::NAN),
+                false,
+            ),
+        }
+    }
 }
 
 /// `firmware/timing.toml`, as built into this binary.
@@ -268,6 +342,6 @@ impl TargetSpec {
     pub fn timing(&self) -> Option<TimingModel> {
         let table: std::collections::BTreeMap<String, TimingModel> =
             toml::from_str(TIMING_TOML).ok()?;
-        table.get(self.machine).copied()
+        table.get(self.machine).cloned()
     }
 }

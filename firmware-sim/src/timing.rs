@@ -59,6 +59,9 @@ pub struct TickCost {
     pub filter_cycles: f64,
     /// The rest of the tick (sample checks, estimator, actuator limits), cycles.
     pub io_cycles: f64,
+    /// Whether `io_cycles` was measured for this plant on the target; else it is the
+    /// pendulum's (`targets::FALLBACK_PLANT`), and a run in the loop gives the real figure.
+    pub io_measured: bool,
     /// The whole tick, cycles.
     pub tick_cycles: f64,
     /// The whole tick, microseconds at the MCU's clock.
@@ -76,11 +79,12 @@ impl TickCost {
     /// use firmware_sim::{scenario::Scenario, timing::{OpCount, TickCost}};
     /// let s = Scenario::load("pendulum").unwrap();
     /// let ops = OpCount { macs: 4352, outputs: 129, layers: 3, inputs: 3, tanh: 1 };
-    /// let c = TickCost::model(ops, &s.mcu, true, s.control_period_s);
-    /// assert!(c.tick_us < c.budget_us && c.filter_cycles > 0.0);
+    /// let c = TickCost::model(ops, &s.mcu, true, s.control_period_s, "pendulum");
+    /// assert!(c.tick_us < c.budget_us && c.filter_cycles > 0.0 && c.io_measured);
     /// ```
-    pub fn model(ops: OpCount, mcu: &Mcu, filter: bool, period_s: f64) -> TickCost {
+    pub fn model(ops: OpCount, mcu: &Mcu, filter: bool, period_s: f64, plant: &str) -> TickCost {
         let model = mcu.spec().map(|(_, m)| m);
+        let model = model.as_ref();
         let nan = f64::NAN;
         let policy_cycles = model.map_or(nan, |m| {
             ops.macs as f64 * m.per_mac + ops.outputs as f64 * m.per_output + m.per_inference
@@ -89,7 +93,7 @@ impl TickCost {
             (false, _) => 0.0,
             (true, m) => m.map_or(nan, |m| m.per_filter_call),
         };
-        let io_cycles = model.map_or(nan, |m| m.per_tick);
+        let (io_cycles, io_measured) = model.map_or((nan, false), |m| m.rest_of_tick(plant));
         let tick_cycles = policy_cycles + filter_cycles + io_cycles;
         let tick_us = tick_cycles / mcu.clock() * 1e6;
         let budget_us = period_s * mcu.budget_fraction * 1e6;
@@ -99,6 +103,7 @@ impl TickCost {
             policy_cycles,
             filter_cycles,
             io_cycles,
+            io_measured,
             tick_cycles,
             tick_us,
             budget_us,

@@ -276,3 +276,61 @@ fn corrupted_policy_is_refused_at_boot() {
         "{stdout}"
     );
 }
+
+#[test]
+fn fit_names_the_cores_that_host_a_deployment_and_exits_1_when_none_does() {
+    let o = firmware_sim(&[
+        "fit",
+        "--policy",
+        POLICY,
+        "--scenario",
+        "pendulum",
+        "--json",
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let rows: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let rows = rows.as_array().unwrap();
+    assert_eq!(rows.len(), 6);
+    for r in rows {
+        assert_eq!(r["fits"], true, "{r}");
+        assert_eq!(r["measured_for_plant"], true, "{r}");
+        assert!(r["tick_us"].as_f64().unwrap() < r["budget_us"].as_f64().unwrap());
+        assert!(r["flash_bytes"].as_u64().unwrap() <= r["board_flash_bytes"].as_u64().unwrap());
+    }
+    // The micro:bit's 16 KiB of RAM and 256 KiB of flash, from its memory map.
+    assert_eq!(rows[0]["board_ram_bytes"], 16 * 1024);
+    assert_eq!(rows[0]["board_flash_bytes"], 256 * 1024);
+
+    // At 10 kHz the tick's 50 us budget is shorter than the pendulum's tick on any core.
+    let dir = tempfile::tempdir().unwrap();
+    let fast = dir.path().join("fast.toml");
+    let text = firmware_sim::scenario::BUILT_IN[0]
+        .1
+        .replace("control_period_s = 0.05", "control_period_s = 0.0001")
+        .replace("plant_dt_s = 0.001", "plant_dt_s = 0.0001");
+    std::fs::write(&fast, text).unwrap();
+    let o = firmware_sim(&[
+        "fit",
+        "--policy",
+        POLICY,
+        "--scenario",
+        fast.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let table = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        table.contains("0 of 6 cores host this pendulum deployment"),
+        "{table}"
+    );
+    assert_eq!(table.matches("does not fit").count(), 6, "{table}");
+}

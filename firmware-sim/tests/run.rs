@@ -237,3 +237,42 @@ fn deadline_misses_fail_the_run() {
     assert_eq!(r.deadline_misses, 400);
     assert!(!r.passed && r.failures.iter().any(|f| f.contains("deadline")));
 }
+
+/// The pendulum deployment on each of the six cores at the clock its board runs: every tick
+/// meets its deadline with the 64-64 actor's cost (the fixture's 4,352 MACs) and the filter.
+#[test]
+fn the_pendulum_deployment_meets_its_deadline_on_every_core_at_its_clock() {
+    let policy = std::fs::read(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../tests/fixtures/policies/pendulum-td3-tiny-int8.policy"),
+    )
+    .unwrap();
+    for target in firmware_sim::targets::TARGETS {
+        let mut s = pendulum();
+        s.mcu.target = target.machine.to_string();
+        let resolved = s.resolve().unwrap();
+        let r = run(
+            &resolved,
+            &policy,
+            &RunOptions {
+                episodes: 2,
+                filter: FilterKind::Embedded,
+                seed: 0,
+                progress: false,
+                target: None,
+            },
+        )
+        .unwrap();
+        let t = r.timing.unwrap();
+        println!(
+            "{} at {} MHz: {:.0} us of {:.0} us",
+            target.machine,
+            target.clock_hz / 1_000_000,
+            t.tick_us,
+            t.budget_us
+        );
+        assert!(t.io_measured, "{}", target.machine);
+        assert_eq!(r.deadline_misses, 0, "{}", target.machine);
+        assert!(r.passed, "{}: {:?}", target.machine, r.failures);
+    }
+}

@@ -15,6 +15,18 @@ mod board;
 
 pub use board::{BOARD, BOOT_BUFFER, Uart};
 
+include!(concat!(env!("OUT_DIR"), "/plant.rs"));
+
+/// The control task this build ships: the MCU's capacities ([`controller::mcu`]) and the one
+/// plant its deployment config names ([`Plant`]).
+pub type Mcu<'a> = controller::Controller<
+    'a,
+    { controller::mcu::LAYERS },
+    { controller::mcu::WIDTH },
+    { controller::mcu::QUEUE },
+    Plant,
+>;
+
 use cortex_m::peripheral::{SYST, syst::SystClkSource};
 use cortex_m_semihosting::debug;
 

@@ -3,10 +3,13 @@
 //! included; on any error it refuses to run), replays every golden observation through policy-core's int8 path and compares the
 //! action's bits with the host's, times each inference and each filter call with SysTick,
 //! checks the build's int8 kernel against the portable one on random layers and times it,
-//! then flies the pendulum in closed loop on the MCU through the controller's ticks and prints
-//! its return. Every scenario constant comes from the deployment config.
+//! then flies the deployment's plant (the one model the build links, [`firmware::Plant`]) in
+//! closed loop on the MCU through the controller's ticks and prints its return. Every
+//! scenario constant comes from the deployment config. The golden and kernel checks are for
+//! pendulum deployments; for another plant the binary runs the closed loop alone.
 //!
-//! The report is one `key=value ...` line per record on semihosting stdout; the exit status is
+//! The report is one `key=value ...` line per record on semihosting stdout (numbers as
+//! integers, floats as their bits: float formatting alone is 20 KB of flash); the exit status is
 //! 0 only if the policy booted, every golden action matched and the kernels agreed. Under
 //! QEMU with `-icount` (`firmware_sim::targets` has each board's shift) SysTick counts are
 //! deterministic and proportional to instructions.
@@ -15,11 +18,11 @@
 #![no_std]
 #![no_main]
 
-use controller::{Controller, mcu};
+use controller::mcu;
 use cortex_m_rt::entry;
 use cortex_m_semihosting::hprintln;
-use envs::{Env, Episode, pendulum::Pendulum};
-use firmware::{Timer, exit, paint_stack, stack_high_water};
+use envs::{Env, MAX_OBS_DIM, MAX_STATE_DIM, Model};
+use firmware::{Mcu, Plant, Timer, exit, paint_stack, stack_high_water};
 use panic_semihosting as _;
 use policy_core::format::Aligned;
 use policy_core::golden::GoldenVectors;
@@ -32,7 +35,8 @@ static POLICY: &Aligned<[u8]> = &Aligned(*include_bytes!(concat!(env!("OUT_DIR")
 static CONFIG: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/config.bin"));
 static GOLDEN: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/golden.bin"));
 
-/// Closed-loop episode: seed and length (Gymnasium's pendulum episode is 200 steps).
+/// Closed-loop episode: seed and length (Gymnasium's pendulum episode is 200 steps; longer
+/// episodes are cut there).
 const EPISODE_SEED: u64 = 0;
 const EPISODE_STEPS: u32 = 200;
 /// Random cases of the kernel check, and the largest layer they draw.
@@ -186,9 +190,7 @@ fn main() -> ! {
         calib_ticks
     );
 
-    let (booted, load_ticks) = timer.time(|| {
-        Controller::<{ mcu::LAYERS }, { mcu::WIDTH }, { mcu::QUEUE }>::boot(&POLICY.0, CONFIG)
-    });
+    let (booted, load_ticks) = timer.time(|| Mcu::boot(&POLICY.0, CONFIG));
     let mut controller = match booted {
         Ok(c) => c,
         Err(e) => {
@@ -206,23 +208,72 @@ fn main() -> ! {
         CONFIG.len(),
         load_ticks
     );
+    let golden_ok = match controller.model().control_affine() {
+        Some(model) if controller.config().plant.as_str() == "pendulum" => {
+            check_golden(&controller, model, &mut timer)
+        }
+        _ => {
+            hprintln!("golden skipped=1 reason=\"the golden check is for pendulum deployments\"");
+            true
+        }
+    };
+    let checked = golden_ok && check_kernel() == 0;
+    time_kernel(&mut timer);
+
+    // Closed loop on the MCU: the plant's model sampled exactly, through the controller's
+    // ticks (sample checks, estimate, int8 policy, filter, actuator range and slew).
+    let Some(mut env) = Plant::named(controller.config().plant.as_str()) else {
+        exit(false);
+    };
+    let spec = env.spec();
+    let mut obs = [0.0f32; MAX_OBS_DIM];
+    let obs = &mut obs[..spec.obs_dim];
+    if env.reset(Some(EPISODE_SEED), obs).is_err() {
+        exit(false);
+    }
+    controller.reset();
+    let steps = EPISODE_STEPS.min(spec.max_episode_steps);
+    let (mut ret, mut step_max) = (0.0f64, 0u32);
+    for _ in 0..steps {
+        let mut state = [0.0f64; MAX_STATE_DIM];
+        let state = &mut state[..spec.state_dim];
+        state.copy_from_slice(env.state());
+        let (tick, ticks) = timer.time(|| controller.tick(Some(state)));
+        step_max = step_max.max(ticks);
+        match env.step(&[tick.command as f32], obs) {
+            Ok(s) => ret += s.reward,
+            Err(_) => exit(false),
+        }
+    }
+    hprintln!(
+        "closed_loop plant={} seed={} steps={} return_bits={:#018x} tick_ticks_max={}",
+        spec.name,
+        EPISODE_SEED,
+        steps,
+        ret.to_bits(),
+        step_max
+    );
+    hprintln!("memory stack_bytes={}", stack_high_water());
+    hprintln!("done ok={}", u8::from(checked));
+    exit(checked)
+}
+
+/// Replays every golden observation through the int8 path and the filter, timing each;
+/// whether every action's bits matched.
+fn check_golden(controller: &Mcu<'_>, model: &dyn envs::ControlAffine, timer: &mut Timer) -> bool {
+    let policy = controller.policy();
     let golden = match GoldenVectors::parse(GOLDEN) {
         Ok(g) if g.obs_dim() == 3 && g.act_dim() == 1 => g,
         _ => {
             hprintln!("golden ok=0 error=\"not a pendulum golden-vector file\"");
-            exit(false);
+            return false;
         }
     };
     // The golden states are the pendulum's (cos, sin, thetadot) observations.
     let Some(filter) = controller.filter() else {
         hprintln!("golden ok=0 error=\"the deployment has no filter to check\"");
-        exit(false);
+        return false;
     };
-    if controller.config().plant.as_str() != "pendulum" {
-        hprintln!("golden ok=0 error=\"the golden check is for pendulum deployments\"");
-        exit(false);
-    }
-    let plant = Pendulum::default();
 
     let mut scratch = Scratch::<{ mcu::WIDTH }>::new();
     let (mut mismatches, mut tmin, mut tmax, mut tsum) = (0u32, u32::MAX, 0u32, 0u64);
@@ -230,7 +281,7 @@ fn main() -> ! {
     for i in 0..golden.len() {
         let (mut obs, mut expected, mut action) = ([0.0f32; 3], [0u32; 1], [0.0f32; 1]);
         if golden.get(i, &mut obs, &mut expected).is_err() {
-            exit(false);
+            return false;
         }
         let (acted, ticks) = timer.time(|| policy.act(&obs, &mut scratch, &mut action));
         let ok = acted.is_ok() && action[0].to_bits() == expected[0];
@@ -242,7 +293,7 @@ fn main() -> ! {
             f64::from(obs[2]),
         ];
         let (filtered, fticks) =
-            timer.time(|| filter.filter_f32(&plant, &state, f64::from(action[0])));
+            timer.time(|| filter.filter_f32(model, &state, f64::from(action[0])));
         (fmin, fmax) = (fmin.min(fticks), fmax.max(fticks));
         let u_bits = filtered.map_or(u64::MAX, |f| f.u.to_bits());
         hprintln!(
@@ -265,39 +316,5 @@ fn main() -> ! {
         fmin,
         fmax
     );
-
-    let kernel_mismatches = check_kernel();
-    time_kernel(&mut timer);
-
-    // Closed loop on the MCU: the pendulum model sampled exactly, through the controller's
-    // ticks (sample checks, estimate, int8 policy, filter, actuator range and slew).
-    let mut env = Episode::new(Pendulum::default());
-    let mut obs = [0.0f32; 3];
-    if env.reset(Some(EPISODE_SEED), &mut obs).is_err() {
-        exit(false);
-    }
-    controller.reset();
-    let (mut ret, mut step_max) = (0.0f64, 0u32);
-    for _ in 0..EPISODE_STEPS {
-        let mut state = [0.0f64; 2];
-        state.copy_from_slice(env.state());
-        let (tick, ticks) = timer.time(|| controller.tick(Some(&state)));
-        step_max = step_max.max(ticks);
-        match env.step(&[tick.command as f32], &mut obs) {
-            Ok(s) => ret += s.reward,
-            Err(_) => exit(false),
-        }
-    }
-    hprintln!(
-        "closed_loop seed={} steps={} return_bits={:#018x} return={} tick_ticks_max={}",
-        EPISODE_SEED,
-        EPISODE_STEPS,
-        ret.to_bits(),
-        ret,
-        step_max
-    );
-    hprintln!("memory stack_bytes={}", stack_high_water());
-    let ok = mismatches == 0 && kernel_mismatches == 0;
-    hprintln!("done ok={}", u8::from(ok));
-    exit(ok)
+    mismatches == 0
 }

@@ -1,6 +1,7 @@
 //! The closed-form one-input CBF filter.
 
 use envs::bounded::Bounded;
+use envs::real::clamp;
 use envs::{ControlAffine, MAX_STATE_DIM};
 use heapless::Vec;
 
@@ -114,7 +115,7 @@ pub fn solve(
     }
     let constraints = &normalized[..];
     let [low, high] = bounds;
-    let clipped = u_policy.clamp(low, high);
+    let clipped = clamp(u_policy, low, high);
     let (mut lo, mut hi) = (low, high);
     for k in constraints {
         if k.a > 0.0 {
@@ -127,7 +128,7 @@ pub fn solve(
         }
     }
     if lo <= hi {
-        let u = clipped.clamp(lo, hi);
+        let u = clamp(clipped, lo, hi);
         return Filtered {
             u,
             slack: 0.0,
@@ -155,7 +156,7 @@ pub fn solve(
     let mut push = |u: f64| {
         if u.is_finite() {
             // Capacity covers every candidate below; a full vector only drops duplicates' room.
-            let _ = candidates.push(u.clamp(low, high));
+            let _ = candidates.push(clamp(u, low, high));
         }
     };
     push(u_policy);

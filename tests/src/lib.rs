@@ -93,19 +93,44 @@ pub fn gym_trainer() -> PathBuf {
 }
 
 /// Builds `firmware/` (every binary) for the target with this QEMU machine name (once per
-/// test process) and returns the folder of the ELFs.
-pub fn build_firmware(machine: &str) -> PathBuf {
-    static BUILT: Mutex<Vec<(String, PathBuf)>> = Mutex::new(Vec::new());
+/// test process) and returns the folder of the ELFs: for the pendulum fixtures (`scenario`
+/// `None`), or for a built-in scenario's deployment, linking that scenario's plant, with the
+/// fixture policy [`policy_for`] gives for it.
+pub fn build_firmware(machine: &str, scenario: Option<&str>) -> PathBuf {
+    static BUILT: Mutex<Vec<(String, Option<String>, PathBuf)>> = Mutex::new(Vec::new());
     let mut built = BUILT.lock().unwrap_or_else(|e| e.into_inner());
-    if let Some((_, dir)) = built.iter().find(|(m, _)| m == machine) {
+    let key = scenario.map(str::to_string);
+    if let Some((_, _, dir)) = built.iter().find(|(m, s, _)| m == machine && *s == key) {
         return dir.clone();
     }
     let spec = target(machine);
-    let dir = spec
-        .build_firmware(&firmware_dir())
-        .unwrap_or_else(|e| panic!("{e}"));
-    built.push((machine.to_string(), dir.clone()));
+    let dir = match scenario {
+        None => spec.build_firmware(&firmware_dir()),
+        Some(name) => {
+            let scenario = firmware_sim::scenario::Scenario::load(name)
+                .and_then(firmware_sim::scenario::Scenario::resolve)
+                .unwrap_or_else(|e| panic!("{name}: {e}"));
+            let policy = repo_root()
+                .join("tests/fixtures/policies")
+                .join(policy_for(&scenario.scenario.plant));
+            spec.build_firmware_for(
+                &firmware_dir(),
+                &scenario.deployment_bytes(true),
+                Some(&policy),
+            )
+        }
+    }
+    .unwrap_or_else(|e| panic!("{e}"));
+    built.push((machine.to_string(), key, dir.clone()));
     dir
+}
+
+/// The fixture policy (in `tests/fixtures/policies/`) trained on this plant.
+pub fn policy_for(plant: &str) -> &'static str {
+    match plant {
+        "cartpole-swingup" => "cartpole-td3-tiny-int8.policy",
+        _ => "pendulum-td3-tiny-int8.policy",
+    }
 }
 
 /// The target with this QEMU machine name.

@@ -24,8 +24,12 @@ use object::{Object, ObjectSection, ObjectSymbol};
 use policy_core::golden::GoldenVectors;
 use policy_core::{PixelPolicy, PixelScratch, Scratch};
 
-/// The firmware's closed-loop episode: Gymnasium's 200 steps.
+/// The firmware's closed-loop episode: Gymnasium's 200 steps (longer episodes are cut there).
 const EPISODE_STEPS: u32 = 200;
+/// The most a closed-loop tick may cost against the core's inference plus filter: the rest
+/// of the control task (sample checks, estimator, actuator limits) stays below 1.5 times
+/// the policy's own cost.
+const TICK_OVER_POLICY: f64 = 2.5;
 /// A run that takes longer than this is hung.
 const QEMU_TIMEOUT: Duration = Duration::from_secs(120);
 
@@ -78,6 +82,21 @@ fn num(fields: &HashMap<&str, &str>, key: &str) -> u64 {
     }
 }
 
+/// The bytes of the embedded policy file (`firmware::POLICY`) in the ELF: flash less these
+/// is the control task's own.
+fn embedded_policy_bytes(elf: &Path) -> u64 {
+    let data = std::fs::read(elf).unwrap();
+    let file = object::File::parse(&*data).unwrap();
+    file.symbols()
+        .filter(|s| {
+            rustc_demangle::demangle(s.name().unwrap_or(""))
+                .to_string()
+                .starts_with("firmware::POLICY")
+        })
+        .map(|s| s.size())
+        .sum()
+}
+
 /// Flash (load image), static RAM and policy-core's code bytes from the ELF.
 fn sizes(elf: &Path) -> (u64, u64, u64) {
     let data = std::fs::read(elf).unwrap();
@@ -100,67 +119,91 @@ fn sizes(elf: &Path) -> (u64, u64, u64) {
     (flash, ram, policy_core)
 }
 
-/// Checks `firmware/timing.toml`'s model for the target against the measured one: a figure
-/// more than 2% (or 20 instructions, for the small ones) away fails, with the figures to
-/// write there.
+/// The timing model's figures as `firmware/timing.toml` writes them.
+fn fitted(machine: &str, m: &firmware_sim::targets::TimingModel) -> String {
+    let per_tick = m
+        .per_tick
+        .iter()
+        .map(|(plant, c)| format!("{plant} = {c:.0}"))
+        .collect::<Vec<_>>()
+        .join(", ");
+    format!(
+        "[{machine}]\nper_mac = {:.3}\nper_output = {:.1}\nper_inference = {:.0}\nper_filter_call = {:.0}\nper_tick = {{ {per_tick} }}",
+        m.per_mac, m.per_output, m.per_inference, m.per_filter_call
+    )
+}
+
+/// Checks `firmware/timing.toml`'s model for the target against the measured figures (those
+/// `measured` has: the inference and filter terms with the pendulum's build, one plant's
+/// `per_tick` with each plant's): a figure more than 2% (or 20 instructions, for the small
+/// ones) away fails, with the figures to write there.
 fn check_timing_model(
     spec: &TargetSpec,
     measured: &firmware_sim::targets::TimingModel,
+    kernel_terms: bool,
     failures: &mut Vec<String>,
 ) {
-    let fitted = format!(
-        "[{}]\nper_mac = {:.3}\nper_output = {:.1}\nper_inference = {:.0}\nper_filter_call = {:.0}\nper_tick = {:.0}",
-        spec.machine,
-        measured.per_mac,
-        measured.per_output,
-        measured.per_inference,
-        measured.per_filter_call,
-        measured.per_tick
-    );
-    println!("measured timing model:\n{fitted}");
     let Some(model) = spec.timing() else {
         failures.push(format!(
-            "firmware/timing.toml has no model for {}; measured:\n{fitted}",
-            spec.machine
+            "firmware/timing.toml has no model for {}; measured:\n{}",
+            spec.machine,
+            fitted(spec.machine, measured)
         ));
         return;
     };
-    let pairs = [
-        (
-            "per_mac",
-            model.per_mac,
-            measured.per_mac,
-            0.02 * measured.per_mac,
-        ),
-        (
-            "per_output",
-            model.per_output,
-            measured.per_output,
-            (0.02 * measured.per_output).max(2.0),
-        ),
-        (
-            "per_inference",
-            model.per_inference,
-            measured.per_inference,
-            (0.02 * measured.per_inference.abs()).max(20.0),
-        ),
-        (
-            "per_filter_call",
-            model.per_filter_call,
-            measured.per_filter_call,
-            (0.02 * measured.per_filter_call).max(20.0),
-        ),
-        (
-            "per_tick",
-            model.per_tick,
-            measured.per_tick,
-            (0.02 * measured.per_tick).max(20.0),
-        ),
-    ];
+    let mut merged = model.clone();
+    if kernel_terms {
+        (merged.per_mac, merged.per_output) = (measured.per_mac, measured.per_output);
+        (merged.per_inference, merged.per_filter_call) =
+            (measured.per_inference, measured.per_filter_call);
+    }
+    merged.per_tick.extend(measured.per_tick.clone());
+    let fit = fitted(spec.machine, &merged);
+    println!("measured timing model:\n{fit}");
+    let within = |ours: f64, rel: f64, floor: f64| (rel * ours.abs()).max(floor);
+    let mut pairs = Vec::new();
+    if kernel_terms {
+        pairs.extend([
+            (
+                "per_mac".to_string(),
+                model.per_mac,
+                measured.per_mac,
+                within(measured.per_mac, 0.02, 0.0),
+            ),
+            (
+                "per_output".into(),
+                model.per_output,
+                measured.per_output,
+                within(measured.per_output, 0.02, 2.0),
+            ),
+            (
+                "per_inference".into(),
+                model.per_inference,
+                measured.per_inference,
+                within(measured.per_inference, 0.02, 20.0),
+            ),
+            (
+                "per_filter_call".into(),
+                model.per_filter_call,
+                measured.per_filter_call,
+                within(measured.per_filter_call, 0.02, 20.0),
+            ),
+        ]);
+    }
+    for (plant, ours) in &measured.per_tick {
+        let theirs = model.per_tick.get(plant).copied().unwrap_or(f64::NAN);
+        pairs.push((
+            format!("per_tick.{plant}"),
+            theirs,
+            *ours,
+            within(*ours, 0.02, 20.0),
+        ));
+    }
     for (key, theirs, ours, tolerance) in pairs {
-        if (theirs - ours).abs() > tolerance {
+        // A missing figure (NaN) fails too.
+        if theirs.is_nan() || (theirs - ours).abs() > tolerance {
             failures.push(format!(
-                "firmware/timing.toml [{}] {key} = {theirs} but the target measures {ours:.3}; the fitted model:\n{fitted}",
+                "firmware/timing.toml [{}] {key} = {theirs} but the target measures {ours:.3}; the fitted model:\n{fit}",
                 spec.machine
             ));
         }
@@ -172,7 +215,7 @@ fn check_timing_model(
 /// sizes by alignment when unrelated code changes.
 fn slack(key: &str, budget: u64) -> u64 {
     match key {
-        "tick_instructions" => budget / 1000,
+        "tick_instructions" | "cartpole_tick_instructions" => budget / 1000,
         // Millions of instructions from ticks: the calibration's one-tick resolution is
         // 3 parts in a million of them.
         "pixel_inference_instructions" => budget / 100_000 + 16,
@@ -237,7 +280,7 @@ on_target! {
 fn bit_exact_and_within_budget(machine: &str) {
     e2e_tests::require_qemu();
     let spec = target(machine);
-    let elf = build_firmware(machine).join("firmware");
+    let elf = build_firmware(machine, None).join("firmware");
     let (code, stdout) = run_qemu(spec, &elf);
     assert_eq!(code, Some(0), "firmware exited {code:?}:\n{stdout}");
 
@@ -379,10 +422,24 @@ fn bit_exact_and_within_budget(machine: &str) {
         per_output,
         per_inference: inference as f64 - per_mac * macs as f64 - per_output * outputs,
         per_filter_call: filter_instr as f64,
-        per_tick: (tick_instr - inference - filter_instr) as f64,
+        per_tick: [(
+            "pendulum".to_string(),
+            tick_instr as f64 - (inference + filter_instr) as f64,
+        )]
+        .into(),
     };
     let mut failures = Vec::new();
-    check_timing_model(spec, &measured, &mut failures);
+    check_timing_model(spec, &measured, true, &mut failures);
+    // The control task at the cost of its policy: a whole tick within 2.5 times the core's
+    // inference and filter.
+    let share = tick_instr as f64 / (inference + filter_instr) as f64;
+    println!("tick = {share:.2} x (inference + filter)");
+    if share > TICK_OVER_POLICY {
+        failures.push(format!(
+            "[{machine}] the tick ({tick_instr}) is {share:.2} times inference and filter ({}): more than {TICK_OVER_POLICY}",
+            inference + filter_instr
+        ));
+    }
 
     let budgets: toml::Value =
         toml::from_str(&std::fs::read_to_string(firmware_dir().join("budgets.toml")).unwrap())
@@ -392,8 +449,108 @@ fn bit_exact_and_within_budget(machine: &str) {
         ("filter_instructions", filter_instr),
         ("tick_instructions", tick_instr),
         ("flash_bytes", flash),
+        ("task_flash_bytes", flash - embedded_policy_bytes(&elf)),
         ("ram_bytes", static_ram + stack),
         ("policy_core_code_bytes", policy_core_code),
+    ] {
+        within_budget(&budgets, machine, key, figure, &mut failures);
+    }
+    assert!(failures.is_empty(), "{failures:#?}");
+}
+
+macro_rules! cartpole_on_target {
+    ($($name:ident: $machine:literal,)*) => {$(
+        #[test]
+        #[cfg_attr(
+            no_qemu,
+            ignore = "qemu-system-arm not found: install it (apt-get install -y qemu-system-arm, as .ci/run does)"
+        )]
+        fn $name() {
+            cartpole_closed_loop_within_budget($machine);
+        }
+    )*};
+}
+
+cartpole_on_target! {
+    cartpole_cortex_m0_microbit: "microbit",
+    cartpole_cortex_m3_mps2_an385: "mps2-an385",
+    cartpole_cortex_m4f_netduinoplus2: "netduinoplus2",
+    cartpole_cortex_m7_mps2_an500: "mps2-an500",
+    cartpole_cortex_m33_mps2_an505: "mps2-an505",
+    cartpole_cortex_m55_mps3_an547: "mps3-an547",
+}
+
+/// The firmware built for the cartpole swing-up deployment (it links the cartpole's model
+/// alone) flies the cartpole in closed loop on the core: its return bit for bit against the
+/// host's, its worst tick against the timing model's cartpole figure and the budgets.
+fn cartpole_closed_loop_within_budget(machine: &str) {
+    use envs::cartpole_swingup::CartpoleSwingup;
+    e2e_tests::require_qemu();
+    let spec = target(machine);
+    let elf = build_firmware(machine, Some("cartpole-swingup")).join("firmware");
+    let (code, stdout) = run_qemu(spec, &elf);
+    assert_eq!(code, Some(0), "firmware exited {code:?}:\n{stdout}");
+    let scenario = firmware_sim::scenario::Scenario::load("cartpole-swingup")
+        .unwrap()
+        .resolve()
+        .unwrap();
+    let policy_bytes = fixture(e2e_tests::policy_for("cartpole-swingup"));
+    let config = scenario.deployment_bytes(true);
+    let mut controller = Controller::<
+        { mcu::LAYERS },
+        { mcu::WIDTH },
+        { mcu::QUEUE },
+        Episode<CartpoleSwingup>,
+    >::boot(&policy_bytes, &config)
+    .unwrap();
+    let mut env = Episode::new(CartpoleSwingup::default());
+    let mut obs = [0.0f32; 5];
+    env.reset(Some(0), &mut obs).unwrap();
+    let mut ret = 0.0f64;
+    controller.reset();
+    for _ in 0..EPISODE_STEPS {
+        let state = env.state().to_vec();
+        let u = controller.tick(Some(&state)).command as f32;
+        ret += env.step(&[u], &mut obs).unwrap().reward;
+    }
+    let closed = &records(&stdout, "closed_loop")[0];
+    assert_eq!(closed["plant"], "cartpole-swingup");
+    assert_eq!(
+        num(closed, "return_bits"),
+        ret.to_bits(),
+        "closed-loop return: target vs host {ret}"
+    );
+    let calib = &records(&stdout, "calibration")[0];
+    let per_tick = num(calib, "instructions") as f64 / num(calib, "ticks") as f64;
+    let tick_instr = (num(closed, "tick_ticks_max") as f64 * per_tick).round() as u64;
+    let model = spec.timing().expect("a timing model for every target");
+    let ops = firmware_sim::timing::OpCount::of(controller.policy().header());
+    let inference = ops.macs as f64 * model.per_mac
+        + ops.outputs as f64 * model.per_output
+        + model.per_inference;
+    let rest = tick_instr as f64 - inference - model.per_filter_call;
+    println!(
+        "{} ({machine}): cartpole closed-loop tick at most {tick_instr} instructions; modelled inference {inference:.0}, filter {:.0}, rest {rest:.0}",
+        spec.core, model.per_filter_call
+    );
+    let measured = firmware_sim::targets::TimingModel {
+        per_tick: [("cartpole-swingup".to_string(), rest)].into(),
+        ..model
+    };
+    let mut failures = Vec::new();
+    check_timing_model(spec, &measured, false, &mut failures);
+    let budgets: toml::Value =
+        toml::from_str(&std::fs::read_to_string(firmware_dir().join("budgets.toml")).unwrap())
+            .unwrap();
+    let stack = num(&records(&stdout, "memory")[0], "stack_bytes");
+    let (flash, static_ram, _) = sizes(&elf);
+    for (key, figure) in [
+        ("cartpole_tick_instructions", tick_instr),
+        (
+            "cartpole_task_flash_bytes",
+            flash - embedded_policy_bytes(&elf),
+        ),
+        ("cartpole_ram_bytes", static_ram + stack),
     ] {
         within_budget(&budgets, machine, key, figure, &mut failures);
     }

@@ -1,9 +1,11 @@
 //! Processor in the loop: the firmware's control task on the target, driven tick by tick by
 //! firmware-sim, gives bit-identical commands, policy actions and status words to the
-//! simulated firmware on every tick of 100 episodes: the pendulum on every core, the
-//! pendulum-faults and cartpole swing-up scenarios on the Cortex-M7 (`mps2-an500`, whose
-//! double-precision FPU makes its ticks ten times shorter) and the Cortex-M4F (`netduinoplus2`;
-//! cartpole for 20 episodes there, 20,000 ticks, to keep CI in its budget);
+//! simulated firmware on every tick of 100 episodes, and every tick meets its deadline on the
+//! core in the loop at that core's clock: the pendulum on every core, the pendulum-faults and
+//! cartpole swing-up scenarios on the Cortex-M4F (`netduinoplus2`) and the Cortex-M7
+//! (`mps2-an500`), each with the firmware built for its plant (cartpole for 20 episodes on the
+//! M4F, 20,000 ticks: QEMU's STM32 USART takes a byte per main-loop turn, so a tick costs
+//! about 7 ms of wall time there whatever the core computes; 100 episodes took 17 minutes);
 //! bad bundles and bad frames are refused on the target with a typed answer, never a panic.
 //!
 //! Ignored (the counts say so) without `qemu-system-arm` on a developer's machine; under
@@ -16,23 +18,27 @@ use firmware_sim::pil::{Pil, PilError, Target};
 use firmware_sim::scenario::Scenario;
 use firmware_sim::sim::{RunOptions, run};
 
-fn target(machine: &str) -> Target {
+/// The PIL firmware for the plant of `scenario` on `machine`.
+fn target(machine: &str, scenario: &str) -> Target {
     require_qemu();
+    let plant = Scenario::load(scenario).unwrap().plant;
+    // The pendulum's build is the firmware test's; another plant's links that plant.
+    let build = (plant != "pendulum").then_some(scenario);
     Target::parse(
         &format!("qemu:{machine}"),
-        &build_firmware(machine).join("pil"),
+        &build_firmware(machine, build).join("pil"),
     )
     .unwrap()
 }
 
-fn in_the_loop(machine: &str, scenario: &str, policy: &str, episodes: u32) {
-    let scenario = Scenario::load(scenario).unwrap().resolve().unwrap();
+fn in_the_loop(machine: &str, scenario_name: &str, policy: &str, episodes: u32) {
+    let scenario = Scenario::load(scenario_name).unwrap().resolve().unwrap();
     let options = RunOptions {
         episodes,
         filter: FilterKind::CbfQp,
         seed: 0,
         progress: false,
-        target: Some(target(machine)),
+        target: Some(target(machine, scenario_name)),
     };
     let report = run(&scenario, &fixture(policy), &options).unwrap();
     let pil = report.pil.as_ref().expect("ran in the loop");
@@ -54,6 +60,8 @@ fn in_the_loop(machine: &str, scenario: &str, policy: &str, episodes: u32) {
     );
     assert_eq!(pil.mismatched_ticks, 0, "{:?}", pil.first_mismatch);
     assert!(report.passed, "{:?}", report.failures);
+    assert_eq!(pil.deadline_misses, 0, "at {} Hz", pil.clock_hz);
+    assert!(pil.worst_tick_us <= pil.budget_us);
     assert!(i.min > 0 && i.min <= i.median && i.median <= i.p99 && i.p99 <= i.max);
 }
 
@@ -90,7 +98,7 @@ fn bad_bundles_and_frames_are_refused_on_the_target() {
 
 /// The Cortex-M4F, and the micro:bit, whose 16 KiB of RAM leave the least room for a refusal.
 fn bad_bundles_and_frames_are_refused_on(machine: &str) {
-    let target = target(machine);
+    let target = target(machine, "pendulum");
     let pendulum = Scenario::load("pendulum").unwrap().resolve().unwrap();
     let cartpole = Scenario::load("cartpole-swingup")
         .unwrap()
@@ -102,9 +110,9 @@ fn bad_bundles_and_frames_are_refused_on(machine: &str) {
         Err(e) => panic!("not a refusal: {e}"),
         Ok(_) => panic!("the target booted a bad bundle"),
     };
-    // A bundle for another plant.
+    // A bundle for another plant than the one this build links.
     let why = refused(&policy, &cartpole.deployment_bytes(true));
-    assert!(why.contains("trained on `pendulum`"), "{why}");
+    assert!(why.contains("a plant this build has no model of"), "{why}");
     // A config with a bound of NaN (behind a valid CRC).
     let mut config = pendulum.deployment(true);
     if let Some(f) = config.filter.as_mut() {

@@ -1,5 +1,7 @@
 //! The whole path: train a small policy, export it, and run it as the firmware would, through
-//! the safety filter, on a scenario whose bound the unfiltered policy breaks.
+//! the safety filter, on a scenario whose bound the unfiltered policy breaks. It is the
+//! README's main job, command for command, and the figures the README quotes from it are
+//! checked against what it gives.
 
 use firmware_sim::firmware::FilterKind;
 use firmware_sim::scenario::Scenario;
@@ -12,7 +14,8 @@ use trainer::train::{Run, RunOptions as TrainOptions};
 fn trained_policy_runs_filtered_in_the_firmware_simulator() {
     let dir = tempfile::tempdir().unwrap();
     let run_dir = dir.path().join("run");
-    // The README's main job, smaller: TD3 `tiny` on pendulum (the RLtools configuration).
+    // The README's main job: `trainer train --env pendulum --preset tiny --algo td3 --steps
+    // 10000 --seed 0` (the RLtools configuration), then `trainer export`.
     let cfg = Config::resolve(
         None,
         &Overrides {
@@ -20,7 +23,7 @@ fn trained_policy_runs_filtered_in_the_firmware_simulator() {
             env: Some(trainer::environment::EnvName::Native(envs::EnvId::Pendulum)),
             algo: Some(trainer::config::Algo::Td3),
             steps: Some(10_000),
-            eval_episodes: Some(3),
+            seed: Some(0),
             ..Overrides::default()
         },
     )
@@ -39,15 +42,7 @@ fn trained_policy_runs_filtered_in_the_firmware_simulator() {
     );
 
     let policy = dir.path().join("pendulum.policy");
-    let parity = export_run(
-        &run_dir,
-        &policy,
-        &ExportOptions {
-            episodes: 3,
-            ..ExportOptions::default()
-        },
-    )
-    .unwrap();
+    let parity = export_run(&run_dir, &policy, &ExportOptions::default()).unwrap();
     assert!(
         parity.max_abs_error < 2.0 && parity.int8_return_change.relative.abs() < 0.05,
         "{parity:?}"
@@ -96,4 +91,16 @@ fn trained_policy_runs_filtered_in_the_firmware_simulator() {
     );
     let timing = filtered.timing.unwrap();
     assert_eq!(timing.ops.macs, 3 * 64 + 64 * 64 + 64);
+
+    // The README quotes these figures from this job: they must be what it gives.
+    let readme = std::fs::read_to_string(e2e_tests::repo_root().join("README.md")).unwrap();
+    let readme = readme.split_whitespace().collect::<Vec<_>>().join(" ");
+    let quoted = format!(
+        "(seed 0: {} violating ticks in {} of 100 episodes, task return {:.1})",
+        unfiltered.violations, unfiltered.violation_episodes, without
+    );
+    assert!(readme.contains(&quoted), "README.md should say {quoted}");
+    let better = ((with - without) / without.abs() * 100.0).round();
+    let quoted = format!("the task return is {with:.1}, {better}% better");
+    assert!(readme.contains(&quoted), "README.md should say {quoted}");
 }

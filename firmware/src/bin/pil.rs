@@ -8,13 +8,14 @@
 #![no_main]
 
 use controller::link::{self, HostFrame, LinkError, MAX_TICK_FRAME, TargetFrame};
-use controller::{Controller, mcu};
 use cortex_m_rt::entry;
 use firmware::{BOOT_BUFFER, Timer, Uart, exit};
 use panic_semihosting as _;
 use policy_core::format::Aligned;
 
-type Mcu = Controller<'static, { mcu::LAYERS }, { mcu::WIDTH }, { mcu::QUEUE }>;
+/// The control task, for the plant the build's deployment config names (a bundle for another
+/// plant is refused at boot).
+type Mcu = firmware::Mcu<'static>;
 
 fn send(uart: &mut Uart, frame: &TargetFrame) {
     let mut out = [0u8; MAX_TICK_FRAME + link::MAX_ERROR + 16];
