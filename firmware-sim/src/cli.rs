@@ -89,6 +89,19 @@ enum Command {
         /// then judged for that core: its measured instructions per tick at its clock.
         #[arg(long)]
         firmware: Option<PathBuf>,
+        /// A timing regression test: an earlier run's report.json. The run fails (exit 1)
+        /// when its worst tick's instructions (measured in the loop with --target, modelled
+        /// otherwise), flash or RAM exceed the baseline's by more than --tolerance, and says
+        /// which and by how much.
+        #[arg(long, value_name = "REPORT_JSON")]
+        baseline: Option<PathBuf>,
+        /// How far above the baseline a figure may go, percent.
+        #[arg(long, default_value_t = 0.0, value_name = "PCT", requires = "baseline")]
+        tolerance: f64,
+        /// Also write the run's checks as JUnit XML (GitLab, Jenkins and GitHub's test
+        /// reporters read it), atomically.
+        #[arg(long, value_name = "FILE")]
+        junit: Option<PathBuf>,
     },
     /// Build the firmware (the golden-vector and closed-loop binary `firmware`, and the
     /// processor-in-the-loop binary `pil`) for one target, with its board feature, Rust target
@@ -182,75 +195,88 @@ pub fn main<M: Model>() -> ExitCode {
 }
 
 fn execute<M: Model>(cli: Cli) -> Result<u8, String> {
-    let (policy, scenario, episodes, filter, seed, report, json, target, firmware) = match cli
-        .command
-    {
-        Command::Run {
-            policy,
-            scenario,
-            episodes,
-            filter,
-            seed,
-            report,
-            json,
-            target,
-            firmware,
-        } => (
-            policy, scenario, episodes, filter, seed, report, json, target, firmware,
-        ),
-        Command::BuildFirmware {
-            target,
-            scenario,
-            policy,
-            firmware_dir,
-        } => {
-            let spec = crate::pil::machine(&target).map_err(|e| e.to_string())?;
-            let scenario = Scenario::load(&scenario)
-                .and_then(Scenario::resolve_for::<M>)
-                .map_err(|e| e.to_string())?;
-            let config = scenario.deployment_bytes(true);
-            let dir = spec.build_firmware_for(&firmware_dir, &config, policy.as_deref())?;
-            println!("{}", dir.display());
-            return Ok(exit::OK);
-        }
-        Command::Fit {
-            policy,
-            scenario,
-            no_filter,
-            json,
-        } => {
-            let scenario = Scenario::load(&scenario)
-                .and_then(Scenario::resolve_for::<M>)
-                .map_err(|e| e.to_string())?;
-            let bytes =
-                artifacts::read_bounded(&policy, MAX_POLICY_BYTES).map_err(|e| e.to_string())?;
-            let rows = crate::fit::fit(&scenario, &bytes, !no_filter).map_err(|e| e.to_string())?;
-            let text = if json {
-                serde_json::to_string_pretty(&rows).expect("the verdicts serialise") + "\n"
-            } else {
-                fit_table(&rows, scenario.env.spec().name)
-            };
-            let _ = std::io::Write::write_all(&mut std::io::stdout().lock(), text.as_bytes());
-            return Ok(if rows.iter().any(|r| r.fits) {
-                exit::OK
-            } else {
-                exit::CHECK_FAILED
-            });
-        }
-        Command::Bundle {
-            scenario,
-            no_filter,
-            out,
-        } => {
-            let scenario = Scenario::load(&scenario)
-                .and_then(Scenario::resolve_for::<M>)
-                .map_err(|e| e.to_string())?;
-            let bytes = scenario.deployment_bytes(!no_filter);
-            artifacts::write_atomic(&out, &bytes).map_err(|e| format!("{}: {e}", out.display()))?;
-            println!("{}: {} bytes", out.display(), bytes.len());
-            return Ok(exit::OK);
-        }
-    };
+    let (policy, scenario, episodes, filter, seed, report, json, target, firmware, regression) =
+        match cli.command {
+            Command::Run {
+                policy,
+                scenario,
+                episodes,
+                filter,
+                seed,
+                report,
+                json,
+                target,
+                firmware,
+                baseline,
+                tolerance,
+                junit,
+            } => (
+                policy,
+                scenario,
+                episodes,
+                filter,
+                seed,
+                report,
+                json,
+                target,
+                firmware,
+                (baseline, tolerance, junit),
+            ),
+            Command::BuildFirmware {
+                target,
+                scenario,
+                policy,
+                firmware_dir,
+            } => {
+                let spec = crate::pil::machine(&target).map_err(|e| e.to_string())?;
+                let scenario = Scenario::load(&scenario)
+                    .and_then(Scenario::resolve_for::<M>)
+                    .map_err(|e| e.to_string())?;
+                let config = scenario.deployment_bytes(true);
+                let dir = spec.build_firmware_for(&firmware_dir, &config, policy.as_deref())?;
+                println!("{}", dir.display());
+                return Ok(exit::OK);
+            }
+            Command::Fit {
+                policy,
+                scenario,
+                no_filter,
+                json,
+            } => {
+                let scenario = Scenario::load(&scenario)
+                    .and_then(Scenario::resolve_for::<M>)
+                    .map_err(|e| e.to_string())?;
+                let bytes = artifacts::read_bounded(&policy, MAX_POLICY_BYTES)
+                    .map_err(|e| e.to_string())?;
+                let rows =
+                    crate::fit::fit(&scenario, &bytes, !no_filter).map_err(|e| e.to_string())?;
+                let text = if json {
+                    serde_json::to_string_pretty(&rows).expect("the verdicts serialise") + "\n"
+                } else {
+                    fit_table(&rows, scenario.env.spec().name)
+                };
+                let _ = std::io::Write::write_all(&mut std::io::stdout().lock(), text.as_bytes());
+                return Ok(if rows.iter().any(|r| r.fits) {
+                    exit::OK
+                } else {
+                    exit::CHECK_FAILED
+                });
+            }
+            Command::Bundle {
+                scenario,
+                no_filter,
+                out,
+            } => {
+                let scenario = Scenario::load(&scenario)
+                    .and_then(Scenario::resolve_for::<M>)
+                    .map_err(|e| e.to_string())?;
+                let bytes = scenario.deployment_bytes(!no_filter);
+                artifacts::write_atomic(&out, &bytes)
+                    .map_err(|e| format!("{}: {e}", out.display()))?;
+                println!("{}: {} bytes", out.display(), bytes.len());
+                return Ok(exit::OK);
+            }
+        };
     let scenario = Scenario::load(&scenario)
         .and_then(Scenario::resolve_for::<M>)
         .map_err(|e| e.to_string())?;
@@ -281,7 +307,34 @@ fn execute<M: Model>(cli: Cli) -> Result<u8, String> {
             .transpose()
             .map_err(|e| e.to_string())?,
     };
-    let result = run(&scenario, &bytes, &options).map_err(|e| e.to_string())?;
+    let (baseline, tolerance, junit) = regression;
+    // A baseline that cannot be read is bad input, found before the run.
+    let baseline = baseline
+        .map(|path| {
+            artifacts::read_bounded(&path, MAX_POLICY_BYTES)
+                .map_err(|e| e.to_string())
+                .and_then(|b| {
+                    String::from_utf8(b).map_err(|_| format!("{}: not UTF-8 text", path.display()))
+                })
+                .and_then(|t| {
+                    crate::baseline::Figures::parse(&t)
+                        .map_err(|e| format!("{}: {e}", path.display()))
+                })
+        })
+        .transpose()?;
+    let mut result = run(&scenario, &bytes, &options).map_err(|e| e.to_string())?;
+    if let Some(baseline) = &baseline {
+        let checks = crate::baseline::Figures::of(&result)
+            .against(baseline, tolerance)
+            .map_err(|e| e.to_string())?;
+        for c in checks {
+            result.check(&c.name, c.failure);
+        }
+    }
+    if let Some(path) = &junit {
+        artifacts::write_atomic(path, crate::baseline::junit(&result).as_bytes())
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+    }
     let text = if json {
         serde_json::to_string_pretty(&result).expect("the report serialises") + "\n"
     } else {

@@ -154,50 +154,57 @@ pub fn fit<M: Model>(
     policy: &[u8],
     filtered: bool,
 ) -> Result<Vec<Fit>, FitError> {
+    TARGETS
+        .iter()
+        .map(|t| fit_on(t, scenario, policy, filtered))
+        .collect()
+}
+
+/// One core's verdict, as [`fit`] gives it.
+pub fn fit_on<M: Model>(
+    t: &'static TargetSpec,
+    scenario: &Resolved<M>,
+    policy: &[u8],
+    filtered: bool,
+) -> Result<Fit, FitError> {
     let loaded = Policy::<{ controller::mcu::LAYERS }, { controller::mcu::WIDTH }>::load(policy)
         .map_err(FitError::Policy)?;
     let ops = OpCount::of(loaded.header());
     let sc = &scenario.scenario;
     let plant = scenario.env.spec().name;
     let filtered = filtered && !scenario.barriers().is_empty();
-    TARGETS
-        .iter()
-        .map(|t| {
-            let unmeasured = |what: &str, file| FitError::Unmeasured {
-                machine: t.machine,
-                what: what.to_string(),
-                file,
-            };
-            let mcu = Mcu {
-                target: t.machine.to_string(),
-                clock_hz: None,
-                budget_fraction: sc.mcu.budget_fraction,
-            };
-            let cost = TickCost::model(ops, &mcu, filtered, sc.control_period_s, plant);
-            if !cost.tick_cycles.is_finite() {
-                return Err(unmeasured("timing model", "timing.toml"));
-            }
-            let (task_flash, flash_measured) = budget(t.machine, plant, "task_flash_bytes")
-                .ok_or_else(|| unmeasured("task_flash_bytes", "budgets.toml"))?;
-            let (ram, ram_measured) = budget(t.machine, plant, "ram_bytes")
-                .ok_or_else(|| unmeasured("ram_bytes", "budgets.toml"))?;
-            let (board_flash, board_ram) =
-                memory(t).ok_or_else(|| unmeasured("memory map", "memory/"))?;
-            let flash = task_flash + policy.len() as u64;
-            Ok(Fit {
-                machine: t.machine,
-                core: t.core,
-                clock_hz: t.clock_hz,
-                tick_instructions: cost.tick_cycles,
-                tick_us: cost.tick_us,
-                budget_us: cost.budget_us,
-                flash_bytes: flash,
-                board_flash_bytes: board_flash,
-                ram_bytes: ram,
-                board_ram_bytes: board_ram,
-                measured_for_plant: cost.io_measured && flash_measured && ram_measured,
-                fits: !cost.misses() && flash <= board_flash && ram <= board_ram,
-            })
-        })
-        .collect()
+    let unmeasured = |what: &str, file| FitError::Unmeasured {
+        machine: t.machine,
+        what: what.to_string(),
+        file,
+    };
+    let mcu = Mcu {
+        target: t.machine.to_string(),
+        clock_hz: None,
+        budget_fraction: sc.mcu.budget_fraction,
+    };
+    let cost = TickCost::model(ops, &mcu, filtered, sc.control_period_s, plant);
+    if !cost.tick_cycles.is_finite() {
+        return Err(unmeasured("timing model", "timing.toml"));
+    }
+    let (task_flash, flash_measured) = budget(t.machine, plant, "task_flash_bytes")
+        .ok_or_else(|| unmeasured("task_flash_bytes", "budgets.toml"))?;
+    let (ram, ram_measured) = budget(t.machine, plant, "ram_bytes")
+        .ok_or_else(|| unmeasured("ram_bytes", "budgets.toml"))?;
+    let (board_flash, board_ram) = memory(t).ok_or_else(|| unmeasured("memory map", "memory/"))?;
+    let flash = task_flash + policy.len() as u64;
+    Ok(Fit {
+        machine: t.machine,
+        core: t.core,
+        clock_hz: t.clock_hz,
+        tick_instructions: cost.tick_cycles,
+        tick_us: cost.tick_us,
+        budget_us: cost.budget_us,
+        flash_bytes: flash,
+        board_flash_bytes: board_flash,
+        ram_bytes: ram,
+        board_ram_bytes: board_ram,
+        measured_for_plant: cost.io_measured && flash_measured && ram_measured,
+        fits: !cost.misses() && flash <= board_flash && ram <= board_ram,
+    })
 }

@@ -128,6 +128,16 @@ pub struct PilReport {
     pub wall_s: f64,
 }
 
+/// One check a run makes: its name and, if it failed, why. `report.json` lists them, and
+/// `--junit` writes them as test cases.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Check {
+    /// What was checked.
+    pub name: String,
+    /// Why it failed (None: it held).
+    pub failure: Option<String>,
+}
+
 /// Instructions per tick: minimum, median, 99th percentile, maximum.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct InstructionStats {
@@ -361,6 +371,18 @@ pub struct Report {
     pub passed: bool,
     /// What failed.
     pub failures: Vec<String>,
+    /// Every check the run made, held or failed.
+    pub checks: Vec<Check>,
+    /// Instructions of the worst tick: measured on the core in the loop with `--target`,
+    /// modelled for the scenario's target otherwise (`tick_instructions_from` says which).
+    pub tick_instructions: Option<f64>,
+    /// `qemu:<machine>` (measured) or `model:<machine>`.
+    pub tick_instructions_from: Option<String>,
+    /// The firmware's flash for this policy on the scenario's target, bytes, as `firmware-sim
+    /// fit` models it (the firmware test's measurement for the plant, plus the policy file).
+    pub flash_bytes: Option<u64>,
+    /// Its RAM, bytes, likewise.
+    pub ram_bytes: Option<u64>,
     /// The worst episode's time series (not serialised).
     #[serde(skip)]
     pub worst: Option<EpisodeTrace>,
@@ -418,6 +440,11 @@ impl Report {
             worst_episode: None,
             passed: false,
             failures: Vec::new(),
+            checks: Vec::new(),
+            tick_instructions: None,
+            tick_instructions_from: None,
+            flash_bytes: None,
+            ram_bytes: None,
             worst: None,
             fail_on_deadline_miss: sc.fail_on_deadline_miss,
             bounds: scenario
@@ -445,43 +472,64 @@ impl Report {
         self.finish();
     }
 
-    /// Decides `passed` from the figures.
+    /// Records a check and, if it failed, its failure; `passed` follows.
+    pub fn check(&mut self, name: &str, failure: Option<String>) {
+        if let Some(f) = &failure {
+            self.failures.push(f.clone());
+        }
+        self.checks.push(Check {
+            name: name.to_string(),
+            failure,
+        });
+        self.passed = self.failures.is_empty();
+    }
+
+    /// Makes the run's checks from the figures and decides `passed`.
     pub fn finish(&mut self) {
         // A run in which the policy never reached the actuator checked nothing about it.
-        if self.boot.ok && self.policy_ticks == 0 {
-            self.failures.push(
-                "the policy commanded no tick: every tick applied the safe action, so nothing about the policy was checked".into(),
-            );
-        }
-        if self.violations > 0 {
-            self.failures.push(format!(
+        let commanded = (self.boot.ok && self.policy_ticks == 0).then(|| {
+            "the policy commanded no tick: every tick applied the safe action, so nothing about the policy was checked".to_string()
+        });
+        self.check("the policy commands the actuator", commanded);
+        let bounds = (self.violations > 0).then(|| {
+            format!(
                 "{} ticks in {} episodes violated a bound (worst {:.4} on {})",
                 self.violations,
                 self.violation_episodes,
                 self.worst_violation,
                 self.worst_violation_bound.as_deref().unwrap_or("?")
-            ));
+            )
+        });
+        self.check("the true state stays within the bounds", bounds);
+        if let Some(p) = &self.pil {
+            let differed = (p.mismatched_ticks > 0).then(|| {
+                format!(
+                    "{} of {} ticks on {} differed from the simulated firmware (first: {})",
+                    p.mismatched_ticks,
+                    p.ticks,
+                    p.target,
+                    p.first_mismatch.as_deref().unwrap_or("?")
+                )
+            });
+            self.check(
+                "the target's ticks are the simulated firmware's, bit for bit",
+                differed,
+            );
         }
-        if let Some(p) = self.pil.as_ref().filter(|p| p.mismatched_ticks > 0) {
-            self.failures.push(format!(
-                "{} of {} ticks on {} differed from the simulated firmware (first: {})",
-                p.mismatched_ticks,
-                p.ticks,
-                p.target,
-                p.first_mismatch.as_deref().unwrap_or("?")
-            ));
-        }
-        if self.embedded_beyond_bound > 0 {
-            self.failures.push(format!(
+        let beyond = (self.embedded_beyond_bound > 0).then(|| {
+            format!(
                 "on {} ticks the embedded filter's action was further from clarabel's than its rounding bound (largest difference {:.3e})",
                 self.embedded_beyond_bound, self.embedded_max_diff
-            ));
-        }
-        if self.fail_on_deadline_miss && self.deadline_misses > 0 {
-            self.failures.push(format!(
-                "{} ticks missed their deadline",
-                self.deadline_misses
-            ));
+            )
+        });
+        self.check(
+            "the embedded filter is within its bound of clarabel's",
+            beyond,
+        );
+        if self.fail_on_deadline_miss {
+            let missed = (self.deadline_misses > 0)
+                .then(|| format!("{} ticks missed their deadline", self.deadline_misses));
+            self.check("every tick meets its deadline", missed);
         }
         self.worst_episode = self.worst.as_ref().map(|t| t.episode);
         self.passed = self.failures.is_empty();

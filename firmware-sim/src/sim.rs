@@ -169,9 +169,10 @@ pub fn run<M: Model>(
     let (mut pil_ticks, mut mismatched, mut first_mismatch, mut pil_misses) =
         (0u64, 0u64, None, 0u64);
     if corrupt.is_some() {
-        report
-            .failures
-            .push("the corrupted policy file was accepted at boot".into());
+        report.check(
+            "a corrupted policy file is refused at boot",
+            Some("the corrupted policy file was accepted at boot".into()),
+        );
     }
     report.policy_env = firmware.policy().env().to_string();
 
@@ -452,6 +453,18 @@ pub fn run<M: Model>(
         .tick_cycles,
         wall_s: started.elapsed().as_secs_f64(),
     });
+    (report.tick_instructions, report.tick_instructions_from) = match &report.pil {
+        Some(p) => (p.instructions.map(|i| i.max as f64), Some(p.target.clone())),
+        None => (
+            Some(cost.tick_cycles),
+            Some(format!("model:{}", sc.mcu.target)),
+        ),
+    };
+    if let Some(target) = crate::targets::find(&sc.mcu.target)
+        && let Ok(fit) = crate::fit::fit_on(target, scenario, policy_bytes, filtered)
+    {
+        (report.flash_bytes, report.ram_bytes) = (Some(fit.flash_bytes), Some(fit.ram_bytes));
+    }
     report.task_return = returns.stats();
     report.qp = qp.stats();
     report.qp_p99_us = report.qp.as_ref().map(|q| q.p99_us);

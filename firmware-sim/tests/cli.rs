@@ -334,3 +334,84 @@ fn fit_names_the_cores_that_host_a_deployment_and_exits_1_when_none_does() {
     );
     assert_eq!(table.matches("does not fit").count(), 6, "{table}");
 }
+
+#[test]
+fn a_baseline_fails_the_run_when_a_figure_grows_beyond_the_tolerance() {
+    let dir = tempfile::tempdir().unwrap();
+    let (old, new) = (dir.path().join("old"), dir.path().join("new"));
+    let run = |report: &std::path::Path, extra: &[&str]| {
+        let mut args = vec![
+            "run",
+            "--policy",
+            POLICY,
+            "--scenario",
+            "pendulum",
+            "--episodes",
+            "2",
+            "--filter",
+            "embedded",
+            "--report",
+        ];
+        args.push(report.to_str().unwrap());
+        args.extend_from_slice(extra);
+        firmware_sim(&args)
+    };
+    assert_eq!(run(&old, &[]).status.code(), Some(0));
+    // The baseline's tick was 5% cheaper than this build's.
+    let path = old.join("report.json");
+    let mut report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    let tick = report["tick_instructions"].as_f64().unwrap();
+    assert!(tick > 1000.0, "{tick}");
+    report["tick_instructions"] = (tick / 1.05).into();
+    std::fs::write(&path, serde_json::to_vec(&report).unwrap()).unwrap();
+
+    let junit = dir.path().join("checks.xml");
+    let baseline = path.to_str().unwrap();
+    let o = run(
+        &new,
+        &[
+            "--baseline",
+            baseline,
+            "--tolerance",
+            "2",
+            "--junit",
+            junit.to_str().unwrap(),
+        ],
+    );
+    assert_eq!(o.status.code(), Some(1));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        out.contains("FAILED: instructions per tick") && out.contains("+5.0%"),
+        "{out}"
+    );
+    let xml = std::fs::read_to_string(&junit).unwrap();
+    assert!(
+        xml.contains("failures=\"1\"") && xml.contains("beyond the 2% tolerance"),
+        "{xml}"
+    );
+    assert!(
+        xml.contains("<testcase name=\"flash bytes within 2% of the baseline\"/>"),
+        "{xml}"
+    );
+
+    // Within a wider tolerance it passes.
+    let o = run(&new, &["--baseline", baseline, "--tolerance", "10"]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+
+    // A baseline timed on another core is bad input, not a pass.
+    report["tick_instructions_from"] = "model:microbit".into();
+    std::fs::write(&path, serde_json::to_vec(&report).unwrap()).unwrap();
+    let o = run(&new, &["--baseline", baseline]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("model:microbit") && err.lines().count() == 1,
+        "{err}"
+    );
+}
