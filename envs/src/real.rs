@@ -64,7 +64,8 @@ impl Real for f32 {
 /// `x` limited to `[low, high]`, as `f64::clamp` for `low <= high`, but without its assertion:
 /// for `low > high` it gives `low`, and NaN stays NaN. The control task clamps to bounds it
 /// computes, and core's `clamp` panics with a message that formats both as f64, which links
-/// 20 KB of float formatting into the firmware (on the Cortex-M4F: 127.6 KB of flash with it).
+/// 24 KB of float formatting into the firmware (on the Cortex-M4F, 127.6 KB of flash with it
+/// against 103.7 KB without).
 ///
 /// ```
 /// use envs::real::clamp;

@@ -53,56 +53,7 @@ enum Command {
     ///   firmware-sim run --policy cp.policy --scenario cartpole-swingup --filter none --report out-none/
     ///
     ///   firmware-sim run --policy p.policy --scenario my-scenario.toml --episodes 10 --report out/
-    Run {
-        /// Policy file written by `trainer export`.
-        #[arg(long)]
-        policy: PathBuf,
-        /// Built-in scenario (pendulum, cartpole-swingup, pendulum-faults,
-        /// pendulum-corrupt-policy) or a TOML file.
-        #[arg(long)]
-        scenario: String,
-        /// Episodes (default: the scenario's).
-        #[arg(long)]
-        episodes: Option<u32>,
-        /// Safety filter: cbf-qp (clarabel), embedded (the MCU's closed form) or none.
-        #[arg(long, value_enum, default_value = "cbf-qp")]
-        filter: FilterKind,
-        /// Seed of initial states and sensor noise.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Folder for report.json and trajectory.png.
-        #[arg(long)]
-        report: PathBuf,
-        /// Print the report's JSON instead of a summary.
-        #[arg(long)]
-        json: bool,
-        /// Also run the control task in the loop on this target, `qemu:<machine>`: microbit
-        /// (Cortex-M0), mps2-an385 (M3), netduinoplus2 (M4F), mps2-an500 (M7), mps2-an505
-        /// (M33) or mps3-an547 (M55). Every tick the sample goes to the target, and its
-        /// command, status and instructions come back; any bit of difference from the
-        /// simulated firmware fails the run.
-        #[arg(long)]
-        target: Option<String>,
-        /// The PIL firmware the target runs (default: where `firmware-sim build-firmware`
-        /// puts it for the target and the scenario's plant,
-        /// firmware/target/<machine>-<plant>/<triple>/release/pil). The run's deadline is
-        /// then judged for that core: its measured instructions per tick at its clock.
-        #[arg(long)]
-        firmware: Option<PathBuf>,
-        /// A timing regression test: an earlier run's report.json. The run fails (exit 1)
-        /// when its worst tick's instructions (measured in the loop with --target, modelled
-        /// otherwise), flash or RAM exceed the baseline's by more than --tolerance, and says
-        /// which and by how much.
-        #[arg(long, value_name = "REPORT_JSON")]
-        baseline: Option<PathBuf>,
-        /// How far above the baseline a figure may go, percent.
-        #[arg(long, default_value_t = 0.0, value_name = "PCT", requires = "baseline")]
-        tolerance: f64,
-        /// Also write the run's checks as JUnit XML (GitLab, Jenkins and GitHub's test
-        /// reporters read it), atomically.
-        #[arg(long, value_name = "FILE")]
-        junit: Option<PathBuf>,
-    },
+    Run(RunArgs),
     /// Build the firmware (the golden-vector and closed-loop binary `firmware`, and the
     /// processor-in-the-loop binary `pil`) for one target, with its board feature, Rust target
     /// and CPU; prints the folder of the ELFs.
@@ -180,6 +131,59 @@ enum Command {
     },
 }
 
+/// `firmware-sim run`'s arguments.
+#[derive(clap::Args)]
+struct RunArgs {
+    /// Policy file written by `trainer export`.
+    #[arg(long)]
+    policy: PathBuf,
+    /// Built-in scenario (pendulum, cartpole-swingup, pendulum-faults,
+    /// pendulum-corrupt-policy) or a TOML file.
+    #[arg(long)]
+    scenario: String,
+    /// Episodes (default: the scenario's).
+    #[arg(long)]
+    episodes: Option<u32>,
+    /// Safety filter: cbf-qp (clarabel), embedded (the MCU's closed form) or none.
+    #[arg(long, value_enum, default_value = "cbf-qp")]
+    filter: FilterKind,
+    /// Seed of initial states and sensor noise.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Folder for report.json and trajectory.png.
+    #[arg(long)]
+    report: PathBuf,
+    /// Print the report's JSON instead of a summary.
+    #[arg(long)]
+    json: bool,
+    /// Also run the control task in the loop on this target, `qemu:<machine>`: microbit
+    /// (Cortex-M0), mps2-an385 (M3), netduinoplus2 (M4F), mps2-an500 (M7), mps2-an505
+    /// (M33) or mps3-an547 (M55). Every tick the sample goes to the target, and its
+    /// command, status and instructions come back; any bit of difference from the
+    /// simulated firmware fails the run.
+    #[arg(long)]
+    target: Option<String>,
+    /// The PIL firmware the target runs (default: where `firmware-sim build-firmware`
+    /// puts it for the target and the scenario's plant,
+    /// firmware/target/<machine>-<plant>/<triple>/release/pil). The run's deadline is
+    /// then judged for that core: its measured instructions per tick at its clock.
+    #[arg(long)]
+    firmware: Option<PathBuf>,
+    /// A timing regression test: an earlier run's report.json. The run fails (exit 1)
+    /// when its worst tick's instructions (measured in the loop with --target, modelled
+    /// otherwise), flash or RAM exceed the baseline's by more than --tolerance, and says
+    /// which and by how much.
+    #[arg(long, value_name = "REPORT_JSON")]
+    baseline: Option<PathBuf>,
+    /// How far above the baseline a figure may go, percent.
+    #[arg(long, default_value_t = 0.0, value_name = "PCT", requires = "baseline")]
+    tolerance: f64,
+    /// Also write the run's checks as JUnit XML (GitLab, Jenkins and GitHub's test
+    /// reporters read it), atomically.
+    #[arg(long, value_name = "FILE")]
+    junit: Option<PathBuf>,
+}
+
 /// Parses the process's arguments, runs the command for the plants of `M` and gives its exit
 /// status (0 every check held, 1 a check failed, 2 bad input or I/O), a one-line message on
 /// stderr for any failure.
@@ -195,104 +199,80 @@ pub fn main<M: Model>() -> ExitCode {
 }
 
 fn execute<M: Model>(cli: Cli) -> Result<u8, String> {
-    let (policy, scenario, episodes, filter, seed, report, json, target, firmware, regression) =
-        match cli.command {
-            Command::Run {
-                policy,
-                scenario,
-                episodes,
-                filter,
-                seed,
-                report,
-                json,
-                target,
-                firmware,
-                baseline,
-                tolerance,
-                junit,
-            } => (
-                policy,
-                scenario,
-                episodes,
-                filter,
-                seed,
-                report,
-                json,
-                target,
-                firmware,
-                (baseline, tolerance, junit),
-            ),
-            Command::BuildFirmware {
-                target,
-                scenario,
-                policy,
-                firmware_dir,
-            } => {
-                let spec = crate::pil::machine(&target).map_err(|e| e.to_string())?;
-                let scenario = Scenario::load(&scenario)
-                    .and_then(Scenario::resolve_for::<M>)
-                    .map_err(|e| e.to_string())?;
-                let config = scenario.deployment_bytes(true);
-                let dir = spec.build_firmware_for(&firmware_dir, &config, policy.as_deref())?;
-                println!("{}", dir.display());
-                return Ok(exit::OK);
-            }
-            Command::Fit {
-                policy,
-                scenario,
-                no_filter,
-                json,
-            } => {
-                let scenario = Scenario::load(&scenario)
-                    .and_then(Scenario::resolve_for::<M>)
-                    .map_err(|e| e.to_string())?;
-                let bytes = artifacts::read_bounded(&policy, MAX_POLICY_BYTES)
-                    .map_err(|e| e.to_string())?;
-                let rows =
-                    crate::fit::fit(&scenario, &bytes, !no_filter).map_err(|e| e.to_string())?;
-                let text = if json {
-                    serde_json::to_string_pretty(&rows).expect("the verdicts serialise") + "\n"
-                } else {
-                    fit_table(&rows, scenario.env.spec().name)
-                };
-                let _ = std::io::Write::write_all(&mut std::io::stdout().lock(), text.as_bytes());
-                return Ok(if rows.iter().any(|r| r.fits) {
-                    exit::OK
-                } else {
-                    exit::CHECK_FAILED
-                });
-            }
-            Command::Bundle {
-                scenario,
-                no_filter,
-                out,
-            } => {
-                let scenario = Scenario::load(&scenario)
-                    .and_then(Scenario::resolve_for::<M>)
-                    .map_err(|e| e.to_string())?;
-                let bytes = scenario.deployment_bytes(!no_filter);
-                artifacts::write_atomic(&out, &bytes)
-                    .map_err(|e| format!("{}: {e}", out.display()))?;
-                println!("{}: {} bytes", out.display(), bytes.len());
-                return Ok(exit::OK);
-            }
-        };
-    let scenario = Scenario::load(&scenario)
+    let args = match cli.command {
+        Command::Run(args) => args,
+        Command::BuildFirmware {
+            target,
+            scenario,
+            policy,
+            firmware_dir,
+        } => {
+            let spec = crate::pil::machine(&target).map_err(|e| e.to_string())?;
+            let scenario = Scenario::load(&scenario)
+                .and_then(Scenario::resolve_for::<M>)
+                .map_err(|e| e.to_string())?;
+            let config = scenario.deployment_bytes(true);
+            let dir = spec.build_firmware_for(&firmware_dir, &config, policy.as_deref())?;
+            println!("{}", dir.display());
+            return Ok(exit::OK);
+        }
+        Command::Fit {
+            policy,
+            scenario,
+            no_filter,
+            json,
+        } => {
+            let scenario = Scenario::load(&scenario)
+                .and_then(Scenario::resolve_for::<M>)
+                .map_err(|e| e.to_string())?;
+            let bytes =
+                artifacts::read_bounded(&policy, MAX_POLICY_BYTES).map_err(|e| e.to_string())?;
+            let rows = crate::fit::fit(&scenario, &bytes, !no_filter).map_err(|e| e.to_string())?;
+            let text = if json {
+                serde_json::to_string_pretty(&rows).expect("the verdicts serialise") + "\n"
+            } else {
+                fit_table(&rows, scenario.env.spec().name)
+            };
+            let _ = std::io::Write::write_all(&mut std::io::stdout().lock(), text.as_bytes());
+            return Ok(if rows.iter().any(|r| r.fits) {
+                exit::OK
+            } else {
+                exit::CHECK_FAILED
+            });
+        }
+        Command::Bundle {
+            scenario,
+            no_filter,
+            out,
+        } => {
+            let scenario = Scenario::load(&scenario)
+                .and_then(Scenario::resolve_for::<M>)
+                .map_err(|e| e.to_string())?;
+            let bytes = scenario.deployment_bytes(!no_filter);
+            artifacts::write_atomic(&out, &bytes).map_err(|e| format!("{}: {e}", out.display()))?;
+            println!("{}: {} bytes", out.display(), bytes.len());
+            return Ok(exit::OK);
+        }
+    };
+    let scenario = Scenario::load(&args.scenario)
         .and_then(Scenario::resolve_for::<M>)
         .map_err(|e| e.to_string())?;
-    let bytes = artifacts::read_bounded(&policy, MAX_POLICY_BYTES).map_err(|e| e.to_string())?;
+    let bytes =
+        artifacts::read_bounded(&args.policy, MAX_POLICY_BYTES).map_err(|e| e.to_string())?;
     // A long run must not end in a folder it cannot write: find out first.
-    std::fs::create_dir_all(&report)
-        .and_then(|()| tempfile::tempfile_in(&report).map(drop))
-        .map_err(|e| format!("{}: {e}", report.display()))?;
+    std::fs::create_dir_all(&args.report)
+        .and_then(|()| tempfile::tempfile_in(&args.report).map(drop))
+        .map_err(|e| format!("{}: {e}", args.report.display()))?;
     let options = RunOptions {
-        episodes: episodes.unwrap_or(scenario.scenario.episodes),
-        filter,
-        seed,
-        progress: !json,
-        target: target
+        episodes: args.episodes.unwrap_or(scenario.scenario.episodes),
+        filter: args.filter,
+        seed: args.seed,
+        progress: !args.json,
+        target: args
+            .target
+            .clone()
             .map(|t| {
-                let elf = firmware.clone().unwrap_or_else(|| {
+                let elf = args.firmware.clone().unwrap_or_else(|| {
                     crate::pil::machine(&t).map_or_else(
                         |_| PathBuf::new(),
                         |m| {
@@ -307,11 +287,12 @@ fn execute<M: Model>(cli: Cli) -> Result<u8, String> {
             .transpose()
             .map_err(|e| e.to_string())?,
     };
-    let (baseline, tolerance, junit) = regression;
+    let (baseline, tolerance, junit) = (&args.baseline, args.tolerance, &args.junit);
     // A baseline that cannot be read is bad input, found before the run.
     let baseline = baseline
+        .as_ref()
         .map(|path| {
-            artifacts::read_bounded(&path, MAX_POLICY_BYTES)
+            artifacts::read_bounded(path, MAX_POLICY_BYTES)
                 .map_err(|e| e.to_string())
                 .and_then(|b| {
                     String::from_utf8(b).map_err(|_| format!("{}: not UTF-8 text", path.display()))
@@ -335,15 +316,15 @@ fn execute<M: Model>(cli: Cli) -> Result<u8, String> {
         artifacts::write_atomic(path, crate::baseline::junit(&result).as_bytes())
             .map_err(|e| format!("{}: {e}", path.display()))?;
     }
-    let text = if json {
+    let text = if args.json {
         serde_json::to_string_pretty(&result).expect("the report serialises") + "\n"
     } else {
-        summary(&result, &report)
+        summary(&result, &args.report)
     };
     // The figures reach stdout even if the report cannot be written. A closed pipe
     // (`| head`) is not an error of the run.
     let _ = std::io::Write::write_all(&mut std::io::stdout().lock(), text.as_bytes());
-    result.write(&report).map_err(|e| e.to_string())?;
+    result.write(&args.report).map_err(|e| e.to_string())?;
     Ok(if result.passed {
         exit::OK
     } else {

@@ -9,7 +9,7 @@
 //! pendulum deployments; for another plant the binary runs the closed loop alone.
 //!
 //! The report is one `key=value ...` line per record on semihosting stdout (numbers as
-//! integers, floats as their bits: float formatting alone is 20 KB of flash); the exit status is
+//! integers, floats as their bits: float formatting alone is 24 KB of flash); the exit status is
 //! 0 only if the policy booted, every golden action matched and the kernels agreed. Under
 //! QEMU with `-icount` (`firmware_sim::targets` has each board's shift) SysTick counts are
 //! deterministic and proportional to instructions.

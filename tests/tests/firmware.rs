@@ -82,6 +82,17 @@ fn num(fields: &HashMap<&str, &str>, key: &str) -> u64 {
     }
 }
 
+/// Instructions per SysTick tick, from the firmware's calibration on a loop of known length.
+fn instructions_per_systick(stdout: &str) -> f64 {
+    let calib = &records(stdout, "calibration")[0];
+    num(calib, "instructions") as f64 / num(calib, "ticks") as f64
+}
+
+/// `firmware/budgets.toml`.
+fn budgets() -> toml::Value {
+    toml::from_str(&std::fs::read_to_string(firmware_dir().join("budgets.toml")).unwrap()).unwrap()
+}
+
 /// The bytes of the embedded policy file (`firmware::POLICY`) in the ELF: flash less these
 /// is the control task's own.
 fn embedded_policy_bytes(elf: &Path) -> u64 {
@@ -377,8 +388,7 @@ fn bit_exact_and_within_budget(machine: &str) {
     );
 
     // Instructions from SysTick ticks, calibrated on a loop of known length.
-    let calib = &records(&stdout, "calibration")[0];
-    let per_tick = num(calib, "instructions") as f64 / num(calib, "ticks") as f64;
+    let per_tick = instructions_per_systick(&stdout);
     let summary = &records(&stdout, "golden_summary")[0];
     let inference = (num(summary, "ticks_max") as f64 * per_tick).round() as u64;
     let filter_instr = (num(summary, "filter_ticks_max") as f64 * per_tick).round() as u64;
@@ -441,9 +451,7 @@ fn bit_exact_and_within_budget(machine: &str) {
         ));
     }
 
-    let budgets: toml::Value =
-        toml::from_str(&std::fs::read_to_string(firmware_dir().join("budgets.toml")).unwrap())
-            .unwrap();
+    let budgets = budgets();
     for (key, figure) in [
         ("inference_instructions", inference),
         ("filter_instructions", filter_instr),
@@ -520,8 +528,7 @@ fn cartpole_closed_loop_within_budget(machine: &str) {
         ret.to_bits(),
         "closed-loop return: target vs host {ret}"
     );
-    let calib = &records(&stdout, "calibration")[0];
-    let per_tick = num(calib, "instructions") as f64 / num(calib, "ticks") as f64;
+    let per_tick = instructions_per_systick(&stdout);
     let tick_instr = (num(closed, "tick_ticks_max") as f64 * per_tick).round() as u64;
     let model = spec.timing().expect("a timing model for every target");
     let ops = firmware_sim::timing::OpCount::of(controller.policy().header());
@@ -539,9 +546,7 @@ fn cartpole_closed_loop_within_budget(machine: &str) {
     };
     let mut failures = Vec::new();
     check_timing_model(spec, &measured, false, &mut failures);
-    let budgets: toml::Value =
-        toml::from_str(&std::fs::read_to_string(firmware_dir().join("budgets.toml")).unwrap())
-            .unwrap();
+    let budgets = budgets();
     let stack = num(&records(&stdout, "memory")[0], "stack_bytes");
     let (flash, static_ram, _) = sizes(&elf);
     for (key, figure) in [
@@ -626,8 +631,7 @@ fn camera_policy_bit_exact_and_within_budget(machine: &str) {
         );
     }
 
-    let calib = &records(&stdout, "calibration")[0];
-    let per_tick = num(calib, "instructions") as f64 / num(calib, "ticks") as f64;
+    let per_tick = instructions_per_systick(&stdout);
     let summary = &records(&stdout, "golden_summary")[0];
     let inference = (num(summary, "ticks_max") as f64 * per_tick).round() as u64;
     let macs = num(&records(&stdout, "boot")[0], "macs");
@@ -641,9 +645,7 @@ fn camera_policy_bit_exact_and_within_budget(machine: &str) {
         inference as f64 / macs as f64,
         static_ram + stack,
     );
-    let budgets: toml::Value =
-        toml::from_str(&std::fs::read_to_string(firmware_dir().join("budgets.toml")).unwrap())
-            .unwrap();
+    let budgets = budgets();
     let mut failures = Vec::new();
     for (key, figure) in [
         ("pixel_inference_instructions", inference),
