@@ -1,7 +1,7 @@
 //! The whole path: train a small policy, export it, and run it as the firmware would, through
 //! the safety filter, on a scenario whose bound the unfiltered policy breaks. It is the
-//! README's main job, command for command, and the figures the README quotes from it are
-//! checked against what it gives.
+//! README's main job, command for command, and the figures the README and BENCHMARKS.md's
+//! firmware-sim table quote from it are checked against what it gives.
 
 use firmware_sim::firmware::FilterKind;
 use firmware_sim::scenario::Scenario;
@@ -103,4 +103,31 @@ fn trained_policy_runs_filtered_in_the_firmware_simulator() {
     let better = ((with - without) / without.abs() * 100.0).round();
     let quoted = format!("the task return is {with:.1}, {better}% better");
     assert!(readme.contains(&quoted), "README.md should say {quoted}");
+
+    // And BENCHMARKS.md's firmware-sim table, the job's two rows (the timing columns vary).
+    let benchmarks = std::fs::read_to_string(e2e_tests::repo_root().join("BENCHMARKS.md")).unwrap();
+    let row = |start: &str| {
+        benchmarks
+            .lines()
+            .find(|l| l.starts_with(start))
+            .unwrap_or_else(|| panic!("BENCHMARKS.md has no row starting {start}"))
+            .to_string()
+    };
+    let job = row("| pendulum, \\|w\\| <= 7.9 rad/s");
+    let quoted = format!(
+        "| none | {} ({} of 100) | {:.4} rad/s | - | - | {without:.2} |",
+        unfiltered.violations, unfiltered.violation_episodes, unfiltered.worst_violation
+    );
+    assert!(
+        job.contains(&quoted),
+        "BENCHMARKS.md's row should say {quoted}: {job}"
+    );
+    let quoted = format!(
+        "| same | cbf-qp | **0** | 0 | {} of 19,900 | 0 | **{with:.2}** ({better}% better) |",
+        filtered.interventions
+    );
+    assert!(
+        row("| same | cbf-qp | **0** | 0 |").starts_with(&quoted),
+        "BENCHMARKS.md should say {quoted}"
+    );
 }
