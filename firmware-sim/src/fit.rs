@@ -127,11 +127,10 @@ pub fn memory(target: &TargetSpec) -> Option<(u64, u64)> {
     Some((length("FLASH")?, length("RAM")?))
 }
 
-/// A measured figure of `firmware/budgets.toml` for a core and plant (`<plant>_<key>` for a
-/// plant other than the pendulum), and whether it is that plant's.
-fn budget(machine: &str, plant: &str, key: &str) -> Option<(u64, bool)> {
-    let table: toml::Table = toml::from_str(BUDGETS_TOML).ok()?;
-    let core = table.get(machine)?;
+/// A measured figure of `firmware/budgets.toml` (parsed) for a core and plant
+/// (`<plant>_<key>` for a plant other than the pendulum), and whether it is that plant's.
+fn budget(budgets: &toml::Table, machine: &str, plant: &str, key: &str) -> Option<(u64, bool)> {
+    let core = budgets.get(machine)?;
     let prefix = plant.split('-').next().unwrap_or(plant);
     let own = if plant == FALLBACK_PLANT {
         core.get(key)
@@ -147,6 +146,47 @@ fn budget(machine: &str, plant: &str, key: &str) -> Option<(u64, bool)> {
     }
 }
 
+/// The firmware's flash and RAM on a core for a policy file of a plant.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Footprint {
+    /// Flash, bytes: the measured build for the plant less its policy, plus this one.
+    pub flash_bytes: u64,
+    /// RAM, bytes: that build's static data and stack.
+    pub ram_bytes: u64,
+    /// Whether both were measured for this plant (else the pendulum's stand in).
+    pub measured_for_plant: bool,
+}
+
+/// The [`Footprint`] of a `policy_bytes`-byte policy file of `plant` on `t`.
+///
+/// ```
+/// let m4f = firmware_sim::targets::find("netduinoplus2").unwrap();
+/// let f = firmware_sim::fit::footprint(m4f, "pendulum", 5_784).unwrap();
+/// assert!(f.measured_for_plant && f.flash_bytes > 5_784 && f.ram_bytes < 128 * 1024);
+/// ```
+pub fn footprint(
+    t: &'static TargetSpec,
+    plant: &str,
+    policy_bytes: u64,
+) -> Result<Footprint, FitError> {
+    let unmeasured = |what: &str| FitError::Unmeasured {
+        machine: t.machine,
+        what: what.to_string(),
+        file: "budgets.toml",
+    };
+    let budgets: toml::Table =
+        toml::from_str(BUDGETS_TOML).map_err(|_| unmeasured("figures (unreadable)"))?;
+    let (task_flash, flash_measured) = budget(&budgets, t.machine, plant, "task_flash_bytes")
+        .ok_or_else(|| unmeasured("task_flash_bytes"))?;
+    let (ram, ram_measured) =
+        budget(&budgets, t.machine, plant, "ram_bytes").ok_or_else(|| unmeasured("ram_bytes"))?;
+    Ok(Footprint {
+        flash_bytes: task_flash + policy_bytes,
+        ram_bytes: ram,
+        measured_for_plant: flash_measured && ram_measured,
+    })
+}
+
 /// Every core's verdict for the policy file in the scenario's deployment (`filtered`: with
 /// its safety filter), smallest core first.
 pub fn fit<M: Model>(
@@ -154,22 +194,23 @@ pub fn fit<M: Model>(
     policy: &[u8],
     filtered: bool,
 ) -> Result<Vec<Fit>, FitError> {
+    let loaded = Policy::<{ controller::mcu::LAYERS }, { controller::mcu::WIDTH }>::load(policy)
+        .map_err(FitError::Policy)?;
+    let ops = OpCount::of(loaded.header());
     TARGETS
         .iter()
-        .map(|t| fit_on(t, scenario, policy, filtered))
+        .map(|t| fit_on(t, scenario, ops, policy.len() as u64, filtered))
         .collect()
 }
 
 /// One core's verdict, as [`fit`] gives it.
-pub fn fit_on<M: Model>(
+fn fit_on<M: Model>(
     t: &'static TargetSpec,
     scenario: &Resolved<M>,
-    policy: &[u8],
+    ops: OpCount,
+    policy_bytes: u64,
     filtered: bool,
 ) -> Result<Fit, FitError> {
-    let loaded = Policy::<{ controller::mcu::LAYERS }, { controller::mcu::WIDTH }>::load(policy)
-        .map_err(FitError::Policy)?;
-    let ops = OpCount::of(loaded.header());
     let sc = &scenario.scenario;
     let plant = scenario.env.spec().name;
     let filtered = filtered && !scenario.barriers().is_empty();
@@ -187,12 +228,9 @@ pub fn fit_on<M: Model>(
     if !cost.tick_cycles.is_finite() {
         return Err(unmeasured("timing model", "timing.toml"));
     }
-    let (task_flash, flash_measured) = budget(t.machine, plant, "task_flash_bytes")
-        .ok_or_else(|| unmeasured("task_flash_bytes", "budgets.toml"))?;
-    let (ram, ram_measured) = budget(t.machine, plant, "ram_bytes")
-        .ok_or_else(|| unmeasured("ram_bytes", "budgets.toml"))?;
+    let memory_use = footprint(t, plant, policy_bytes)?;
+    let (flash, ram) = (memory_use.flash_bytes, memory_use.ram_bytes);
     let (board_flash, board_ram) = memory(t).ok_or_else(|| unmeasured("memory map", "memory/"))?;
-    let flash = task_flash + policy.len() as u64;
     Ok(Fit {
         machine: t.machine,
         core: t.core,
@@ -204,7 +242,7 @@ pub fn fit_on<M: Model>(
         board_flash_bytes: board_flash,
         ram_bytes: ram,
         board_ram_bytes: board_ram,
-        measured_for_plant: cost.io_measured && flash_measured && ram_measured,
+        measured_for_plant: cost.io_measured && memory_use.measured_for_plant,
         fits: !cost.misses() && flash <= board_flash && ram <= board_ram,
     })
 }

@@ -461,9 +461,9 @@ pub fn run<M: Model>(
         ),
     };
     if let Some(target) = crate::targets::find(&sc.mcu.target)
-        && let Ok(fit) = crate::fit::fit_on(target, scenario, policy_bytes, filtered)
+        && let Ok(f) = crate::fit::footprint(target, plant, policy_bytes.len() as u64)
     {
-        (report.flash_bytes, report.ram_bytes) = (Some(fit.flash_bytes), Some(fit.ram_bytes));
+        (report.flash_bytes, report.ram_bytes) = (Some(f.flash_bytes), Some(f.ram_bytes));
     }
     report.task_return = returns.stats();
     report.qp = qp.stats();
