@@ -1,4 +1,4 @@
-//! Puts the board's `memory/<board>.x` where the linker finds it as `memory.x`, and copies
+//! Writes the board's `memory.x` (from `deployment::boards`) where the linker finds it, and copies
 //! the files to embed: `FIRMWARE_POLICY`, `FIRMWARE_CONFIG` (a deployment config from `firmware-sim bundle`) and
 //! `FIRMWARE_GOLDEN` (paths), by default the repository's 64-64 pendulum fixtures, and with
 //! the `pixels` feature `FIRMWARE_PIXEL_POLICY` and `FIRMWARE_PIXEL_GOLDEN`.
@@ -37,7 +37,7 @@ const PLANTS: [(&str, &str); 2] = [
 /// Writes `plant.rs`: the `Plant` type for the deployment config at `config`.
 fn write_plant(config: &std::path::Path, out: &std::path::Path) {
     let bytes = std::fs::read(config).unwrap_or_else(|e| panic!("{}: {e}", config.display()));
-    let plant = controller::deployment::plant_of(&bytes)
+    let plant = deployment::plant_of(&bytes)
         .unwrap_or_else(|e| panic!("FIRMWARE_CONFIG={}: {e}", config.display()));
     let ty = PLANTS
         .iter()
@@ -51,23 +51,21 @@ fn write_plant(config: &std::path::Path, out: &std::path::Path) {
 
 fn main() {
     let out = PathBuf::from(std::env::var_os("OUT_DIR").expect("cargo sets OUT_DIR"));
-    // The board's memory map: `memory/<board>.x` for the one board feature enabled (cargo
-    // passes features as CARGO_FEATURE_<NAME>, upper case with `-` as `_`).
-    let boards: Vec<String> = std::env::vars()
+    // The board's memory map, for the one board feature enabled (cargo passes features as
+    // CARGO_FEATURE_<NAME>, upper case with `-` as `_`).
+    let boards: Vec<&deployment::boards::Board> = std::env::vars()
         .filter_map(|(k, _)| k.strip_prefix("CARGO_FEATURE_").map(str::to_string))
-        .map(|f| f.to_lowercase().replace('_', "-"))
-        .filter(|b| std::path::Path::new(&format!("memory/{b}.x")).is_file())
+        .filter_map(|f| deployment::boards::find(&f.to_lowercase().replace('_', "-")))
         .collect();
     let [board] = boards.as_slice() else {
         panic!("enable exactly one board feature, got {boards:?}");
     };
-    let memory = format!("memory/{board}.x");
-    std::fs::copy(&memory, out.join("memory.x")).unwrap_or_else(|e| panic!("{memory}: {e}"));
+    std::fs::write(out.join("memory.x"), board.memory_x().to_string())
+        .unwrap_or_else(|e| panic!("memory.x: {e}"));
     println!("cargo:rustc-link-search={}", out.display());
     // cortex-m-rt's linker script (here rather than in rustflags, so that a build can pass
     // its own RUSTFLAGS, as the firmware test does).
     println!("cargo:rustc-link-arg-bins=-Tlink.x");
-    println!("cargo:rerun-if-changed=memory");
     for (var, default, name) in [
         (
             "FIRMWARE_POLICY",

@@ -25,7 +25,7 @@
 use envs::{AnyEnv, MAX_STATE_DIM, Model};
 
 use crate::Status;
-use crate::deployment::Deployment;
+use deployment::Deployment;
 
 /// Where this tick's estimate came from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -89,7 +89,7 @@ impl<const QUEUE: usize, M: Model> Estimator<QUEUE, M> {
 
     /// Forgets the estimate; the actuator holds the safe action at power-up.
     pub fn reset(&mut self, config: &Deployment) {
-        self.step_s = (config.control_period_s / f64::from(config.prediction_steps.max(1))) as f32;
+        self.step_s = config.prediction_step_s() as f32;
         for (check, c) in self.checks.iter_mut().zip(&config.channels) {
             *check = Check {
                 low: c.low as f32,

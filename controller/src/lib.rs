@@ -1,6 +1,6 @@
 //! The control task that ships on the microcontroller, and that `firmware-sim` runs unchanged:
 //! it boots from two byte strings, a policy file (`policy-core`) and a deployment config
-//! ([`deployment`]), and then turns each tick's sensor sample into an actuator command.
+//! (the `deployment` crate), and then turns each tick's sensor sample into an actuator command.
 //!
 //! Each tick: check every channel (missing, non-finite, outside its ADC range, implausible
 //! against the model's prediction), estimate the state (predicting rejected channels for up to
@@ -17,7 +17,7 @@
 //! ```
 //! use controller::{Controller, Status};
 //! # let policy = policy_core::testing::tiny_policy_bytes();
-//! # let config = controller::testing::pendulum_deployment_bytes();
+//! # let config = deployment::testing::pendulum_deployment_bytes();
 //! let mut c = Controller::<4, 64, 8>::boot(&policy, &config).unwrap();
 //! c.reset();
 //! // No sample yet: the safe action.
@@ -31,32 +31,15 @@
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
-pub mod deployment;
 pub mod estimator;
 pub mod link;
-#[doc(hidden)]
-pub mod testing;
 
+pub use deployment::mcu;
 use deployment::{Deployment, DeploymentError};
 use envs::{AnyEnv, MAX_ACT_DIM, MAX_OBS_DIM, MAX_STATE_DIM, Model};
 use estimator::{Estimator, Source};
 use policy_core::{LoadError, Policy, Scratch};
 use safety_filter::{BarrierFilter, FilterError};
-
-/// The capacities the firmware is built with, and `firmware-sim` runs the same controller at.
-///
-/// ```
-/// // A 64-64 actor fits; the scratch is 2 x 64 bytes.
-/// assert_eq!((controller::mcu::LAYERS, controller::mcu::WIDTH), (4, 64));
-/// ```
-pub mod mcu {
-    /// Layers of the policy.
-    pub const LAYERS: usize = 4;
-    /// Widest layer (and observation) of the policy.
-    pub const WIDTH: usize = 64;
-    /// Command history: the most sensor latency, in ticks, plus one.
-    pub const QUEUE: usize = 16;
-}
 
 /// What happened in a tick: a set of flags.
 ///
@@ -106,7 +89,7 @@ impl Status {
 ///
 /// ```
 /// use controller::{BootError, Controller};
-/// # let config = controller::testing::pendulum_deployment_bytes();
+/// # let config = deployment::testing::pendulum_deployment_bytes();
 /// let err = Controller::<4, 64, 8>::boot(b"not a policy", &config).unwrap_err();
 /// assert!(matches!(err, BootError::Policy(_)));
 /// assert_eq!(err.to_string(), "policy file rejected: not a policy file (bad magic)");
@@ -226,7 +209,8 @@ impl<'a, const LAYERS: usize, const WIDTH: usize, const QUEUE: usize, M: Model>
     /// left as it was.
     ///
     /// ```
-    /// use controller::{Controller, mcu, testing};
+    /// use controller::{Controller, mcu};
+    /// use deployment::testing;
     /// # let policy = policy_core::testing::tiny_policy_bytes();
     /// let config = testing::pendulum_deployment_bytes();
     /// let mut slot = None;

@@ -3,9 +3,9 @@
 //! `controller::estimator`'s table states, for each plant, over its state and action box
 //! (the scenario's ADC ranges and the actuator's range).
 
-use controller::deployment::{Channel, Deployment};
 use controller::estimator::Estimator;
-use controller::testing::pendulum_deployment;
+use deployment::testing::pendulum_deployment;
+use deployment::{Channel, Deployment};
 use envs::cartpole_swingup::CartpoleSwingup;
 use envs::pendulum::Pendulum;
 use envs::{Episode, MAX_STATE_DIM, Model};

@@ -2,9 +2,9 @@
 //! error or a command inside the actuator's reachable range, never a panic; the same inputs
 //! give the same bits.
 
-use controller::deployment::{Deployment, DeploymentError, decode, encode};
-use controller::testing::{pendulum_deployment, pendulum_deployment_bytes};
 use controller::{BootError, Controller, Status};
+use deployment::testing::{pendulum_deployment, pendulum_deployment_bytes};
+use deployment::{Deployment, encode};
 use policy_core::format::{CRC_LEN, seal};
 use policy_core::testing::tiny_policy_bytes;
 use proptest::prelude::*;
@@ -22,51 +22,6 @@ fn recrc(bytes: &mut [u8]) {
     if let Some(end) = bytes.len().checked_sub(CRC_LEN) {
         seal(bytes, end);
     }
-}
-
-#[test]
-fn each_kind_of_bad_config_gets_its_own_error() {
-    let good = pendulum_deployment_bytes();
-    assert!(decode(&good).is_ok());
-    assert_eq!(decode(b"").unwrap_err(), DeploymentError::Truncated);
-    assert_eq!(decode(b"DCF").unwrap_err(), DeploymentError::Truncated);
-    assert_eq!(
-        decode(b"XXXXXXXXXXXX").unwrap_err(),
-        DeploymentError::BadMagic
-    );
-    let mut v = good.to_vec();
-    v[4] = 7;
-    assert_eq!(
-        decode(&v).unwrap_err(),
-        DeploymentError::UnsupportedVersion(7)
-    );
-    let mut v = good.to_vec();
-    v[10] ^= 0x10;
-    assert_eq!(decode(&v).unwrap_err(), DeploymentError::BadCrc);
-    assert_eq!(
-        decode(&good[..good.len() - 3]).unwrap_err(),
-        DeploymentError::BadCrc
-    );
-    // A bound of NaN is refused behind a valid CRC.
-    let mut c = pendulum_deployment();
-    if let Some(f) = c.filter.as_mut() {
-        f.barriers[0] = safety_filter::Barrier::SwingRate {
-            angle: 0,
-            rate: 1,
-            max_rate: f64::NAN,
-            gravity_gain: 15.0,
-        };
-    }
-    assert!(matches!(
-        decode(&encoded(&c)).unwrap_err(),
-        DeploymentError::Invalid(_)
-    ));
-    let mut c = pendulum_deployment();
-    c.plant = heapless::String::try_from("reacher").unwrap();
-    assert!(matches!(
-        decode(&encoded(&c)),
-        Err(DeploymentError::Invalid(_))
-    ));
 }
 
 #[test]

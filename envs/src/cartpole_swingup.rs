@@ -307,7 +307,7 @@ impl ControlAffine for CartpoleSwingup {
 
     fn rk4_f32(&self, x: &mut [f32], u: &[f32], dt: f32, steps: u32) -> bool {
         let k = self.coefficients();
-        crate::rk4_steps_in::<_, 4>(x, u, dt, steps, |x, f, g| {
+        crate::rk4_steps::<_, 4>(x, u, dt, steps, |x, f, g| {
             drift_in(&k, x, f);
             input_matrix_in(&k, x, g);
         })

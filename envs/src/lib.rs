@@ -596,9 +596,20 @@ pub fn rk4_control_affine(model: &dyn ControlAffine, x: &mut [f64], u: &[f64], d
 }
 
 /// `steps` RK4 steps of a one-input model `x_dot = f(x) + g(x) u` of `N` states, with
-/// `model` writing `f(x)` and `g(x)`: a plant's [`ControlAffine::rk4_f32`]. `false`, and `x`
-/// unchanged, unless `x` has `N` components and `u` one.
-pub(crate) fn rk4_steps_in<R: real::Real, const N: usize>(
+/// `model` writing `f(x)` and `g(x)`: a plant's [`ControlAffine::rk4_f32`], the built-in
+/// plants' and a user's (`examples/dc-motor`). `false`, and `x` unchanged, unless `x` has `N`
+/// components and `u` one.
+///
+/// ```
+/// // x' = -x + u, from 1 with u = 0, over 0.1 s in ten steps: e^-0.1.
+/// let mut x = [1.0f32];
+/// assert!(envs::rk4_steps::<f32, 1>(&mut x, &[0.0], 0.01, 10, |x, f, g| {
+///     f[0] = -x[0];
+///     g[0] = 1.0;
+/// }));
+/// assert!((x[0] - (-0.1f32).exp()).abs() < 1e-6);
+/// ```
+pub fn rk4_steps<R: real::Real, const N: usize>(
     x: &mut [R],
     u: &[R],
     dt: R,

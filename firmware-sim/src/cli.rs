@@ -21,6 +21,17 @@ use envs::Model;
 
 /// The largest policy file the firmware could hold: 1 MiB, beyond any MCU's flash.
 const MAX_POLICY_BYTES: u64 = 1 << 20;
+/// The largest `report.json` read back (`--baseline`, `fit --measured`), bytes.
+const MAX_REPORT_BYTES: u64 = 1 << 20;
+
+/// A `report.json`'s text.
+fn read_report(path: &std::path::Path) -> Result<String, String> {
+    artifacts::read_bounded(path, MAX_REPORT_BYTES)
+        .map_err(|e| e.to_string())
+        .and_then(|b| {
+            String::from_utf8(b).map_err(|_| format!("{}: not UTF-8 text", path.display()))
+        })
+}
 
 #[derive(Parser)]
 #[command(
@@ -93,6 +104,12 @@ enum Command {
     ///   firmware-sim fit --policy runs/pendulum.policy --scenario pendulum
     ///
     ///   firmware-sim fit --policy cp.policy --scenario cartpole-swingup --json
+    ///
+    /// A plant measured on no core (your own) is costed with the pendulum's figures, and the
+    /// rows say so; give the reports of runs in the loop (`run --target qemu:<machine>`) with
+    /// --measured for their cores' real ticks:
+    ///
+    ///   dc-motor-sim fit --policy dc.policy --scenario dc-motor.toml --measured pil/report.json
     Fit {
         /// The int8 policy file (`trainer export`).
         #[arg(long)]
@@ -107,6 +124,10 @@ enum Command {
         /// Print the verdicts as JSON.
         #[arg(long)]
         json: bool,
+        /// A `report.json` of a run in the loop (`run --target`) of this deployment: its
+        /// core is judged by the measured worst tick instead of the model. Repeatable.
+        #[arg(long, value_name = "REPORT")]
+        measured: Vec<PathBuf>,
     },
     /// Write a scenario's deployment config: the controller's part of it (sensor channels,
     /// latency, prediction horizon, actuator range and slew, safe action, barriers and filter
@@ -221,13 +242,22 @@ fn execute<M: Model>(cli: Cli) -> Result<u8, String> {
             scenario,
             no_filter,
             json,
+            measured,
         } => {
             let scenario = Scenario::load(&scenario)
                 .and_then(Scenario::resolve_for::<M>)
                 .map_err(|e| e.to_string())?;
             let bytes =
                 artifacts::read_bounded(&policy, MAX_POLICY_BYTES).map_err(|e| e.to_string())?;
-            let rows = crate::fit::fit(&scenario, &bytes, !no_filter).map_err(|e| e.to_string())?;
+            let measured = measured
+                .iter()
+                .map(|path| {
+                    crate::fit::InTheLoop::parse(&read_report(path)?, scenario.env.spec().name)
+                        .map_err(|e| format!("{}: {e}", path.display()))
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            let rows = crate::fit::fit(&scenario, &bytes, !no_filter, &measured)
+                .map_err(|e| e.to_string())?;
             let text = if json {
                 serde_json::to_string_pretty(&rows).expect("the verdicts serialise") + "\n"
             } else {
@@ -292,15 +322,9 @@ fn execute<M: Model>(cli: Cli) -> Result<u8, String> {
     let baseline = baseline
         .as_ref()
         .map(|path| {
-            artifacts::read_bounded(path, MAX_POLICY_BYTES)
-                .map_err(|e| e.to_string())
-                .and_then(|b| {
-                    String::from_utf8(b).map_err(|_| format!("{}: not UTF-8 text", path.display()))
-                })
-                .and_then(|t| {
-                    crate::baseline::Figures::parse(&t)
-                        .map_err(|e| format!("{}: {e}", path.display()))
-                })
+            read_report(path).and_then(|t| {
+                crate::baseline::Figures::parse(&t).map_err(|e| format!("{}: {e}", path.display()))
+            })
         })
         .transpose()?;
     let mut result = run(&scenario, &bytes, &options).map_err(|e| e.to_string())?;
@@ -352,19 +376,34 @@ fn fit_table(rows: &[crate::fit::Fit], plant: &str) -> String {
             r.ram_bytes as f64 / 1024.0,
             r.board_ram_bytes as f64 / 1024.0,
             if r.fits { "fits" } else { "does not fit" },
-            if r.measured_for_plant {
-                ""
-            } else {
-                " (pendulum's figures)"
+            match (r.tick_from.as_str(), r.measured_for_plant) {
+                ("model", true) => String::new(),
+                ("model", false) => " (pendulum's figures)".to_string(),
+                (from, true) => format!(" (tick measured on {from})"),
+                (from, false) => {
+                    format!(" (tick measured on {from}; flash and RAM the pendulum's)")
+                }
             }
         );
     }
     let fitting = rows.iter().filter(|r| r.fits).count();
-    let _ = writeln!(
+    let stand_in = rows
+        .iter()
+        .filter(|r| r.fits && r.tick_from == "model" && !r.measured_for_plant)
+        .count();
+    let _ = write!(
         out,
         "{fitting} of {} cores host this {plant} deployment",
         rows.len()
     );
+    let _ = if stand_in > 0 {
+        writeln!(
+            out,
+            " ({stand_in} on the pendulum's figures: {plant} is measured on no core; run it in the loop with `run --target` and pass its report with --measured)"
+        )
+    } else {
+        writeln!(out)
+    };
     out
 }
 
@@ -409,12 +448,12 @@ fn summary(r: &crate::report::Report, dir: &std::path::Path) -> String {
                 None => format!(", {} deadline misses", r.deadline_misses),
                 Some(_) => String::new(),
             };
-            let unmeasured = if t.io_measured {
+            let unmeasured = if t.cycles.io_measured {
                 String::new()
             } else {
                 format!(
                     " (its estimator costed as the {}'s: {} is measured on no core; run it in the loop with --target)",
-                    crate::targets::FALLBACK_PLANT,
+                    deployment::cost::FALLBACK_PLANT,
                     r.plant
                 )
             };

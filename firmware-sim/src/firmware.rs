@@ -1,5 +1,5 @@
 //! The firmware as firmware-sim runs it: the `controller` crate, the very control task that
-//! ships on the MCU, at the MCU's capacities ([`controller::mcu`]), booted from the policy file
+//! ships on the MCU, at the MCU's capacities ([`deployment::mcu`]), booted from the policy file
 //! and the deployment config built from the scenario. With `--filter cbf-qp`, clarabel solves
 //! the same CBF-QP on every tick as the reference that checks the embedded filter's answer.
 

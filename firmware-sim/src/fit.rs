@@ -3,7 +3,7 @@
 //! scenario's budget, and the firmware's flash and RAM against the board's memory map.
 //!
 //! The figures are the firmware test's measurements (`firmware/timing.toml`,
-//! `firmware/budgets.toml`, `firmware/memory/`): flash is the `firmware` binary built for the
+//! `firmware/budgets.toml`, the boards' memory in `deployment::boards`): flash is the `firmware` binary built for the
 //! plant less its policy file (its golden-vector and kernel checks stay in: an upper bound of
 //! a build that ships the control task alone) plus this policy's bytes; RAM is that binary's
 //! static data and stack high-water mark. A plant measured on no core is costed with the
@@ -13,7 +13,7 @@
 //! use firmware_sim::{fit::fit, scenario::Scenario};
 //! let scenario = Scenario::load("pendulum").unwrap().resolve().unwrap();
 //! # let policy = policy_core::testing::tiny_policy_bytes();
-//! let rows = fit(&scenario, &policy, true).unwrap();
+//! let rows = fit(&scenario, &policy, true, &[]).unwrap();
 //! assert_eq!(rows.len(), 6);
 //! assert!(rows.iter().all(|r| r.fits));
 //! ```
@@ -23,36 +23,12 @@ use policy_core::Policy;
 use serde::Serialize;
 
 use crate::scenario::{Mcu, Resolved};
-use crate::targets::{FALLBACK_PLANT, TARGETS, TargetSpec};
-use crate::timing::{OpCount, TickCost};
+use crate::targets::{TARGETS, TargetSpec};
+use crate::timing::TickCost;
+use deployment::cost::{FALLBACK_PLANT, OpCount};
 
 /// `firmware/budgets.toml`, as built into this binary.
 pub const BUDGETS_TOML: &str = include_str!("../../firmware/budgets.toml");
-
-/// The boards' memory maps (`firmware/memory/<machine>.x`), as built into this binary.
-const MEMORY_MAPS: [(&str, &str); 6] = [
-    ("microbit", include_str!("../../firmware/memory/microbit.x")),
-    (
-        "mps2-an385",
-        include_str!("../../firmware/memory/mps2-an385.x"),
-    ),
-    (
-        "netduinoplus2",
-        include_str!("../../firmware/memory/netduinoplus2.x"),
-    ),
-    (
-        "mps2-an500",
-        include_str!("../../firmware/memory/mps2-an500.x"),
-    ),
-    (
-        "mps2-an505",
-        include_str!("../../firmware/memory/mps2-an505.x"),
-    ),
-    (
-        "mps3-an547",
-        include_str!("../../firmware/memory/mps3-an547.x"),
-    ),
-];
 
 /// One core's verdict.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -79,8 +55,62 @@ pub struct Fit {
     pub board_ram_bytes: u64,
     /// Whether the figures were measured for this plant (else the pendulum's stand in).
     pub measured_for_plant: bool,
+    /// Where the tick's instructions come from: `model`, or `qemu:<machine>` when a run in
+    /// the loop measured them ([`InTheLoop`]).
+    pub tick_from: String,
     /// Whether the tick meets its deadline and the firmware fits the memory.
     pub fits: bool,
+}
+
+/// A core's worst tick measured in the loop for the deployment's plant: the figures of a
+/// `firmware-sim run --target qemu:<machine>` report, which [`fit`] takes over its model.
+///
+/// ```
+/// use firmware_sim::fit::InTheLoop;
+/// let json = r#"{"plant": "dc-motor", "tick_instructions": 77247.0, "tick_instructions_from": "qemu:netduinoplus2"}"#;
+/// let m = InTheLoop::parse(json, "dc-motor").unwrap();
+/// assert_eq!((m.machine, m.tick_instructions), ("netduinoplus2", 77247.0));
+/// assert!(InTheLoop::parse(json, "pendulum").is_err());
+/// ```
+#[derive(Clone, Debug, PartialEq)]
+pub struct InTheLoop {
+    /// The core it ran on.
+    pub machine: &'static str,
+    /// Instructions of its worst tick.
+    pub tick_instructions: f64,
+}
+
+impl InTheLoop {
+    /// The measurement in a `report.json`'s text, for a deployment of `plant`.
+    pub fn parse(json: &str, plant: &str) -> Result<InTheLoop, FitError> {
+        #[derive(serde::Deserialize)]
+        struct Figures {
+            plant: String,
+            tick_instructions: Option<f64>,
+            tick_instructions_from: Option<String>,
+        }
+        let bad = |why: String| FitError::Measured(why);
+        let f: Figures = serde_json::from_str(json).map_err(|e| bad(e.to_string()))?;
+        if f.plant != plant {
+            return Err(bad(format!(
+                "it is a run of {}, this deployment's plant is {plant}",
+                f.plant
+            )));
+        }
+        let from = f.tick_instructions_from.unwrap_or_default();
+        let machine = from
+            .strip_prefix("qemu:")
+            .and_then(crate::targets::find)
+            .ok_or_else(|| bad(format!("its ticks were not measured in the loop ({from})")))?;
+        let tick_instructions = f
+            .tick_instructions
+            .filter(|v| v.is_finite() && *v >= 0.0)
+            .ok_or_else(|| bad("it has no instructions per tick".into()))?;
+        Ok(InTheLoop {
+            machine: machine.machine,
+            tick_instructions,
+        })
+    }
 }
 
 /// Why no verdict could be given.
@@ -99,50 +129,19 @@ pub enum FitError {
         /// The file.
         file: &'static str,
     },
+    /// A report given as measured in the loop is not one for this deployment.
+    #[error("measured report: {0}")]
+    Measured(String),
 }
 
-/// A board's flash and RAM lengths from its linker script's `MEMORY` block.
-///
-/// ```
-/// let m0 = firmware_sim::targets::find("microbit").unwrap();
-/// assert_eq!(firmware_sim::fit::memory(m0), Some((256 * 1024, 16 * 1024)));
-/// ```
-pub fn memory(target: &TargetSpec) -> Option<(u64, u64)> {
-    let (_, map) = MEMORY_MAPS.iter().find(|(m, _)| *m == target.machine)?;
-    let length = |region: &str| -> Option<u64> {
-        let line = map.lines().find(|l| l.trim_start().starts_with(region))?;
-        let value = line
-            .split("LENGTH")
-            .nth(1)?
-            .trim_start_matches([' ', '='])
-            .trim();
-        let (digits, unit) = value.split_at(value.find(|c: char| !c.is_ascii_digit())?);
-        let n: u64 = digits.parse().ok()?;
-        Some(match unit.trim() {
-            "K" => n * 1024,
-            "M" => n * 1024 * 1024,
-            _ => n,
-        })
-    };
-    Some((length("FLASH")?, length("RAM")?))
-}
-
-/// A measured figure of `firmware/budgets.toml` (parsed) for a core and plant
-/// (`<plant>_<key>` for a plant other than the pendulum), and whether it is that plant's.
+/// A measured figure of `firmware/budgets.toml` (parsed) for a core and plant (its table
+/// `[<machine>.<plant>]`, else the [`FALLBACK_PLANT`]'s), and whether it is that plant's.
 fn budget(budgets: &toml::Table, machine: &str, plant: &str, key: &str) -> Option<(u64, bool)> {
     let core = budgets.get(machine)?;
-    let prefix = plant.split('-').next().unwrap_or(plant);
-    let own = if plant == FALLBACK_PLANT {
-        core.get(key)
-    } else {
-        core.get(format!("{prefix}_{key}"))
-    };
-    match own.and_then(toml::Value::as_integer) {
-        Some(v) => Some((v as u64, true)),
-        None => core
-            .get(key)
-            .and_then(toml::Value::as_integer)
-            .map(|v| (v as u64, false)),
+    let figure = |plant: &str| core.get(plant)?.get(key)?.as_integer().map(|v| v as u64);
+    match figure(plant) {
+        Some(v) => Some((v, true)),
+        None => figure(FALLBACK_PLANT).map(|v| (v, false)),
     }
 }
 
@@ -188,18 +187,23 @@ pub fn footprint(
 }
 
 /// Every core's verdict for the policy file in the scenario's deployment (`filtered`: with
-/// its safety filter), smallest core first.
+/// its safety filter), smallest core first; a core `measured` in the loop is judged by its
+/// measured tick instead of its model.
 pub fn fit<M: Model>(
     scenario: &Resolved<M>,
     policy: &[u8],
     filtered: bool,
+    measured: &[InTheLoop],
 ) -> Result<Vec<Fit>, FitError> {
-    let loaded = Policy::<{ controller::mcu::LAYERS }, { controller::mcu::WIDTH }>::load(policy)
+    let loaded = Policy::<{ deployment::mcu::LAYERS }, { deployment::mcu::WIDTH }>::load(policy)
         .map_err(FitError::Policy)?;
     let ops = OpCount::of(loaded.header());
     TARGETS
         .iter()
-        .map(|t| fit_on(t, scenario, ops, policy.len() as u64, filtered))
+        .map(|t| {
+            let measured = measured.iter().find(|m| m.machine == t.machine);
+            fit_on(t, scenario, ops, policy.len() as u64, filtered, measured)
+        })
         .collect()
 }
 
@@ -210,6 +214,7 @@ fn fit_on<M: Model>(
     ops: OpCount,
     policy_bytes: u64,
     filtered: bool,
+    measured: Option<&InTheLoop>,
 ) -> Result<Fit, FitError> {
     let sc = &scenario.scenario;
     let plant = scenario.env.spec().name;
@@ -225,24 +230,39 @@ fn fit_on<M: Model>(
         budget_fraction: sc.mcu.budget_fraction,
     };
     let cost = TickCost::model(ops, &mcu, filtered, sc.control_period_s, plant);
-    if !cost.tick_cycles.is_finite() {
+    if !cost.cycles.tick_cycles.is_finite() {
         return Err(unmeasured("timing model", "timing.toml"));
     }
+    let (tick_instructions, tick_us, tick_measured, tick_from) = match measured {
+        Some(m) => (
+            m.tick_instructions,
+            m.tick_instructions / f64::from(t.clock_hz) * 1e6,
+            true,
+            format!("qemu:{}", t.machine),
+        ),
+        None => (
+            cost.cycles.tick_cycles,
+            cost.tick_us,
+            cost.cycles.io_measured,
+            "model".to_string(),
+        ),
+    };
     let memory_use = footprint(t, plant, policy_bytes)?;
     let (flash, ram) = (memory_use.flash_bytes, memory_use.ram_bytes);
-    let (board_flash, board_ram) = memory(t).ok_or_else(|| unmeasured("memory map", "memory/"))?;
+    let (board_flash, board_ram) = (u64::from(t.flash.bytes), u64::from(t.ram.bytes));
     Ok(Fit {
         machine: t.machine,
         core: t.core,
         clock_hz: t.clock_hz,
-        tick_instructions: cost.tick_cycles,
-        tick_us: cost.tick_us,
+        tick_instructions,
+        tick_us,
         budget_us: cost.budget_us,
         flash_bytes: flash,
         board_flash_bytes: board_flash,
         ram_bytes: ram,
         board_ram_bytes: board_ram,
-        measured_for_plant: cost.io_measured && memory_use.measured_for_plant,
-        fits: !cost.misses() && flash <= board_flash && ram <= board_ram,
+        measured_for_plant: tick_measured && memory_use.measured_for_plant,
+        tick_from,
+        fits: tick_us <= cost.budget_us && flash <= board_flash && ram <= board_ram,
     })
 }

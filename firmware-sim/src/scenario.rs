@@ -2,7 +2,7 @@
 //!
 //! Every field is checked when the file is read; an error names the field.
 
-use controller::deployment::{Deployment, FilterSettings};
+use deployment::{Deployment, FilterSettings};
 use envs::{AnyEnv, Model, Spec};
 use safety_filter::{Barrier, LinearBarrier};
 use serde::Deserialize;
@@ -150,7 +150,7 @@ impl Mcu {
         &self,
     ) -> Option<(
         &'static crate::targets::TargetSpec,
-        crate::targets::TimingModel,
+        deployment::cost::TimingModel,
     )> {
         let spec = crate::targets::find(&self.target)?;
         Some((spec, spec.timing()?))
@@ -372,7 +372,7 @@ pub const MAX_SCENARIO_BYTES: u64 = 1 << 20;
 /// The most control ticks an episode may have: 10^7 ticks is 2.8 hours at 1 kHz.
 pub const MAX_TICKS: u32 = 10_000_000;
 /// The most ticks of sensor latency: the controller's command history holds one more.
-pub const MAX_LATENCY_TICKS: u32 = controller::mcu::QUEUE as u32 - 1;
+pub const MAX_LATENCY_TICKS: u32 = deployment::mcu::QUEUE as u32 - 1;
 
 /// A checked scenario with names resolved to indices, for the plants of `M` (every `envs`
 /// plant, or a user's own: `envs::Episode<TheirPlant>`).
@@ -464,7 +464,7 @@ impl<M: Model> Resolved<M> {
         let mut channels = heapless::Vec::new();
         for c in &self.channels {
             // One channel per state component: the plant's state dimension fits.
-            let _ = channels.push(controller::deployment::Channel {
+            let _ = channels.push(deployment::Channel {
                 low: c.low,
                 high: c.high,
                 wrap: c.wrap,
@@ -494,7 +494,7 @@ impl<M: Model> Resolved<M> {
     /// [`Resolved::deployment`], encoded as the firmware reads it.
     pub fn deployment_bytes(&self, filtered: bool) -> Vec<u8> {
         let mut out = vec![0u8; 4096];
-        let n = controller::deployment::encode(&self.deployment(filtered), &mut out)
+        let n = deployment::encode(&self.deployment(filtered), &mut out)
             .expect("a deployment config fits in 4 KiB");
         out.truncate(n);
         out
@@ -622,18 +622,6 @@ impl Scenario {
             return Err(field(
                 "ticks",
                 format!("must be 1 to {MAX_TICKS}, got {}", self.ticks),
-            ));
-        }
-        if !(1..=controller::deployment::MAX_PREDICTION_STEPS)
-            .contains(&self.estimator.prediction_steps)
-        {
-            return Err(field(
-                "estimator.prediction_steps",
-                format!(
-                    "must be 1 to {}, got {}",
-                    controller::deployment::MAX_PREDICTION_STEPS,
-                    self.estimator.prediction_steps
-                ),
             ));
         }
         if self.episodes == 0 {
@@ -887,7 +875,7 @@ impl Scenario {
             });
         }
 
-        Ok(Resolved {
+        let resolved = Resolved {
             env,
             substeps: substeps as u32,
             channels,
@@ -897,7 +885,14 @@ impl Scenario {
             faults,
             corrupt_policy,
             scenario: self,
-        })
+        };
+        // The deployment's own values (the prediction's steps among them) are checked once,
+        // by the check the firmware runs at boot.
+        resolved
+            .deployment(true)
+            .check_for(resolved.env.spec())
+            .map_err(|e| field("deployment", e.to_string()))?;
+        Ok(resolved)
     }
 }
 

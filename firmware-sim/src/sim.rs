@@ -16,7 +16,8 @@ use crate::report::{
     Report, ReturnRecorder,
 };
 use crate::scenario::{Fault, Resolved};
-use crate::timing::{OpCount, TickCost};
+use crate::timing::TickCost;
+use deployment::cost::OpCount;
 
 /// What a run needs besides the scenario.
 #[derive(Clone, Debug)]
@@ -450,13 +451,14 @@ pub fn run<M: Model>(
             sc.control_period_s,
             plant,
         )
+        .cycles
         .tick_cycles,
         wall_s: started.elapsed().as_secs_f64(),
     });
     (report.tick_instructions, report.tick_instructions_from) = match &report.pil {
         Some(p) => (p.instructions.map(|i| i.max as f64), Some(p.target.clone())),
         None => (
-            Some(cost.tick_cycles),
+            Some(cost.cycles.tick_cycles),
             Some(format!("model:{}", sc.mcu.target)),
         ),
     };

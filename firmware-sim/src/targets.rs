@@ -1,11 +1,6 @@
-//! The Cortex-M cores the firmware is built for: each a QEMU machine, with the Rust target
-//! and CPU its build uses and the `-icount` setting that makes its SysTick count instructions.
-//!
-//! Under `-icount shift=N` every instruction takes `2^N` ns of virtual time, and SysTick runs
-//! at the board's core clock, so a SysTick tick is `clock / 1e9 * 2^N` ticks per instruction.
-//! Each shift is the smallest that makes a tick shorter than one instruction (the counts
-//! resolve to one instruction), while the 24-bit counter still spans the slowest tick (the
-//! Cortex-M0's, about 3 million instructions, against 16 million).
+//! The boards of [`deployment::boards`] as the host drives them: QEMU set up to run a
+//! firmware ELF with instruction counting, the firmware built for a board and a deployment,
+//! and each core's measured timing model (`firmware/timing.toml`).
 //!
 //! ```
 //! use firmware_sim::targets::{TARGETS, find};
@@ -18,111 +13,30 @@
 use std::path::Path;
 use std::process::Command;
 
-/// One core, as a QEMU machine and a firmware build.
+use deployment::boards::{BOARDS, Board};
+use deployment::cost::TimingModel;
+
+/// One board, as the host runs and builds for it: its facts are the [`Board`]'s.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct TargetSpec {
-    /// QEMU machine, and the firmware's board feature of the same name.
-    pub machine: &'static str,
-    /// The core, as users name it.
-    pub core: &'static str,
-    /// QEMU's `-cpu`.
-    pub qemu_cpu: &'static str,
-    /// Rust target triple.
-    pub triple: &'static str,
-    /// rustc's `-C target-cpu`.
-    pub rustc_cpu: &'static str,
-    /// `-icount shift`.
-    pub icount_shift: u8,
-    /// The board's core clock in QEMU (and SysTick's), Hz.
-    pub clock_hz: u32,
-    /// Whether the core has the DSP extension (SXTB16, SMLAD), which the int8 kernel uses.
-    pub dsp: bool,
-    /// Its floating-point unit: `none`, `f32` or `f32+f64`.
-    pub fpu: &'static str,
-}
+pub struct TargetSpec(pub &'static Board);
 
-/// Every target, smallest core first.
-pub const TARGETS: [TargetSpec; 6] = [
-    TargetSpec {
-        machine: "microbit",
-        core: "Cortex-M0",
-        qemu_cpu: "cortex-m0",
-        triple: "thumbv6m-none-eabi",
-        rustc_cpu: "cortex-m0",
-        icount_shift: 6,
-        clock_hz: 16_000_000,
-        dsp: false,
-        fpu: "none",
-    },
-    TargetSpec {
-        machine: "mps2-an385",
-        core: "Cortex-M3",
-        qemu_cpu: "cortex-m3",
-        triple: "thumbv7m-none-eabi",
-        rustc_cpu: "cortex-m3",
-        icount_shift: 6,
-        clock_hz: 25_000_000,
-        dsp: false,
-        fpu: "none",
-    },
-    TargetSpec {
-        machine: "netduinoplus2",
-        core: "Cortex-M4F",
-        qemu_cpu: "cortex-m4",
-        triple: "thumbv7em-none-eabihf",
-        rustc_cpu: "cortex-m4",
-        icount_shift: 3,
-        clock_hz: 168_000_000,
-        dsp: true,
-        fpu: "f32",
-    },
-    TargetSpec {
-        machine: "mps2-an500",
-        core: "Cortex-M7",
-        qemu_cpu: "cortex-m7",
-        triple: "thumbv7em-none-eabihf",
-        rustc_cpu: "cortex-m7",
-        icount_shift: 6,
-        clock_hz: 25_000_000,
-        dsp: true,
-        fpu: "f32+f64",
-    },
-    TargetSpec {
-        machine: "mps2-an505",
-        core: "Cortex-M33",
-        qemu_cpu: "cortex-m33",
-        triple: "thumbv8m.main-none-eabihf",
-        rustc_cpu: "cortex-m33",
-        icount_shift: 6,
-        clock_hz: 20_000_000,
-        dsp: true,
-        fpu: "f32",
-    },
-    TargetSpec {
-        machine: "mps3-an547",
-        core: "Cortex-M55",
-        qemu_cpu: "cortex-m55",
-        triple: "thumbv8m.main-none-eabihf",
-        rustc_cpu: "cortex-m55",
-        icount_shift: 6,
-        clock_hz: 32_000_000,
-        dsp: true,
-        fpu: "f32+f64",
-    },
-];
-
-impl TargetSpec {
-    /// How long `instructions` take at this core's clock, microseconds (one instruction per
-    /// cycle: no flash wait states or pipeline effects).
-    ///
-    /// ```
-    /// let m0 = firmware_sim::targets::find("microbit").unwrap();
-    /// assert_eq!(m0.tick_us(16_000), 1000.0);
-    /// ```
-    pub fn tick_us(&self, instructions: u64) -> f64 {
-        instructions as f64 / f64::from(self.clock_hz) * 1e6
+impl std::ops::Deref for TargetSpec {
+    type Target = Board;
+    fn deref(&self) -> &Board {
+        self.0
     }
 }
+
+/// Every target, smallest core first: [`BOARDS`].
+pub const TARGETS: [TargetSpec; BOARDS.len()] = {
+    let mut out = [TargetSpec(&BOARDS[0]); BOARDS.len()];
+    let mut i = 0;
+    while i < BOARDS.len() {
+        out[i] = TargetSpec(&BOARDS[i]);
+        i += 1;
+    }
+    out
+};
 
 /// The target with this QEMU machine name.
 pub fn find(machine: &str) -> Option<&'static TargetSpec> {
@@ -186,7 +100,7 @@ impl TargetSpec {
         config: &[u8],
         policy: Option<&Path>,
     ) -> Result<std::path::PathBuf, String> {
-        let plant = controller::deployment::plant_of(config).map_err(|e| e.to_string())?;
+        let plant = deployment::plant_of(config).map_err(|e| e.to_string())?;
         let folder = firmware_dir.join(self.target_dir(&plant));
         std::fs::create_dir_all(&folder).map_err(|e| format!("{}: {e}", folder.display()))?;
         let path = folder.join("deployment.config");
@@ -230,10 +144,12 @@ impl TargetSpec {
         let mut cmd = Command::new(cargo);
         cmd.current_dir(&dir)
             .args(["build", "--release", "--quiet", "--no-default-features"])
+            // `firmware/<feature>`: the firmware crate's own features, or those of the
+            // `firmware` dependency of a user's firmware crate (`examples/dc-motor/firmware`).
             .arg("--features")
             .arg(match feature {
-                Some(f) => format!("{},{f}", self.machine),
-                None => self.machine.to_string(),
+                Some(f) => format!("firmware/{},firmware/{f}", self.machine),
+                None => format!("firmware/{}", self.machine),
             })
             .args(["--target", self.triple])
             .arg("--target-dir")
@@ -280,51 +196,6 @@ impl TargetSpec {
     /// The cargo target folder of a build, relative to `firmware/`.
     fn target_dir(&self, folder: &str) -> std::path::PathBuf {
         Path::new("target").join(format!("{}-{folder}", self.machine))
-    }
-}
-
-/// A target's measured cost model, from `firmware/timing.toml`: instructions, counted under
-/// QEMU, at one per cycle (no flash wait states or pipeline effects).
-#[derive(Clone, Debug, PartialEq, serde::Deserialize, serde::Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct TimingModel {
-    /// The int8 kernel's inner loop, per multiply-accumulate.
-    pub per_mac: f64,
-    /// Per output neuron beyond its MACs (row overhead, requantisation).
-    pub per_output: f64,
-    /// The rest of one inference.
-    pub per_inference: f64,
-    /// One call of the embedded safety filter.
-    pub per_filter_call: f64,
-    /// The rest of a control tick (sample checks, the estimator's prediction, actuator
-    /// limits) for each plant's built-in deployment, by plant name: measured per plant, since
-    /// each plant's model costs differently.
-    pub per_tick: std::collections::BTreeMap<String, f64>,
-}
-
-/// The plant whose rest-of-tick figure costs a plant measured on no core.
-pub const FALLBACK_PLANT: &str = "pendulum";
-
-impl TimingModel {
-    /// The rest of a tick for `plant`, and whether it was measured for that plant (else it is
-    /// the [`FALLBACK_PLANT`]'s).
-    ///
-    /// ```
-    /// let m4f = firmware_sim::targets::find("netduinoplus2").unwrap().timing().unwrap();
-    /// assert!(m4f.rest_of_tick("cartpole-swingup").1);
-    /// assert!(!m4f.rest_of_tick("dc-motor").1);
-    /// ```
-    pub fn rest_of_tick(&self, plant: &str) -> (f64, bool) {
-        match self.per_tick.get(plant) {
-            Some(c) => (*c, true),
-            None => (
-                self.per_tick
-                    .get(FALLBACK_PLANT)
-                    .copied()
-                    .unwrap_or(f64::NAN),
-                false,
-            ),
-        }
     }
 }
 

@@ -336,6 +336,79 @@ fn fit_names_the_cores_that_host_a_deployment_and_exits_1_when_none_does() {
 }
 
 #[test]
+fn fit_takes_a_core_measured_in_the_loop_over_its_model() {
+    let dir = tempfile::tempdir().unwrap();
+    let fit = |extra: &[&str]| {
+        let mut args = vec!["fit", "--policy", POLICY, "--scenario", "pendulum"];
+        args.extend_from_slice(extra);
+        firmware_sim(&args)
+    };
+    // A run in the loop on the M4F whose worst tick was 5 million instructions (30 ms at
+    // 168 MHz, beyond the 25 ms budget): that core no longer fits, the others still do.
+    let report = dir.path().join("report.json");
+    let slow = r#"{"plant": "pendulum", "tick_instructions": 5000000.0, "tick_instructions_from": "qemu:netduinoplus2"}"#;
+    std::fs::write(&report, slow).unwrap();
+    let o = fit(&["--measured", report.to_str().unwrap()]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let table = String::from_utf8_lossy(&o.stdout);
+    let m4f = table.lines().find(|l| l.starts_with("Cortex-M4F")).unwrap();
+    assert!(
+        m4f.contains("5000000")
+            && m4f.contains("does not fit (tick measured on qemu:netduinoplus2)"),
+        "{table}"
+    );
+    assert!(
+        table.contains("5 of 6 cores host this pendulum deployment\n"),
+        "{table}"
+    );
+    // A modelled run, or another plant's, is not a measurement of this deployment: exit 2.
+    for (text, why) in [
+        (
+            r#"{"plant": "pendulum", "tick_instructions": 1.0, "tick_instructions_from": "model:netduinoplus2"}"#,
+            "not measured in the loop",
+        ),
+        (
+            r#"{"plant": "cartpole-swingup", "tick_instructions": 1.0, "tick_instructions_from": "qemu:netduinoplus2"}"#,
+            "a run of cartpole-swingup",
+        ),
+        ("not json", "measured report"),
+    ] {
+        std::fs::write(&report, text).unwrap();
+        let o = fit(&["--measured", report.to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(2));
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(why) && err.lines().count() == 1, "{err}");
+    }
+}
+
+#[test]
+fn a_scenario_whose_deployment_the_firmware_would_refuse_is_refused_first() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("zero-steps.toml");
+    let text =
+        firmware_sim::scenario::BUILT_IN[0].1.to_string() + "\n[estimator]\nprediction_steps = 0\n";
+    std::fs::write(&path, text).unwrap();
+    let o = firmware_sim(&[
+        "bundle",
+        "--scenario",
+        path.to_str().unwrap(),
+        "--out",
+        dir.path().join("c").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("deployment") && err.contains("prediction steps out of range"),
+        "{err}"
+    );
+}
+
+#[test]
 fn a_baseline_fails_the_run_when_a_figure_grows_beyond_the_tolerance() {
     let dir = tempfile::tempdir().unwrap();
     let (old, new) = (dir.path().join("old"), dir.path().join("new"));

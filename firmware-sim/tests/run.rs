@@ -100,7 +100,9 @@ fn runs_are_deterministic_and_filters_agree() {
     );
     let none = go(pendulum(), FilterKind::None, 3);
     assert!(
-        none.qp.is_none() && none.interventions == 0 && none.timing.unwrap().filter_cycles == 0.0
+        none.qp.is_none()
+            && none.interventions == 0
+            && none.timing.unwrap().cycles.filter_cycles == 0.0
     );
 }
 
@@ -271,7 +273,7 @@ fn the_pendulum_deployment_meets_its_deadline_on_every_core_at_its_clock() {
             t.tick_us,
             t.budget_us
         );
-        assert!(t.io_measured, "{}", target.machine);
+        assert!(t.cycles.io_measured, "{}", target.machine);
         assert_eq!(r.deadline_misses, 0, "{}", target.machine);
         assert!(r.passed, "{}: {:?}", target.machine, r.failures);
     }

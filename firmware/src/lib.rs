@@ -4,27 +4,37 @@
 //!
 //! One build is for one board, chosen by a cargo feature named after its QEMU machine
 //! (`netduinoplus2`, the default, `microbit`, `mps2-an385`, `mps2-an500`, `mps2-an505`,
-//! `mps3-an547`); `build.rs` picks the board's memory map from `memory/`, and the target
+//! `mps3-an547`); `build.rs` writes the board's memory map from `deployment::boards`, and the target
 //! triple and `-C target-cpu` come with it (`firmware_sim::targets` lists them).
 //!
-//! Not here: the control task (`controller`), the binaries' reports (`src/main.rs`,
-//! `src/bin/pil.rs`).
+//! The processor-in-the-loop server is [`pil::run`], generic over the plant: the `pil` binary
+//! runs it for the deployment's built-in plant, and a user's firmware crate for its own
+//! (`examples/dc-motor/firmware`), without editing this crate.
+//!
+//! Not here: the control task (`controller`), the golden and closed-loop report
+//! (`src/main.rs`).
 #![no_std]
 
 mod board;
+pub mod pil;
 
 pub use board::{BOARD, BOOT_BUFFER, Uart};
+/// The reset handler's entry point (`cortex-m-rt`), for a firmware crate's `main`.
+pub use cortex_m_rt::entry;
+// Every binary of this crate, and of a firmware crate built on it, panics through
+// semihosting: the message on QEMU's stderr, then exit.
+use panic_semihosting as _;
 
 include!(concat!(env!("OUT_DIR"), "/plant.rs"));
 
-/// The control task this build ships: the MCU's capacities ([`controller::mcu`]) and the one
-/// plant its deployment config names ([`Plant`]).
-pub type Mcu<'a> = controller::Controller<
+/// The control task this build ships: the MCU's capacities ([`deployment::mcu`]) and a plant
+/// model, by default the one its deployment config names ([`Plant`]).
+pub type Mcu<'a, M = Plant> = controller::Controller<
     'a,
-    { controller::mcu::LAYERS },
-    { controller::mcu::WIDTH },
-    { controller::mcu::QUEUE },
-    Plant,
+    { deployment::mcu::LAYERS },
+    { deployment::mcu::WIDTH },
+    { deployment::mcu::QUEUE },
+    M,
 >;
 
 use cortex_m::peripheral::{SYST, syst::SystClkSource};

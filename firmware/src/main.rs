@@ -18,12 +18,11 @@
 #![no_std]
 #![no_main]
 
-use controller::mcu;
 use cortex_m_rt::entry;
 use cortex_m_semihosting::hprintln;
+use deployment::mcu;
 use envs::{Env, MAX_OBS_DIM, MAX_STATE_DIM, Model};
 use firmware::{Mcu, Plant, Timer, exit, paint_stack, stack_high_water};
-use panic_semihosting as _;
 use policy_core::format::Aligned;
 use policy_core::golden::GoldenVectors;
 use policy_core::kernel::{self, Requant};
@@ -190,7 +189,7 @@ fn main() -> ! {
         calib_ticks
     );
 
-    let (booted, load_ticks) = timer.time(|| Mcu::boot(&POLICY.0, CONFIG));
+    let (booted, load_ticks) = timer.time(|| Mcu::<Plant>::boot(&POLICY.0, CONFIG));
     let mut controller = match booted {
         Ok(c) => c,
         Err(e) => {

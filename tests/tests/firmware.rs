@@ -17,6 +17,7 @@ use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 use controller::{Controller, mcu};
+use deployment::cost::{OpCount, PerPlant, TimingModel};
 use e2e_tests::{build_firmware, firmware_dir, fixture, target};
 use envs::{Env, Episode, pendulum::Pendulum};
 use firmware_sim::targets::TargetSpec;
@@ -130,8 +131,16 @@ fn sizes(elf: &Path) -> (u64, u64, u64) {
     (flash, ram, policy_core)
 }
 
+/// A rest-of-tick table with one plant's figure.
+fn rest_of_tick(plant: &str, instructions: f64) -> PerPlant {
+    let mut table = PerPlant::new();
+    let name = heapless::String::try_from(plant).expect("a plant name fits");
+    table.insert(name, instructions).expect("one plant fits");
+    table
+}
+
 /// The timing model's figures as `firmware/timing.toml` writes them.
-fn fitted(machine: &str, m: &firmware_sim::targets::TimingModel) -> String {
+fn fitted(machine: &str, m: &TimingModel) -> String {
     let per_tick = m
         .per_tick
         .iter()
@@ -150,7 +159,7 @@ fn fitted(machine: &str, m: &firmware_sim::targets::TimingModel) -> String {
 /// ones) away fails, with the figures to write there.
 fn check_timing_model(
     spec: &TargetSpec,
-    measured: &firmware_sim::targets::TimingModel,
+    measured: &TimingModel,
     kernel_terms: bool,
     failures: &mut Vec<String>,
 ) {
@@ -168,7 +177,12 @@ fn check_timing_model(
         (merged.per_inference, merged.per_filter_call) =
             (measured.per_inference, measured.per_filter_call);
     }
-    merged.per_tick.extend(measured.per_tick.clone());
+    for (plant, c) in &measured.per_tick {
+        merged
+            .per_tick
+            .insert(plant.clone(), *c)
+            .expect("timing.toml's plants fit the model's table");
+    }
     let fit = fitted(spec.machine, &merged);
     println!("measured timing model:\n{fit}");
     let within = |ours: f64, rel: f64, floor: f64| (rel * ours.abs()).max(floor);
@@ -226,7 +240,7 @@ fn check_timing_model(
 /// sizes by alignment when unrelated code changes.
 fn slack(key: &str, budget: u64) -> u64 {
     match key {
-        "tick_instructions" | "cartpole_tick_instructions" => budget / 1000,
+        "tick_instructions" => budget / 1000,
         // Millions of instructions from ticks: the calibration's one-tick resolution is
         // 3 parts in a million of them.
         "pixel_inference_instructions" => budget / 100_000 + 16,
@@ -239,30 +253,32 @@ fn slack(key: &str, budget: u64) -> u64 {
 /// budget) fails, below it prints the new figure.
 fn within_budget(
     budgets: &toml::Value,
-    machine: &str,
+    table: &str,
     key: &str,
     figure: u64,
     failures: &mut Vec<String>,
 ) {
-    let Some(budget) = budgets
-        .get(machine)
+    // `<machine>` or `<machine>.<plant>`.
+    let Some(budget) = table
+        .split('.')
+        .try_fold(budgets, |t, name| t.get(name))
         .and_then(|t| t.get(key))
         .and_then(toml::Value::as_integer)
     else {
         failures.push(format!(
-            "no budget [{machine}] {key} in firmware/budgets.toml (measured {figure})"
+            "no budget [{table}] {key} in firmware/budgets.toml (measured {figure})"
         ));
         return;
     };
     let budget = budget as u64;
-    println!("[{machine}] {key}: {figure} (budget {budget})");
+    println!("[{table}] {key}: {figure} (budget {budget})");
     if figure > budget + slack(key, budget) {
         failures.push(format!(
-            "[{machine}] {key} regressed: {figure} > budget {budget} + {}",
+            "[{table}] {key} regressed: {figure} > budget {budget} + {}",
             slack(key, budget)
         ));
     } else if figure < budget {
-        println!("  improvement: set [{machine}] {key} = {figure} in firmware/budgets.toml");
+        println!("  improvement: set [{table}] {key} = {figure} in firmware/budgets.toml");
     }
 }
 
@@ -427,16 +443,15 @@ fn bit_exact_and_within_budget(machine: &str) {
         .map(|l| f64::from(l.outputs))
         .sum();
     let per_output = row_overhead + requant;
-    let measured = firmware_sim::targets::TimingModel {
+    let measured = TimingModel {
         per_mac,
         per_output,
         per_inference: inference as f64 - per_mac * macs as f64 - per_output * outputs,
         per_filter_call: filter_instr as f64,
-        per_tick: [(
-            "pendulum".to_string(),
+        per_tick: rest_of_tick(
+            "pendulum",
             tick_instr as f64 - (inference + filter_instr) as f64,
-        )]
-        .into(),
+        ),
     };
     let mut failures = Vec::new();
     check_timing_model(spec, &measured, true, &mut failures);
@@ -452,16 +467,21 @@ fn bit_exact_and_within_budget(machine: &str) {
     }
 
     let budgets = budgets();
-    for (key, figure) in [
-        ("inference_instructions", inference),
-        ("filter_instructions", filter_instr),
-        ("tick_instructions", tick_instr),
-        ("flash_bytes", flash),
-        ("task_flash_bytes", flash - embedded_policy_bytes(&elf)),
-        ("ram_bytes", static_ram + stack),
-        ("policy_core_code_bytes", policy_core_code),
+    let pendulum = format!("{machine}.pendulum");
+    for (table, key, figure) in [
+        (machine, "inference_instructions", inference),
+        (machine, "filter_instructions", filter_instr),
+        (machine, "policy_core_code_bytes", policy_core_code),
+        (&pendulum, "tick_instructions", tick_instr),
+        (&pendulum, "flash_bytes", flash),
+        (
+            &pendulum,
+            "task_flash_bytes",
+            flash - embedded_policy_bytes(&elf),
+        ),
+        (&pendulum, "ram_bytes", static_ram + stack),
     ] {
-        within_budget(&budgets, machine, key, figure, &mut failures);
+        within_budget(&budgets, table, key, figure, &mut failures);
     }
     assert!(failures.is_empty(), "{failures:#?}");
 }
@@ -531,17 +551,15 @@ fn cartpole_closed_loop_within_budget(machine: &str) {
     let per_tick = instructions_per_systick(&stdout);
     let tick_instr = (num(closed, "tick_ticks_max") as f64 * per_tick).round() as u64;
     let model = spec.timing().expect("a timing model for every target");
-    let ops = firmware_sim::timing::OpCount::of(controller.policy().header());
-    let inference = ops.macs as f64 * model.per_mac
-        + ops.outputs as f64 * model.per_output
-        + model.per_inference;
+    let ops = OpCount::of(controller.policy().header());
+    let inference = model.inference(ops);
     let rest = tick_instr as f64 - inference - model.per_filter_call;
     println!(
         "{} ({machine}): cartpole closed-loop tick at most {tick_instr} instructions; modelled inference {inference:.0}, filter {:.0}, rest {rest:.0}",
         spec.core, model.per_filter_call
     );
-    let measured = firmware_sim::targets::TimingModel {
-        per_tick: [("cartpole-swingup".to_string(), rest)].into(),
+    let measured = TimingModel {
+        per_tick: rest_of_tick("cartpole-swingup", rest),
         ..model
     };
     let mut failures = Vec::new();
@@ -549,15 +567,13 @@ fn cartpole_closed_loop_within_budget(machine: &str) {
     let budgets = budgets();
     let stack = num(&records(&stdout, "memory")[0], "stack_bytes");
     let (flash, static_ram, _) = sizes(&elf);
+    let cartpole = format!("{machine}.cartpole-swingup");
     for (key, figure) in [
-        ("cartpole_tick_instructions", tick_instr),
-        (
-            "cartpole_task_flash_bytes",
-            flash - embedded_policy_bytes(&elf),
-        ),
-        ("cartpole_ram_bytes", static_ram + stack),
+        ("tick_instructions", tick_instr),
+        ("task_flash_bytes", flash - embedded_policy_bytes(&elf)),
+        ("ram_bytes", static_ram + stack),
     ] {
-        within_budget(&budgets, machine, key, figure, &mut failures);
+        within_budget(&budgets, &cartpole, key, figure, &mut failures);
     }
     assert!(failures.is_empty(), "{failures:#?}");
 }

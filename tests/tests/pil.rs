@@ -124,7 +124,7 @@ fn bad_bundles_and_frames_are_refused_on(machine: &str) {
         };
     }
     let mut bytes = vec![0u8; 1024];
-    let n = controller::deployment::encode(&config, &mut bytes).unwrap();
+    let n = deployment::encode(&config, &mut bytes).unwrap();
     let why = refused(&policy, &bytes[..n]);
     assert!(why.contains("barrier"), "{why}");
     // A policy wider than the compiled capacity (64): a 3-16-16-1 policy fits, a 96-wide

@@ -1,9 +1,12 @@
 //! A plant of the user's own, outside the `envs` crate: a DC gearmotor driven by a voltage,
 //! swinging an unbalanced arm to a set angle. It implements `envs`' traits ([`Plant`],
-//! [`ControlAffine`], [`StepReward`]) and nothing else; the two binaries give it the whole
-//! `trainer` command ([`trainer::environment::register`]) and the whole `firmware-sim`
-//! command (`firmware_sim::cli::main::<Episode<DcMotor>>`), and `dc-motor.toml` is its
-//! scenario. No enum of the workspace names it.
+//! [`ControlAffine`], [`StepReward`], with the f32 forms the MCU computes in) and nothing
+//! else; the two binaries give it the whole `trainer` command
+//! (`trainer::environment::register`) and the whole `firmware-sim` command
+//! (`firmware_sim::cli::main::<Episode<DcMotor>>`), `firmware/` its control task on a Cortex-M
+//! core (`firmware::pil::run::<Episode<DcMotor>>`), and `dc-motor.toml` is its scenario. No
+//! enum of the workspace names it. Without its `host` feature (the binaries' trainer and
+//! firmware-sim) the crate is `no_std`.
 //!
 //! Not here: anything the workspace's crates do already.
 //!
@@ -27,8 +30,11 @@
 //! assert!(f[1] < 0.0 && g[1] > 0.0);
 //! assert_eq!(DcMotor::SPEC.name, "dc-motor");
 //! ```
+#![cfg_attr(not(feature = "host"), no_std)]
 #![forbid(unsafe_code)]
 
+use envs::bounded::Bounded;
+use envs::real::Real;
 use envs::rng::NumpyRng;
 use envs::{ControlAffine, Plant, Spec, StepReward};
 use serde::{Deserialize, Serialize};
@@ -82,6 +88,34 @@ impl DcMotor {
     }
 }
 
+/// The model's coefficients in one arithmetic (f64 on the host, f32 for the MCU's prediction),
+/// worked out once per use.
+#[derive(Clone, Copy)]
+struct Gains<R> {
+    /// `K² / (J R) + b / J`, 1/s.
+    damping: R,
+    /// `m g l / J`, rad/s².
+    gravity: R,
+    /// `K / (J R)`, rad/s² per V.
+    voltage: R,
+}
+
+impl DcMotor {
+    fn gains<R: Real>(&self) -> Gains<R> {
+        Gains {
+            damping: R::constant(self.damping()),
+            gravity: R::constant(self.gravity_torque / self.inertia),
+            voltage: R::constant(self.voltage_gain()),
+        }
+    }
+}
+
+/// `f(x)`, in any [`Real`].
+fn drift_in<R: Real>(k: Gains<R>, x: &[R], f: &mut [R]) {
+    f[0] = x[1];
+    f[1] = -k.damping * x[1] - k.gravity * x[0].sin();
+}
+
 /// The arm's angle error from [`TARGET`], wrapped into `[-pi, pi)`.
 fn angle_error(theta: f64) -> f64 {
     envs::wrap(
@@ -128,6 +162,17 @@ impl Plant for DcMotor {
         obs[2] = self.state[1] as f32;
     }
 
+    /// The observation in f32 alone, for the MCU's single-precision FPU (the f64 form's libm
+    /// sine and cosine run in software there).
+    fn observe_f32(&self, state: &[f32], obs: &mut [f32]) -> bool {
+        let pi = core::f32::consts::PI;
+        let e = envs::wrap(state[0] - TARGET as f32, -pi, pi);
+        obs[0] = envs::bounded::cos(e);
+        obs[1] = envs::bounded::sin(e);
+        obs[2] = state[1];
+        true
+    }
+
     fn advance(&mut self, action: &[f32]) -> (f64, bool) {
         let before = self.state;
         let v = f64::from(action[0].clamp(-MAX_VOLTAGE, MAX_VOLTAGE));
@@ -149,17 +194,42 @@ impl StepReward for DcMotor {
 
 impl ControlAffine for DcMotor {
     fn drift(&self, x: &[f64], f: &mut [f64]) {
-        f[0] = x[1];
-        f[1] = -self.damping() * x[1] - self.gravity_torque / self.inertia * libm::sin(x[0]);
+        drift_in(self.gains(), x, f);
     }
 
     fn input_matrix(&self, _x: &[f64], g: &mut [f64]) {
         g[0] = 0.0;
         g[1] = self.voltage_gain();
     }
+
+    /// `f(x)` in f32 with its rounding error bounded, for the safety filter's f32 path on the
+    /// MCU (without it the filter computes in f64).
+    fn drift_bounded(&self, x: &[Bounded], f: &mut [Bounded]) -> bool {
+        drift_in(self.gains(), x, f);
+        true
+    }
+
+    fn input_matrix_bounded(&self, _x: &[Bounded], g: &mut [Bounded]) -> bool {
+        let k = self.gains::<Bounded>();
+        g[0] = Bounded::constant(0.0);
+        g[1] = k.voltage;
+        true
+    }
+
+    /// The model in f32, for the prediction on an MCU's single-precision FPU (without it the
+    /// firmware predicts in software f64: 77,247 instructions a tick on the Cortex-M4F).
+    /// Its error against the f64 integration is bounded by `tests/prediction.rs`.
+    fn rk4_f32(&self, x: &mut [f32], u: &[f32], dt: f32, steps: u32) -> bool {
+        let k = self.gains::<f32>();
+        envs::rk4_steps::<f32, 2>(x, u, dt, steps, |x, f, g| {
+            drift_in(k, x, f);
+            g[0] = 0.0;
+            g[1] = k.voltage;
+        })
+    }
 }
 
-#[cfg(test)]
+#[cfg(all(test, feature = "host"))]
 mod tests {
     use super::*;
     use envs::{Env, Episode};

@@ -1,6 +1,9 @@
 //! The user's own plant end to end, through the workspace's commands as libraries: train it,
-//! export its int8 policy, and run that through the simulated firmware with its own scenario
-//! file, with and without the safety filter.
+//! export its int8 policy, run that through the simulated firmware with its own scenario
+//! file, with and without the safety filter, and in the loop on QEMU's Cortex-M4F with the
+//! firmware crate of its own (`firmware/`, the workspace's `firmware` crate as a library,
+//! unedited). Needs `qemu-system-arm` and the `thumbv7em-none-eabihf` target (`.ci/run`
+//! installs both); without them the test fails.
 
 use std::path::Path;
 use std::process::{Command, Output};
@@ -59,7 +62,90 @@ fn the_dc_motor_trains_exports_and_runs_through_the_firmware_behind_its_filter()
         "{text}"
     );
 
-    // Without it the same policy over-speeds from some starts: exit 1, violations reported.
+    // In the loop on the Cortex-M4F: its own firmware crate, built for the scenario, gives
+    // the simulated firmware's commands bit for bit, and its measured ticks meet the deadline.
+    let firmware = concat!(env!("CARGO_MANIFEST_DIR"), "/firmware");
+    let built = run(
+        sim,
+        &[
+            "build-firmware",
+            "--target",
+            "qemu:netduinoplus2",
+            "--scenario",
+            scenario,
+            "--firmware-dir",
+            firmware,
+        ],
+    );
+    ok(&built);
+    let elf = Path::new(String::from_utf8_lossy(&built.stdout).trim()).join("dc-motor-firmware");
+    let pil = dir.path().join("pil");
+    let out = run(
+        sim,
+        &[
+            "run",
+            "--policy",
+            p,
+            "--scenario",
+            scenario,
+            "--episodes",
+            "5",
+            "--target",
+            "qemu:netduinoplus2",
+            "--firmware",
+            elf.to_str().unwrap(),
+            "--report",
+            pil.to_str().unwrap(),
+        ],
+    );
+    ok(&out);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    // The README and BENCHMARKS.md quote this run: 750 of 750 ticks, at most 14,495
+    // instructions (the seed and the instruction count are deterministic).
+    assert!(
+        stdout.contains("in the loop on qemu:netduinoplus2: 750 of 750 ticks bit-identical")
+            && stdout.contains(" max 14495 ")
+            && stdout.contains(", 0 deadline misses"),
+        "{stdout}"
+    );
+
+    // The plant's f32 forms (observation, prediction, the filter's model) keep the whole
+    // tick within 2.5 times the policy and the filter, as the firmware test gates the
+    // built-in plants.
+    let report_json = pil.join("report.json");
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report_json).unwrap()).unwrap();
+    let tick = r["pil"]["instructions"]["max"].as_f64().unwrap();
+    let core = r["timing"]["policy_cycles"].as_f64().unwrap()
+        + r["timing"]["filter_cycles"].as_f64().unwrap();
+    assert!(
+        tick <= 2.5 * core,
+        "tick {tick} against policy and filter {core}"
+    );
+
+    // `fit` judges the M4F by that measured tick, not by the pendulum's figures.
+    let out = run(
+        sim,
+        &[
+            "fit",
+            "--policy",
+            p,
+            "--scenario",
+            scenario,
+            "--measured",
+            report_json.to_str().unwrap(),
+        ],
+    );
+    ok(&out);
+    let table = String::from_utf8_lossy(&out.stdout);
+    let m4f = table.lines().find(|l| l.starts_with("Cortex-M4F")).unwrap();
+    assert!(
+        m4f.contains("fits (tick measured on qemu:netduinoplus2"),
+        "{table}"
+    );
+
+    // Without the filter the same policy over-speeds from some starts: exit 1, violations
+    // reported.
     let bare = dir.path().join("unfiltered");
     let b = bare.to_str().unwrap();
     let out = run(

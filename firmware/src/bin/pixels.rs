@@ -18,7 +18,6 @@ use cortex_m::peripheral::SYST;
 use cortex_m_rt::{entry, exception};
 use cortex_m_semihosting::hprintln;
 use firmware::{Timer, exit, paint_stack, stack_high_water};
-use panic_semihosting as _;
 use policy_core::format::Aligned;
 use policy_core::golden::GoldenVectors;
 use policy_core::{PixelPolicy, PixelScratch};

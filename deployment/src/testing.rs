@@ -1,7 +1,7 @@
 //! A deployment config for documentation examples, property tests and the fuzzer: a pendulum
 //! at 20 Hz with 12-bit-style channel ranges, one tick of latency and a swing-rate barrier.
 
-use crate::deployment::{Channel, Deployment, FilterSettings, encode};
+use crate::{Channel, Deployment, FilterSettings, encode};
 use safety_filter::Barrier;
 
 /// Capacity of [`pendulum_deployment_bytes`]' buffer.

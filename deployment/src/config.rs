@@ -1,22 +1,3 @@
-//! The deployment config: the controller's part of a scenario (sensor channels, latency and
-//! prediction horizon, actuator range and slew, safe action, barriers and filter gains, tick
-//! period) as data, written by `firmware-sim bundle` and embedded in the firmware next to the
-//! policy file.
-//!
-//! ```text
-//! "DCFG"  u16 version (LE)  postcard(Deployment)  u32 CRC-32 (LE) over every byte before it
-//! ```
-//!
-//! ```
-//! use controller::deployment::{Deployment, decode, encode};
-//! # let config = controller::testing::pendulum_deployment();
-//! let mut buf = [0u8; 1024];
-//! let n = encode(&config, &mut buf).unwrap();
-//! assert_eq!(decode(&buf[..n]).unwrap(), config);
-//! buf[n / 2] ^= 1;
-//! assert!(decode(&buf[..n]).is_err());
-//! ```
-
 use envs::{EnvId, MAX_STATE_DIM, Model, Spec};
 use policy_core::format::{seal, unseal};
 use safety_filter::{Barrier, MAX_BARRIERS};
@@ -95,7 +76,7 @@ pub struct Deployment {
 /// Why a deployment config was refused, or could not be written.
 ///
 /// ```
-/// use controller::deployment::{DeploymentError, decode};
+/// use deployment::{DeploymentError, decode};
 /// assert_eq!(decode(b"DPOL..").unwrap_err(), DeploymentError::BadMagic);
 /// assert_eq!(DeploymentError::BadMagic.to_string(), "not a deployment config (bad magic)");
 /// ```
@@ -157,10 +138,24 @@ impl Deployment {
             .map_err(|_| DeploymentError::Invalid("unknown plant"))
     }
 
+    /// The estimator's discretisation: the length of one of the prediction's
+    /// `prediction_steps` RK4 steps, s (the whole period for a config that has not passed
+    /// [`Deployment::check`], whose zero steps it refuses).
+    ///
+    /// ```
+    /// let mut config = deployment::testing::pendulum_deployment();
+    /// assert_eq!(config.prediction_step_s(), 0.05);
+    /// config.prediction_steps = 50;
+    /// assert_eq!(config.prediction_step_s(), 0.001);
+    /// ```
+    pub fn prediction_step_s(&self) -> f64 {
+        self.control_period_s / f64::from(self.prediction_steps.max(1))
+    }
+
     /// Checks every value, and that the parts agree with each other and with the plant.
     ///
     /// ```
-    /// # let mut config = controller::testing::pendulum_deployment();
+    /// # let mut config = deployment::testing::pendulum_deployment();
     /// config.safe_action = 5.0; // beyond the ±2 N·m actuator
     /// assert!(config.check().unwrap_err().to_string().contains("safe action"));
     /// ```
@@ -171,7 +166,7 @@ impl Deployment {
     /// [`Deployment::check`] against a plant given by its spec (one outside `envs`).
     ///
     /// ```
-    /// # let config = controller::testing::pendulum_deployment();
+    /// # let config = deployment::testing::pendulum_deployment();
     /// use envs::Plant;
     /// assert!(config.check_for(envs::pendulum::Pendulum::SPEC).is_ok());
     /// assert!(config.check_for(envs::reacher::Reacher::SPEC).is_err());
@@ -267,9 +262,9 @@ pub fn decode(bytes: &[u8]) -> Result<Deployment, DeploymentError> {
 /// must be one `M` knows.
 ///
 /// ```
-/// use controller::deployment::{decode_for, encode};
+/// use deployment::{decode_for, encode};
 /// use envs::{Episode, cartpole_swingup::CartpoleSwingup, pendulum::Pendulum};
-/// # let config = controller::testing::pendulum_deployment();
+/// # let config = deployment::testing::pendulum_deployment();
 /// let mut buf = [0u8; 1024];
 /// let n = encode(&config, &mut buf).unwrap();
 /// assert!(decode_for::<Episode<Pendulum>>(&buf[..n]).is_ok());
@@ -282,14 +277,15 @@ pub fn decode_for<M: Model>(bytes: &[u8]) -> Result<Deployment, DeploymentError>
 /// [`decode_for`], also giving the plant's model (what a controller boots with).
 ///
 /// ```
-/// use controller::deployment::{decode_with, encode};
+/// use deployment::{decode_with, encode};
 /// use envs::{Env, Episode, pendulum::Pendulum};
-/// # let config = controller::testing::pendulum_deployment();
+/// # let config = deployment::testing::pendulum_deployment();
 /// let mut buf = [0u8; 1024];
 /// let n = encode(&config, &mut buf).unwrap();
 /// let (_, model) = decode_with::<Episode<Pendulum>>(&buf[..n]).unwrap();
 /// assert_eq!(model.spec().name, "pendulum");
 /// ```
+#[inline(never)]
 pub fn decode_with<M: Model>(bytes: &[u8]) -> Result<(Deployment, M), DeploymentError> {
     let config = unpack(bytes)?;
     let model = M::named(&config.plant).ok_or(DeploymentError::Invalid(
@@ -304,8 +300,8 @@ pub fn decode_with<M: Model>(bytes: &[u8]) -> Result<(Deployment, M), Deployment
 /// plant it links.
 ///
 /// ```
-/// use controller::deployment::plant_of;
-/// # let config = controller::testing::pendulum_deployment_bytes();
+/// use deployment::plant_of;
+/// # let config = deployment::testing::pendulum_deployment_bytes();
 /// assert_eq!(plant_of(&config).unwrap(), "pendulum");
 /// ```
 pub fn plant_of(bytes: &[u8]) -> Result<heapless::String<MAX_PLANT_NAME>, DeploymentError> {

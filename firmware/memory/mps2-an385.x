@@ -1,6 +1,0 @@
-/* MPS2 AN385 (Cortex-M3): code in ZBT SSRAM1 (4 MiB at 0), data in ZBT SSRAM2/3 (4 MiB). */
-MEMORY
-{
-  FLASH : ORIGIN = 0x00000000, LENGTH = 4M
-  RAM   : ORIGIN = 0x20000000, LENGTH = 4M
-}

@@ -1,0 +1,161 @@
+//! Processor in the loop: the control task on the board, driven tick by tick by
+//! `firmware-sim run --target qemu:<machine>` over the board's UART (`controller::link`'s frames).
+//! [`run`] boots the `controller` crate from the policy file and deployment config the host
+//! sends (the same checks as from flash: on any error it refuses, and answers every tick with
+//! a bad frame), then answers each sample with the command, the status word and the tick's
+//! SysTick count (instructions under `-icount`, through the calibration it reports at boot).
+//!
+//! Generic over the plant model, so a firmware crate of a user's own plant is this one call
+//! (`examples/dc-motor/firmware`):
+//!
+//! ```ignore
+//! #![no_std]
+//! #![no_main]
+//! #[firmware::entry]
+//! fn main() -> ! {
+//!     firmware::pil::run::<envs::Episode<dc_motor::DcMotor>>()
+//! }
+//! ```
+
+use controller::link::{self, HostFrame, LinkError, MAX_TICK_FRAME, TargetFrame};
+use envs::Model;
+use policy_core::format::Aligned;
+
+use crate::{BOOT_BUFFER, Mcu, Timer, Uart, exit};
+
+fn send(uart: &mut Uart, frame: &TargetFrame) {
+    let mut out = [0u8; MAX_TICK_FRAME + link::MAX_ERROR + 16];
+    if let Ok(n) = link::encode(frame, &mut out) {
+        uart.write(&out[..n]);
+    }
+}
+
+/// Serves the link for ever with the control task of plant model `M` (a bundle for another
+/// plant is refused at boot).
+///
+/// The boot frame's buffer is a static; the controller, which borrows the policy in it, lives
+/// in this frame, which never returns (a static cannot have the plant's generic type).
+pub fn run<M: Model>() -> ! {
+    let Some(peripherals) = cortex_m::Peripherals::take() else {
+        exit(false)
+    };
+    let mut timer = Timer::new(peripherals.SYST);
+    let mut uart = Uart::new();
+    let (calibration_instructions, calibration_ticks) = crate::calibrate(&mut timer);
+    send(
+        &mut uart,
+        &TargetFrame::Ready {
+            calibration_instructions,
+            calibration_ticks,
+        },
+    );
+    // The boot frame's buffer lives as long as the controller that borrows the policy in it.
+    let Some(buf) = cortex_m::singleton!(: Aligned<[u8; BOOT_BUFFER]> = Aligned([0; BOOT_BUFFER]))
+    else {
+        exit(false)
+    };
+    // The first frame must boot the controller. If it does not (a bad frame, a refused
+    // bundle), the target refuses every frame after it: it never drives the actuator.
+    let mut slot: Option<Mcu<'_, M>> = None;
+    match boot(&mut uart, &mut buf.0, &mut slot) {
+        Some(controller) => serve(controller, &mut uart, &mut timer),
+        None => refuse(&mut uart),
+    }
+}
+
+/// Reads the boot frame into `buf` and boots the controller from it into `slot`, answering
+/// `Booted`; or answers why not and returns `None`. The controller is written in place into
+/// `slot` and this function's temporaries leave the stack before the tick loop: the
+/// micro:bit has 16 KiB of RAM for everything.
+///
+/// The policy file is moved to the start of `buf` (aligned) first: in the frame it follows a
+/// tag and a length, and the DSP kernel reads its weights with aligned loads, as from flash.
+#[inline(never)]
+fn boot<'p, 's, M: Model>(
+    uart: &mut Uart,
+    buf: &'p mut [u8],
+    slot: &'s mut Option<Mcu<'p, M>>,
+) -> Option<&'s mut Mcu<'p, M>> {
+    let base = buf.as_ptr() as usize;
+    let at = |s: &[u8]| s.as_ptr() as usize - base..s.as_ptr() as usize - base + s.len();
+    let parts = match uart.read_frame(buf) {
+        None => Err(TargetFrame::BadFrame(LinkError::TooLong)),
+        Some(n) => match link::decode::<HostFrame<'_>>(&mut buf[..n]) {
+            Ok(HostFrame::Boot { policy, config }) => Ok((at(policy), at(config))),
+            Ok(_) => Err(TargetFrame::BadFrame(LinkError::OutOfOrder)),
+            Err(e) => Err(TargetFrame::BadFrame(e)),
+        },
+    };
+    let refusal = match parts {
+        Ok((mut policy, config)) => {
+            // The config follows the policy in the frame, so the move leaves it whole.
+            if config.start >= policy.len() {
+                buf.copy_within(policy.clone(), 0);
+                policy = 0..policy.len();
+            }
+            let buf: &'p [u8] = buf;
+            match Mcu::boot_into(slot, &buf[policy], &buf[config]) {
+                Ok(()) => {
+                    send(uart, &TargetFrame::Booted { error: None });
+                    return slot.as_mut();
+                }
+                Err(e) => booted_with(&e),
+            }
+        }
+        Err(refusal) => refusal,
+    };
+    send(uart, &refusal);
+    None
+}
+
+/// The answer to a refused bundle: why, in words. Out of line, as `Policy::load` is: the
+/// boot is the deepest the stack goes.
+#[inline(never)]
+fn booted_with(e: &controller::BootError) -> TargetFrame {
+    let mut text = heapless::String::new();
+    let _ = core::fmt::write(&mut text, format_args!("{e}"));
+    TargetFrame::Booted { error: Some(text) }
+}
+
+/// Answers every frame after a failed boot as out of order: the target never drives the
+/// actuator.
+#[inline(never)]
+fn refuse(uart: &mut Uart) -> ! {
+    loop {
+        let mut buf = [0u8; MAX_TICK_FRAME];
+        let _ = uart.read_frame(&mut buf);
+        send(uart, &TargetFrame::BadFrame(LinkError::OutOfOrder));
+    }
+}
+
+/// The tick loop. Out of line, so that its buffers are not on the stack while the controller
+/// boots, the deepest the stack goes: on the micro:bit the boot needs 8 KiB of stack with them
+/// and 7 KiB without, of the 7.7 KiB the boot buffer leaves.
+#[inline(never)]
+fn serve<M: Model>(controller: &mut Mcu<'_, M>, uart: &mut Uart, timer: &mut Timer) -> ! {
+    let mut buf = [0u8; MAX_TICK_FRAME];
+    loop {
+        let Some(n) = uart.read_frame(&mut buf) else {
+            send(uart, &TargetFrame::BadFrame(LinkError::TooLong));
+            continue;
+        };
+        let reply = match link::decode::<HostFrame>(&mut buf[..n]) {
+            Ok(HostFrame::Tick { sample }) => {
+                let (tick, ticks) = timer.time(|| controller.tick(sample.as_deref()));
+                TargetFrame::Tick {
+                    command: tick.command,
+                    policy_action: tick.policy_action,
+                    status: tick.status.0,
+                    ticks,
+                }
+            }
+            Ok(HostFrame::Reset) => {
+                controller.reset();
+                TargetFrame::Reset
+            }
+            Ok(HostFrame::Boot { .. }) => TargetFrame::BadFrame(LinkError::OutOfOrder),
+            Err(e) => TargetFrame::BadFrame(e),
+        };
+        send(uart, &reply);
+    }
+}
