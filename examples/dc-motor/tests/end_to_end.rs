@@ -44,7 +44,17 @@ fn the_dc_motor_trains_exports_and_runs_through_the_firmware_behind_its_filter()
             "--seed", "0", "--out", r, "--quiet",
         ],
     ));
-    ok(&run(trainer, &["export", "--run", r, "--out", p]));
+    let export = run(trainer, &["export", "--run", r, "--out", p]);
+    ok(&export);
+    // The README's figures of this run (seed 0 gives the same policy on the same machine).
+    let readme = include_str!("../../../README.md");
+    let quoted = "return float -17.64, int8 -17.71 (0.39% worse)";
+    assert!(
+        String::from_utf8_lossy(&export.stdout).contains(quoted)
+            && readme.contains("eval return -17.64 (int8 -17.71, 0.39% worse)"),
+        "{}",
+        String::from_utf8_lossy(&export.stdout)
+    );
     let eval = run(trainer, &["eval", "--policy", p, "--episodes", "5"]);
     ok(&eval);
     assert!(String::from_utf8_lossy(&eval.stdout).starts_with("dc-motor: eval return"));
@@ -52,10 +62,15 @@ fn the_dc_motor_trains_exports_and_runs_through_the_firmware_behind_its_filter()
     // Behind the filter no tick exceeds the gearbox's 15 rad/s, and the run passes.
     let filtered = dir.path().join("filtered");
     let f = filtered.to_str().unwrap();
-    ok(&run(
+    let out = run(
         sim,
         &["run", "--policy", p, "--scenario", scenario, "--report", f],
-    ));
+    );
+    ok(&out);
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("0 violating ticks in 0 episodes")
+            && readme.contains("behind the filter 0\nof 7,500 ticks exceed 15 rad/s")
+    );
     let text = report(&filtered);
     assert!(
         text.contains("\"plant\": \"dc-motor\"") && text.contains("\"violations\": 0"),
@@ -169,6 +184,12 @@ fn the_dc_motor_trains_exports_and_runs_through_the_firmware_behind_its_filter()
         String::from_utf8_lossy(&out.stdout)
     );
     assert!(!report(&bare).contains("\"violations\": 0"));
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("8 violating ticks in 2 episodes")
+            && readme.contains("(`--filter none`) 8 ticks in 2 of 50 episodes do"),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
 
     // The workspace's own commands do not know the plant: a one-line refusal, exit 2.
     let out = run(
