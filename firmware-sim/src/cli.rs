@@ -90,7 +90,8 @@ enum Command {
         /// repository's pendulum fixture; the `pil` binary takes its policy over the link).
         #[arg(long)]
         policy: Option<PathBuf>,
-        /// The firmware's folder.
+        /// The firmware crate's folder: `firmware/`, or a firmware crate of your own plant
+        /// built on it (`examples/dc-motor/firmware`: its binary is the crate's name).
         #[arg(long, default_value = "firmware")]
         firmware_dir: PathBuf,
     },
