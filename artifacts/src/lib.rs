@@ -6,8 +6,13 @@
 //! - [`write_atomic`] and [`replace_with`]: a file is replaced whole or not at all (temporary
 //!   file in the same folder, fsync, rename, fsync of the folder), with the permissions an
 //!   ordinary `create` gives (0666 less the umask), not a temporary file's 0600.
+//!   An existing path that is not a regular file (a device, a pipe, a folder) is never
+//!   replaced; [`check_output`] also refuses an existing file a command would replace
+//!   unless it was asked to (`--force`).
 //! - [`register_font`]: the embedded DejaVu Sans for PNG plots, so no system fonts are needed.
 //! - [`exit`]: 0 ok, 1 the work ran and a check failed, 2 bad input or I/O.
+//! - [`stdout`] and [`outln!`]: results on standard output; a reader that goes away (`| head`)
+//!   ends the command quietly with [`exit::CLOSED`] instead of a panic.
 //!
 //! Not here: what the files hold (each command's own modules).
 //!
@@ -36,6 +41,52 @@ pub mod exit {
     pub const CHECK_FAILED: u8 = 1;
     /// Bad input (arguments, files, values) or an I/O error: the work could not run.
     pub const BAD_INPUT: u8 = 2;
+    /// Standard output's reader went away before the command finished (128 + SIGPIPE, the
+    /// status coreutils and ripgrep end with then).
+    pub const CLOSED: u8 = 141;
+}
+
+/// Results on standard output. A write to a closed pipe ends the process quietly with
+/// [`exit::CLOSED`] (Rust's `println!` panics there); another write error is one line on
+/// stderr and [`exit::BAD_INPUT`].
+///
+/// ```
+/// artifacts::stdout::write("a result\n");
+/// artifacts::outln!("{} of {}", 3, 4);
+/// ```
+pub mod stdout {
+    use std::io::Write;
+
+    /// Writes `text` to standard output and flushes it.
+    pub fn write(text: &str) {
+        let mut out = std::io::stdout().lock();
+        match out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => {
+                std::process::exit(i32::from(super::exit::CLOSED))
+            }
+            Err(e) => {
+                eprintln!("standard output: {e}");
+                std::process::exit(i32::from(super::exit::BAD_INPUT))
+            }
+        }
+    }
+}
+
+/// `println!` through [`stdout::write`]: a closed pipe ends the command quietly.
+#[macro_export]
+macro_rules! outln {
+    ($($arg:tt)*) => {
+        $crate::stdout::write(&format!("{}\n", format_args!($($arg)*)))
+    };
+}
+
+/// `print!` through [`stdout::write`].
+#[macro_export]
+macro_rules! out {
+    ($($arg:tt)*) => {
+        $crate::stdout::write(&format!($($arg)*))
+    };
 }
 
 /// Parses the command line; a usage error (an unknown flag, a value not among the possible
@@ -53,6 +104,24 @@ pub fn parse_args<C: clap::Parser>(command: &str) -> C {
             std::process::exit(i32::from(exit::BAD_INPUT));
         }
     }
+}
+
+/// `text` for a one-line message on a terminal: control characters (a NUL, an escape, a
+/// newline from a file's contents) are shown as escapes, not sent raw.
+///
+/// ```
+/// assert_eq!(artifacts::printable("plant `a\0b\x1b[2J`"), "plant `a\\0b\\u{1b}[2J`");
+/// ```
+pub fn printable(text: &str) -> String {
+    text.chars()
+        .map(|c| {
+            if c.is_control() {
+                c.escape_debug().to_string()
+            } else {
+                c.to_string()
+            }
+        })
+        .collect()
 }
 
 /// Folds clap's multi-line error into one line, without its "error:" prefix and the hint to
@@ -118,6 +187,12 @@ pub fn read_bounded(path: &Path, limit: u64) -> Result<Vec<u8>, ReadError> {
         path: path.to_path_buf(),
         source,
     };
+    // A FIFO with no writer blocks in open(): look before opening.
+    if !std::fs::metadata(path).map_err(io)?.is_file() {
+        return Err(ReadError::NotAFile {
+            path: path.to_path_buf(),
+        });
+    }
     let file = std::fs::File::open(path).map_err(io)?;
     let meta = file.metadata().map_err(io)?;
     if !meta.is_file() {
@@ -139,6 +214,62 @@ pub fn read_bounded(path: &Path, limit: u64) -> Result<Vec<u8>, ReadError> {
         return Err(too_large());
     }
     Ok(bytes)
+}
+
+/// Why an output path was refused before anything was written.
+///
+/// ```
+/// let err = artifacts::check_output("/dev/null".as_ref(), true).unwrap_err();
+/// assert_eq!(err.to_string(), "/dev/null: exists and is not a regular file; refusing to replace it");
+/// ```
+#[derive(Debug, thiserror::Error)]
+pub enum OutputError {
+    /// A device, pipe, socket or folder is at the path.
+    #[error("{path}: exists and is not a regular file; refusing to replace it")]
+    NotAFile {
+        /// The path.
+        path: PathBuf,
+    },
+    /// A file is at the path and the command was not told to replace it.
+    #[error("{path}: exists; pass --force to replace it")]
+    Exists {
+        /// The path.
+        path: PathBuf,
+    },
+}
+
+/// Checks that `path` can take a command's output: nothing there, or a regular file that
+/// `force` allows replacing (a dangling symbolic link counts as nothing: the write replaces
+/// the link, not its target).
+///
+/// ```
+/// let dir = tempfile::tempdir().unwrap();
+/// let path = dir.path().join("out.policy");
+/// assert!(artifacts::check_output(&path, false).is_ok());
+/// std::fs::write(&path, b"old").unwrap();
+/// assert!(matches!(artifacts::check_output(&path, false), Err(artifacts::OutputError::Exists { .. })));
+/// assert!(artifacts::check_output(&path, true).is_ok());
+/// assert!(artifacts::check_output(dir.path(), true).is_err());
+/// ```
+pub fn check_output(path: &Path, force: bool) -> Result<(), OutputError> {
+    match std::fs::symlink_metadata(path) {
+        Err(_) => Ok(()),
+        Ok(m) if m.file_type().is_symlink() && std::fs::metadata(path).is_err() => Ok(()),
+        Ok(_) => match std::fs::metadata(path) {
+            Ok(m) if m.is_file() => {
+                if force {
+                    Ok(())
+                } else {
+                    Err(OutputError::Exists {
+                        path: path.to_path_buf(),
+                    })
+                }
+            }
+            _ => Err(OutputError::NotAFile {
+                path: path.to_path_buf(),
+            }),
+        },
+    }
 }
 
 /// Replaces `path` with `bytes` atomically.
@@ -172,11 +303,21 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
 /// let err = artifacts::replace_with(&path, |_| Err(std::io::Error::other("no plot")));
 /// assert!(err.is_err() && !path.exists());
 /// assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
+/// // A device is not replaced.
+/// assert!(artifacts::write_atomic("/dev/null".as_ref(), b"x").is_err());
 /// ```
 pub fn replace_with(
     path: &Path,
     write: impl FnOnce(&Path) -> std::io::Result<()>,
 ) -> std::io::Result<()> {
+    // A device node, pipe or folder at the path is never renamed over.
+    // (The caller names the path.)
+    if let Err(OutputError::NotAFile { .. }) = check_output(path, true) {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            "exists and is not a regular file; refusing to replace it",
+        ));
+    }
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
@@ -206,6 +347,32 @@ pub fn replace_with(
         d.sync_all()?;
     }
     Ok(())
+}
+
+/// Removes the temporary files [`replace_with`] leaves in `dir` for the files `names` when
+/// the process is killed mid-write (`.NAME.XXXXXX`); for a folder's owner, under its lock.
+///
+/// ```
+/// let dir = tempfile::tempdir().unwrap();
+/// std::fs::write(dir.path().join(".checkpoint.bin.a1B2c3.bin"), b"half").unwrap();
+/// std::fs::write(dir.path().join("checkpoint.bin"), b"whole").unwrap();
+/// artifacts::remove_temporaries(dir.path(), &["checkpoint.bin"]);
+/// assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+/// ```
+pub fn remove_temporaries(dir: &Path, names: &[&str]) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let file = entry.file_name();
+        let Some(file) = file.to_str() else { continue };
+        let temporary = names
+            .iter()
+            .any(|n| file.starts_with(&format!(".{n}.")) && file.len() > n.len() + 2);
+        if temporary && entry.file_type().is_ok_and(|t| t.is_file()) {
+            let _ = std::fs::remove_file(entry.path());
+        }
+    }
 }
 
 /// Registers the embedded DejaVu Sans as plotters' `sans-serif` (once per process).

@@ -157,3 +157,19 @@ proptest! {
         let _ = controller::link::decode::<controller::link::TargetFrame>(&mut copy);
     }
 }
+
+#[test]
+fn the_boards_boot_buffers_hold_what_the_link_sends() {
+    for b in &deployment::boards::BOARDS {
+        let buffer = b.boot_buffer as usize;
+        assert!(buffer <= controller::link::MAX_BOOT_FRAME, "{}", b.machine);
+        // Every board but the two smallest takes the link's largest boot frame.
+        let small = matches!(b.machine, "microbit" | "mps2-an385");
+        assert_eq!(
+            buffer == controller::link::MAX_BOOT_FRAME,
+            !small,
+            "{}",
+            b.machine
+        );
+    }
+}

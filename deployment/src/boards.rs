@@ -81,10 +81,19 @@ pub struct Board {
     pub flash: Region,
     /// Where the static data and the stack go.
     pub ram: Region,
+    /// Bytes of the processor-in-the-loop firmware's boot-frame buffer (the policy file, the
+    /// deployment config and the COBS overhead): the link's largest boot frame, 36 KiB,
+    /// where the RAM holds it; 6.25 KiB on the 16 KiB micro:bit (a 64-64 int8 actor's
+    /// 5,784-byte file fits) and on the M3 built alike.
+    pub boot_buffer: u32,
 }
 
 const KIB: u32 = 1024;
 const MIB: u32 = 1024 * KIB;
+/// The link's largest boot frame (`controller::link::MAX_BOOT_FRAME`).
+const LINK_BOOT_FRAME: u32 = 36 * KIB;
+/// The boot buffer that leaves the micro:bit's 16 KiB room for the controller and its stack.
+const SMALL_BOOT_BUFFER: u32 = 6 * KIB + 256;
 
 /// Every board, smallest core first.
 pub const BOARDS: [Board; 6] = [
@@ -107,6 +116,7 @@ pub const BOARDS: [Board; 6] = [
             origin: 0x2000_0000,
             bytes: 16 * KIB,
         },
+        boot_buffer: SMALL_BOOT_BUFFER,
     },
     Board {
         machine: "mps2-an385",
@@ -127,6 +137,7 @@ pub const BOARDS: [Board; 6] = [
             origin: 0x2000_0000,
             bytes: 4 * MIB,
         },
+        boot_buffer: SMALL_BOOT_BUFFER,
     },
     Board {
         machine: "netduinoplus2",
@@ -147,6 +158,7 @@ pub const BOARDS: [Board; 6] = [
             origin: 0x2000_0000,
             bytes: 128 * KIB,
         },
+        boot_buffer: LINK_BOOT_FRAME,
     },
     Board {
         machine: "mps2-an500",
@@ -167,6 +179,7 @@ pub const BOARDS: [Board; 6] = [
             origin: 0x2000_0000,
             bytes: 4 * MIB,
         },
+        boot_buffer: LINK_BOOT_FRAME,
     },
     Board {
         machine: "mps2-an505",
@@ -187,6 +200,7 @@ pub const BOARDS: [Board; 6] = [
             origin: 0x3800_0000,
             bytes: 2 * MIB,
         },
+        boot_buffer: LINK_BOOT_FRAME,
     },
     Board {
         machine: "mps3-an547",
@@ -207,8 +221,31 @@ pub const BOARDS: [Board; 6] = [
             origin: 0x3000_0000,
             bytes: 512 * KIB,
         },
+        boot_buffer: LINK_BOOT_FRAME,
     },
 ];
+
+/// The boot buffer of the board with this QEMU machine name, for a `const` (the firmware's
+/// static buffer).
+///
+/// ```
+/// assert_eq!(deployment::boards::boot_buffer_of("microbit"), Some(6400));
+/// assert_eq!(deployment::boards::boot_buffer_of("esp32"), None);
+/// ```
+pub const fn boot_buffer_of(machine: &str) -> Option<u32> {
+    let mut i = 0;
+    while i < BOARDS.len() {
+        if BOARDS[i]
+            .machine
+            .as_bytes()
+            .eq_ignore_ascii_case(machine.as_bytes())
+        {
+            return Some(BOARDS[i].boot_buffer);
+        }
+        i += 1;
+    }
+    None
+}
 
 /// The board with this QEMU machine name.
 ///

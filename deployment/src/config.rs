@@ -285,7 +285,6 @@ pub fn decode_for<M: Model>(bytes: &[u8]) -> Result<Deployment, DeploymentError>
 /// let (_, model) = decode_with::<Episode<Pendulum>>(&buf[..n]).unwrap();
 /// assert_eq!(model.spec().name, "pendulum");
 /// ```
-#[inline(never)]
 pub fn decode_with<M: Model>(bytes: &[u8]) -> Result<(Deployment, M), DeploymentError> {
     let config = unpack(bytes)?;
     let model = M::named(&config.plant).ok_or(DeploymentError::Invalid(

@@ -150,6 +150,9 @@ enum Command {
         /// The file to write (atomically).
         #[arg(long)]
         out: PathBuf,
+        /// Replace OUT if it exists.
+        #[arg(long)]
+        force: bool,
     },
 }
 
@@ -204,6 +207,9 @@ struct RunArgs {
     /// reporters read it), atomically.
     #[arg(long, value_name = "FILE")]
     junit: Option<PathBuf>,
+    /// Replace the --junit file if it exists.
+    #[arg(long)]
+    force: bool,
 }
 
 /// Parses the process's arguments, runs the command for the plants of `M` and gives its exit
@@ -214,7 +220,7 @@ pub fn main<M: Model>() -> ExitCode {
     match execute::<M>(cli) {
         Ok(code) => ExitCode::from(code),
         Err(e) => {
-            eprintln!("firmware-sim: {e}");
+            eprintln!("firmware-sim: {}", artifacts::printable(&e));
             ExitCode::from(exit::BAD_INPUT)
         }
     }
@@ -235,7 +241,7 @@ fn execute<M: Model>(cli: Cli) -> Result<u8, String> {
                 .map_err(|e| e.to_string())?;
             let config = scenario.deployment_bytes(true);
             let dir = spec.build_firmware_for(&firmware_dir, &config, policy.as_deref())?;
-            println!("{}", dir.display());
+            artifacts::outln!("{}", dir.display());
             return Ok(exit::OK);
         }
         Command::Fit {
@@ -264,7 +270,7 @@ fn execute<M: Model>(cli: Cli) -> Result<u8, String> {
             } else {
                 fit_table(&rows, scenario.env.spec().name)
             };
-            let _ = std::io::Write::write_all(&mut std::io::stdout().lock(), text.as_bytes());
+            artifacts::stdout::write(&text);
             return Ok(if rows.iter().any(|r| r.fits) {
                 exit::OK
             } else {
@@ -275,13 +281,15 @@ fn execute<M: Model>(cli: Cli) -> Result<u8, String> {
             scenario,
             no_filter,
             out,
+            force,
         } => {
+            artifacts::check_output(&out, force).map_err(|e| e.to_string())?;
             let scenario = Scenario::load(&scenario)
                 .and_then(Scenario::resolve_for::<M>)
                 .map_err(|e| e.to_string())?;
             let bytes = scenario.deployment_bytes(!no_filter);
             artifacts::write_atomic(&out, &bytes).map_err(|e| format!("{}: {e}", out.display()))?;
-            println!("{}: {} bytes", out.display(), bytes.len());
+            artifacts::outln!("{}: {} bytes", out.display(), bytes.len());
             return Ok(exit::OK);
         }
     };
@@ -319,6 +327,9 @@ fn execute<M: Model>(cli: Cli) -> Result<u8, String> {
             .map_err(|e| e.to_string())?,
     };
     let (baseline, tolerance, junit) = (&args.baseline, args.tolerance, &args.junit);
+    if let Some(path) = junit {
+        artifacts::check_output(path, args.force).map_err(|e| e.to_string())?;
+    }
     // A baseline that cannot be read is bad input, found before the run.
     let baseline = baseline
         .as_ref()
@@ -348,7 +359,7 @@ fn execute<M: Model>(cli: Cli) -> Result<u8, String> {
     };
     // The figures reach stdout even if the report cannot be written. A closed pipe
     // (`| head`) is not an error of the run.
-    let _ = std::io::Write::write_all(&mut std::io::stdout().lock(), text.as_bytes());
+    artifacts::stdout::write(&text);
     result.write(&args.report).map_err(|e| e.to_string())?;
     Ok(if result.passed {
         exit::OK

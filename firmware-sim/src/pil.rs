@@ -81,6 +81,24 @@ pub enum PilError {
     /// The target's controller refused the bundle.
     #[error("target refused to boot: {0}")]
     Refused(String),
+    /// The bundle's boot frame is longer than the target's boot buffer.
+    #[error(
+        "the bundle's boot frame ({frame} bytes: the policy file {policy}, the deployment config {config}) is larger than the {core} ({machine})'s boot buffer ({buffer} bytes); `trainer export --int8-only` writes a smaller policy file (5,784 bytes for a 64-64 actor)"
+    )]
+    BootTooLong {
+        /// The frame, bytes.
+        frame: usize,
+        /// The policy file, bytes.
+        policy: usize,
+        /// The deployment config, bytes.
+        config: usize,
+        /// The target's core.
+        core: &'static str,
+        /// Its machine.
+        machine: &'static str,
+        /// Its boot buffer, bytes.
+        buffer: u32,
+    },
 }
 
 /// One tick as the target computed it.
@@ -177,8 +195,20 @@ impl Pil {
             other => return Err(PilError::Protocol(format!("expected Ready, got {other:?}"))),
         }
         let mut frame = vec![0u8; MAX_BOOT_FRAME + 64];
-        match pil.exchange(&HostFrame::Boot { policy, config }, &mut frame)? {
+        let boot = HostFrame::Boot { policy, config };
+        let frame_bytes = link::encode(&boot, &mut frame).map_or(frame.len(), |n| n);
+        match pil.exchange(&boot, &mut frame)? {
             TargetFrame::Booted { error: None } => Ok(pil),
+            TargetFrame::BadFrame(controller::link::LinkError::TooLong) => {
+                Err(PilError::BootTooLong {
+                    frame: frame_bytes,
+                    policy: policy.len(),
+                    config: config.len(),
+                    core: target.spec.core,
+                    machine: target.spec.machine,
+                    buffer: target.spec.boot_buffer,
+                })
+            }
             TargetFrame::Booted { error: Some(e), .. } => Err(PilError::Refused(e.to_string())),
             other => Err(PilError::Protocol(format!(
                 "expected Booted, got {other:?}"

@@ -670,6 +670,18 @@ impl Scenario {
             if !(c.low.is_finite() && c.high.is_finite() && c.low < c.high) {
                 return Err(field(format!("{what}.low"), "needs finite low < high"));
             }
+            // A wrapped channel is an angle: it wraps after one turn.
+            let turn = 2.0 * std::f64::consts::PI;
+            if c.wrap && ((c.high - c.low) - turn).abs() > 1e-9 {
+                return Err(field(
+                    format!("{what}.wrap"),
+                    format!(
+                        "a wrapped channel is an angle, whose range spans one turn (high - low = 2 pi); `{}` spans {}",
+                        c.state,
+                        c.high - c.low
+                    ),
+                ));
+            }
             non_negative(&format!("{what}.noise_std"), c.noise_std)?;
             if let Some(r) = c.max_residual {
                 positive(&format!("{what}.max_residual"), r)?;
@@ -823,6 +835,19 @@ impl Scenario {
         }
         if init.low.iter().zip(&init.high).any(|(l, h)| l > h) {
             return Err(field("initial.low", "must not exceed initial.high"));
+        }
+        // Starts outside a bound would make its violation certain, not the policy's.
+        for b in &bounds {
+            let (lo, hi) = (init.low[b.index], init.high[b.index]);
+            if lo < b.low || hi > b.high {
+                return Err(field(
+                    "initial",
+                    format!(
+                        "starts `{}` from {lo} to {hi}, outside its safety bound {} to {}: those episodes would violate it at the first tick",
+                        b.name, b.low, b.high
+                    ),
+                ));
+            }
         }
 
         let mut faults = Vec::new();

@@ -24,17 +24,14 @@ fn read_reg(addr: usize) -> u32 {
     unsafe { core::ptr::read_volatile(addr as *const u32) }
 }
 
-/// Bytes of the processor-in-the-loop boot frame's buffer (policy file, deployment config,
-/// COBS overhead). On the micro:bit's 16 KiB of RAM, 6.25 KiB: bundles of policy files up to
-/// about 6.1 KiB (the pendulum's 3-64-64-1 int8 actor is 5.8 KiB, cartpole's 5-64-64-1 one
-/// 5.9 KiB); a larger bundle is refused as too long. The rest is the controller (2.4 KiB) and
-/// a 7.3 KiB stack, of which the boot, the deepest it goes, uses 6.6 KiB (measured by
-/// painting it).
-#[cfg(any(feature = "microbit", feature = "mps2-an385"))]
-pub const BOOT_BUFFER: usize = 6 * 1024 + 256;
-/// Bytes of the processor-in-the-loop boot frame's buffer: the link's largest boot frame.
-#[cfg(not(any(feature = "microbit", feature = "mps2-an385")))]
-pub const BOOT_BUFFER: usize = controller::link::MAX_BOOT_FRAME;
+/// Bytes of the processor-in-the-loop boot frame's buffer: the board's, from
+/// `deployment::boards` (on the micro:bit's 16 KiB of RAM, 6.25 KiB: the rest is the
+/// controller, 2.4 KiB, and the stack, of which the boot, the deepest it goes, uses 6.6 KiB,
+/// measured by painting it).
+pub const BOOT_BUFFER: usize = match deployment::boards::boot_buffer_of(uart::BOARD) {
+    Some(bytes) => bytes as usize,
+    None => panic!("the board is missing from deployment::boards"),
+};
 
 /// The board's polled UART.
 pub struct Uart;

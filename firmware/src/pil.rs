@@ -5,16 +5,13 @@
 //! a bad frame), then answers each sample with the command, the status word and the tick's
 //! SysTick count (instructions under `-icount`, through the calibration it reports at boot).
 //!
-//! Generic over the plant model, so a firmware crate of a user's own plant is this one call
-//! (`examples/dc-motor/firmware`):
+//! Generic over the plant model, so a firmware crate of a user's own plant is one line
+//! (`examples/dc-motor/firmware`), [`processor_in_the_loop!`](crate::processor_in_the_loop):
 //!
 //! ```ignore
 //! #![no_std]
 //! #![no_main]
-//! #[firmware::entry]
-//! fn main() -> ! {
-//!     firmware::pil::run::<envs::Episode<dc_motor::DcMotor>>()
-//! }
+//! firmware::processor_in_the_loop!(envs::Episode<dc_motor::DcMotor>);
 //! ```
 
 use controller::link::{self, HostFrame, LinkError, MAX_TICK_FRAME, TargetFrame};
@@ -30,12 +27,30 @@ fn send(uart: &mut Uart, frame: &TargetFrame) {
     }
 }
 
-/// Serves the link for ever with the control task of plant model `M` (a bundle for another
-/// plant is refused at boot).
+/// The binary's `main`: the reset handler's entry point, a static for the control task of
+/// plant model `$plant` (a static cannot be generic, so the binary declares it), and [`run`].
+#[macro_export]
+macro_rules! processor_in_the_loop {
+    ($plant:ty) => {
+        #[$crate::entry]
+        fn main() -> ! {
+            let Some(slot) = $crate::__cortex_m::singleton!(
+                : Option<$crate::Mcu<'static, $plant>> = None
+            ) else {
+                $crate::exit(false)
+            };
+            $crate::pil::run::<$plant>(slot)
+        }
+    };
+}
+
+/// Serves the link for ever with the control task of plant model `M`, booted into `slot`
+/// (a bundle for another plant is refused at boot).
 ///
-/// The boot frame's buffer is a static; the controller, which borrows the policy in it, lives
-/// in this frame, which never returns (a static cannot have the plant's generic type).
-pub fn run<M: Model>() -> ! {
+/// The boot frame's buffer and the controller, which borrows the policy in it, are statics:
+/// the stack keeps its whole room (on the micro:bit, 16 KiB of RAM hold everything, and a
+/// stack grown into the buffer would overwrite the policy's weights).
+pub fn run<M: Model>(slot: &'static mut Option<Mcu<'static, M>>) -> ! {
     let Some(peripherals) = cortex_m::Peripherals::take() else {
         exit(false)
     };
@@ -56,8 +71,7 @@ pub fn run<M: Model>() -> ! {
     };
     // The first frame must boot the controller. If it does not (a bad frame, a refused
     // bundle), the target refuses every frame after it: it never drives the actuator.
-    let mut slot: Option<Mcu<'_, M>> = None;
-    match boot(&mut uart, &mut buf.0, &mut slot) {
+    match boot(&mut uart, &mut buf.0, slot) {
         Some(controller) => serve(controller, &mut uart, &mut timer),
         None => refuse(&mut uart),
     }
@@ -65,17 +79,17 @@ pub fn run<M: Model>() -> ! {
 
 /// Reads the boot frame into `buf` and boots the controller from it into `slot`, answering
 /// `Booted`; or answers why not and returns `None`. The controller is written in place into
-/// `slot` and this function's temporaries leave the stack before the tick loop: the
+/// the static `slot` and this function's temporaries leave the stack before the tick loop: the
 /// micro:bit has 16 KiB of RAM for everything.
 ///
 /// The policy file is moved to the start of `buf` (aligned) first: in the frame it follows a
 /// tag and a length, and the DSP kernel reads its weights with aligned loads, as from flash.
 #[inline(never)]
-fn boot<'p, 's, M: Model>(
+fn boot<M: Model>(
     uart: &mut Uart,
-    buf: &'p mut [u8],
-    slot: &'s mut Option<Mcu<'p, M>>,
-) -> Option<&'s mut Mcu<'p, M>> {
+    buf: &'static mut [u8],
+    slot: &'static mut Option<Mcu<'static, M>>,
+) -> Option<&'static mut Mcu<'static, M>> {
     let base = buf.as_ptr() as usize;
     let at = |s: &[u8]| s.as_ptr() as usize - base..s.as_ptr() as usize - base + s.len();
     let parts = match uart.read_frame(buf) {
@@ -93,7 +107,7 @@ fn boot<'p, 's, M: Model>(
                 buf.copy_within(policy.clone(), 0);
                 policy = 0..policy.len();
             }
-            let buf: &'p [u8] = buf;
+            let buf: &'static [u8] = buf;
             match Mcu::boot_into(slot, &buf[policy], &buf[config]) {
                 Ok(()) => {
                     send(uart, &TargetFrame::Booted { error: None });

@@ -321,7 +321,7 @@ fn bit_exact_and_within_budget(machine: &str) {
     assert_eq!(
         config_bytes,
         scenario.deployment_bytes(true),
-        "tests/fixtures/policies/pendulum.config is stale: run `firmware-sim bundle --scenario pendulum --out tests/fixtures/policies/pendulum.config`"
+        "tests/fixtures/policies/pendulum.config is stale: run `firmware-sim bundle --scenario pendulum --out tests/fixtures/policies/pendulum.config --force`"
     );
 
     let policy_bytes = fixture("pendulum-td3-tiny-int8.policy");

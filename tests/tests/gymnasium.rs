@@ -220,7 +220,7 @@ fn metrics_without_wall_clock(dir: &Path) -> Vec<String> {
     std::fs::read_to_string(dir.join("metrics.csv"))
         .unwrap()
         .lines()
-        .map(|l| l.rsplitn(3, ',').nth(2).unwrap().to_string())
+        .map(|l| l.rsplitn(4, ',').nth(3).unwrap().to_string())
         .collect()
 }
 

@@ -132,6 +132,24 @@ fn bad_bundles_and_frames_are_refused_on(machine: &str) {
     let wide = wide_policy();
     let why = refused(&wide, &pendulum.deployment_bytes(true));
     assert!(why.contains("width of 96"), "{why}");
+    // A default export (its f32 weights in: 23,712 bytes) on the micro:bit: the boot frame
+    // is longer than its buffer, and the message says by how much and what to do.
+    if machine == "microbit" {
+        let big = fixture("pendulum-td3-tiny.policy");
+        match Pil::start(&target, &big, &pendulum.deployment_bytes(true)) {
+            Err(e @ PilError::BootTooLong { .. }) => {
+                let why = e.to_string();
+                assert!(
+                    why.contains("the policy file 23712")
+                        && why.contains("Cortex-M0 (microbit)'s boot buffer (6400 bytes)")
+                        && why.contains("--int8-only"),
+                    "{why}"
+                );
+            }
+            Err(e) => panic!("not the boot buffer's refusal: {e}"),
+            Ok(_) => panic!("the micro:bit booted a 23 KB bundle"),
+        }
+    }
 
     // Bad frames after a good boot: each is answered with a typed refusal, and the next good
     // tick still works.

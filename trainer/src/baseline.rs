@@ -111,6 +111,8 @@ pub struct ScoreTable {
     pub rows: Vec<ScoreRow>,
     /// Environments of the reports that are not built-in plants (no planner to score by).
     pub unscored: Vec<String>,
+    /// Runs the reports left out (not finished, diverged, a corrupt summary), with why.
+    pub left_out: Vec<crate::report::LeftOut>,
 }
 
 impl ScoreTable {
@@ -121,6 +123,7 @@ impl ScoreTable {
             anchors: vec![],
             rows: vec![],
             unscored: vec![],
+            left_out: reports.iter().flat_map(|r| r.left_out.clone()).collect(),
         };
         for t in reports.iter().flat_map(|r| &r.tables) {
             let (id, observation) = match t.env.parse::<EnvName>() {
@@ -192,6 +195,9 @@ impl ScoreTable {
         }
         for env in &self.unscored {
             s += &format!("\n{env}: not a built-in plant, no planner to score it by\n");
+        }
+        for l in &self.left_out {
+            s += &format!("\nleft out: {}: {}\n", l.dir.display(), l.why);
         }
         s
     }

@@ -41,11 +41,32 @@ struct Cli {
 
 // Parsed once at start-up: the size of the `train` variant's flags costs nothing.
 #[allow(clippy::large_enum_variant)]
+/// The most evaluation episodes a command runs: more is a typo (100,000 pendulum episodes
+/// are 20 million steps), and buffers are sized from the count.
+const MAX_EVAL_EPISODES: usize = 100_000;
+
+/// `--episodes`: 1 to [`MAX_EVAL_EPISODES`].
+fn episodes_in_range(text: &str) -> Result<usize, String> {
+    match text.parse::<usize>() {
+        Ok(n) if (1..=MAX_EVAL_EPISODES).contains(&n) => Ok(n),
+        _ => Err(format!("must be 1 to {MAX_EVAL_EPISODES}")),
+    }
+}
+
+/// A plot's path: PNG is the one format written, and the encoder picks it by the extension.
+fn png_path(text: &str) -> Result<PathBuf, String> {
+    let path = PathBuf::from(text);
+    match path.extension().and_then(|e| e.to_str()) {
+        Some(e) if e.eq_ignore_ascii_case("png") => Ok(path),
+        _ => Err("must name a .png file (the plots are PNG)".into()),
+    }
+}
+
 /// The evaluation episodes of `trainer eval` and `trainer baseline`, and how they print.
 #[derive(Args)]
 pub struct EvalEpisodes {
-    /// Episodes to run.
-    #[arg(long, default_value_t = 10)]
+    /// Episodes to run (1 to 100,000).
+    #[arg(long, default_value_t = 10, value_parser = episodes_in_range)]
     episodes: usize,
     /// Seed of the first episode.
     #[arg(long, default_value_t = EVAL_SEED_BASE)]
@@ -58,12 +79,9 @@ pub struct EvalEpisodes {
 }
 
 impl EvalEpisodes {
-    /// `(episodes, seed, json)`, refusing zero episodes.
-    fn checked(&self) -> Result<(usize, u64, bool), Failure> {
-        if self.episodes == 0 {
-            return Err(Failure::Usage("--episodes must be at least 1".into()));
-        }
-        Ok((self.episodes, self.seed, self.json))
+    /// `(episodes, seed, json)`.
+    fn parts(&self) -> (usize, u64, bool) {
+        (self.episodes, self.seed, self.json)
     }
 }
 
@@ -137,8 +155,11 @@ enum Command {
         /// PNG, and report their correlation and mean bias (estimate minus return), over all
         /// states and over those whose observed return is complete (the episode terminated,
         /// or 1/(1-gamma) steps followed).
-        #[arg(long, value_name = "PNG")]
+        #[arg(long, value_name = "PNG", value_parser = png_path)]
         q_vs_return: Option<PathBuf>,
+        /// Replace the --q-vs-return PNG if it exists.
+        #[arg(long)]
+        force: bool,
     },
     /// Export a run's actor as a policy-core int8 policy file.
     ///
@@ -164,13 +185,16 @@ enum Command {
         /// Leave out the f32 weights of the reference path (a smaller file).
         #[arg(long)]
         int8_only: bool,
-        /// Evaluation episodes for the parity report.
-        #[arg(long, default_value_t = 10)]
+        /// Evaluation episodes for the parity report (1 to 100,000).
+        #[arg(long, default_value_t = 10, value_parser = episodes_in_range)]
         episodes: usize,
         /// Golden vectors in OUT.golden (an image's record is 36,868 bytes in the `pixels`
-        /// preset).
+        /// preset), at most the run's held-out states.
         #[arg(long, default_value_t = 64)]
         golden: usize,
+        /// Replace OUT, OUT.golden and OUT.parity.json if they exist.
+        #[arg(long)]
+        force: bool,
     },
     /// Compare runs on one environment: each run's final and best evaluation, grouped by
     /// settings, and the groups' evaluation curves in one PNG.
@@ -191,8 +215,11 @@ enum Command {
         #[arg(long)]
         up_to: Option<u64>,
         /// Draw each group's curve (mean over seeds, band: their range) into this PNG.
-        #[arg(long, value_name = "PNG")]
+        #[arg(long, value_name = "PNG", value_parser = png_path)]
         plot: Option<PathBuf>,
+        /// Replace the --plot PNG if it exists.
+        #[arg(long)]
+        force: bool,
         /// Print one JSON object: env, up_to, and groups, each with label, final_mean,
         /// final_std, best_mean, best_std and runs (dir, seed, final_eval, best, evals).
         #[arg(long)]
@@ -301,8 +328,8 @@ enum Command {
         /// Folders of runs.
         #[arg(required = true)]
         dirs: Vec<PathBuf>,
-        /// Evaluation episodes of each baseline.
-        #[arg(long, default_value_t = 10)]
+        /// Evaluation episodes of each baseline (1 to 100,000).
+        #[arg(long, default_value_t = 10, value_parser = episodes_in_range)]
         episodes: usize,
         /// Print the table as one JSON object.
         #[arg(long)]
@@ -397,7 +424,7 @@ pub fn main() -> ExitCode {
     match run(cli) {
         Ok(()) => ExitCode::from(exit::OK),
         Err(failure) => {
-            eprintln!("trainer: {failure}");
+            eprintln!("trainer: {}", artifacts::printable(&failure.to_string()));
             ExitCode::from(failure.exit_code())
         }
     }
@@ -406,9 +433,9 @@ pub fn main() -> ExitCode {
 /// Prints an evaluation as `trainer eval` does: one JSON object, or one line.
 fn print_evaluation(name: &str, result: &EvalResult, json: bool) {
     if json {
-        println!("{}", serde_json::to_string(result).expect("serialisable"));
+        artifacts::outln!("{}", serde_json::to_string(result).expect("serialisable"));
     } else {
-        println!(
+        artifacts::outln!(
             "{name}: eval return {:.2} ± {:.2} over {} episodes (seeds {}..{})",
             result.eval_return_mean,
             result.eval_return_std,
@@ -437,7 +464,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             overrides,
         } => {
             if print_config {
-                print!(
+                artifacts::out!(
                     "{}",
                     Config::resolve(config.as_deref(), &overrides)?.to_toml()
                 );
@@ -464,7 +491,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 (None, None) => unreachable!("clap requires --out without --resume"),
             };
             let summary = run.train(&options)?;
-            println!(
+            artifacts::outln!(
                 "eval return {:.2} ± {:.2} after {} steps and {} updates ({:.1} s wall, {:.1} s CPU)",
                 summary.eval_return_mean,
                 summary.eval_return_std,
@@ -481,21 +508,20 @@ fn run(cli: Cli) -> Result<(), Failure> {
             int8_only,
             episodes,
             golden,
+            force,
         } => {
-            if episodes == 0 {
-                return Err(bad("--episodes must be at least 1".into()));
-            }
             let options = ExportOptions {
                 int8_only,
                 episodes,
                 golden,
+                force,
                 ..ExportOptions::default()
             };
             let r = export_run(&run, &out, &options)?;
             for w in &r.warnings {
                 eprintln!("trainer: warning: {w}");
             }
-            println!(
+            artifacts::outln!(
                 "{}: {} bytes ({} MACs); held-out |int8 - float| max {:.4} mean {:.4}; return float {:.2}, int8 {:.2} ({}){}",
                 out.display(),
                 r.file_bytes,
@@ -518,8 +544,9 @@ fn run(cli: Cli) -> Result<(), Failure> {
             f32,
             episodes,
             q_vs_return,
+            force,
         } => {
-            let (episodes, seed, json) = episodes.checked()?;
+            let (episodes, seed, json) = episodes.parts();
             // Checked here: clap's `requires` did not refuse these combinations (clap 4.6).
             if f32 && policy.is_none() {
                 return Err(bad(
@@ -530,6 +557,9 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 return Err(bad(
                     "--q-vs-return needs --run (a policy file has no critic)".into(),
                 ));
+            }
+            if let Some(png) = &q_vs_return {
+                artifacts::check_output(png, force).map_err(|e| bad(e.to_string()))?;
             }
             let _ftz = crate::nn::flush_denormals();
             let mut estimates = None;
@@ -567,6 +597,12 @@ fn run(cli: Cli) -> Result<(), Failure> {
                     let bytes = artifacts::read_bounded(&path, MAX_POLICY_BYTES)?;
                     let policy = HostPolicy::load(&bytes)
                         .map_err(|e| bad(format!("{}: {e}", path.display())))?;
+                    if f32 && !policy.header().has_f32 {
+                        return Err(bad(format!(
+                            "{}: --f32 needs the f32 weights, which this file leaves out (an --int8-only export, or a policy on pixels); its int8 path is what runs without --f32",
+                            path.display()
+                        )));
+                    }
                     let r = evaluate_policy(&policy, episodes, seed, f32)?;
                     (policy.env().to_string(), r)
                 }
@@ -578,7 +614,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
                     let report = serde_json::to_value(report).expect("serialisable");
                     object.insert("q_vs_return".into(), report);
                 }
-                println!("{value}");
+                artifacts::outln!("{value}");
             } else {
                 print_evaluation(&name, &result, false);
                 if let (Some(r), Some(png)) = (&estimates, &q_vs_return) {
@@ -592,7 +628,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
                             r.full_horizon.correlation, r.full_horizon.mean_bias
                         ),
                     };
-                    println!(
+                    artifacts::outln!(
                         "Q(s, mu(s)) against the observed discounted return (gamma {}): correlation {:.3}, mean bias {:+.2} over {} states; {full} -> {}",
                         r.gamma,
                         r.all.correlation,
@@ -608,8 +644,12 @@ fn run(cli: Cli) -> Result<(), Failure> {
             runs,
             up_to,
             plot,
+            force,
             json,
         } => {
+            if let Some(png) = &plot {
+                artifacts::check_output(png, force).map_err(|e| bad(e.to_string()))?;
+            }
             let comparison = Comparison::read(&runs, up_to)?;
             if let Some(png) = &plot {
                 let curves: Vec<(&str, Vec<CurvePoint>)> = comparison
@@ -628,7 +668,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 })?;
             }
             if json {
-                println!(
+                artifacts::outln!(
                     "{}",
                     serde_json::to_string(&comparison).expect("serialisable")
                 );
@@ -637,9 +677,9 @@ fn run(cli: Cli) -> Result<(), Failure> {
             let budget = up_to.map_or("all evaluations".to_string(), |s| {
                 format!("evaluations up to step {s}")
             });
-            println!("{} ({budget})", comparison.env);
+            artifacts::outln!("{} ({budget})", comparison.env);
             for g in &comparison.groups {
-                println!(
+                artifacts::outln!(
                     "{}: final {:.2} ± {:.2}, best {:.2} ± {:.2} over {} seed{}",
                     g.label,
                     g.final_mean,
@@ -650,7 +690,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
                     if g.runs.len() == 1 { "" } else { "s" }
                 );
                 for r in &g.runs {
-                    println!(
+                    artifacts::outln!(
                         "  seed {}: final {:.2} (step {}), best {:.2} (step {})  {}",
                         r.seed,
                         r.final_eval.mean,
@@ -662,7 +702,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 }
             }
             if let Some(png) = plot {
-                println!("-> {}", png.display());
+                artifacts::outln!("-> {}", png.display());
             }
             Ok(())
         }
@@ -707,7 +747,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
                         let options = slurm::Submit { jobs, wait };
                         match slurm::submit(&sweep, &exe, &options)? {
                             Some(job) if !wait => {
-                                println!(
+                                artifacts::outln!(
                                     "submitted job array {job} for {}; trainer sweep --status --out {} shows progress",
                                     Tally::of(&sweep.statuses()),
                                     out.display()
@@ -722,15 +762,17 @@ fn run(cli: Cli) -> Result<(), Failure> {
             let statuses = sweep.statuses();
             for (planned, s) in sweep.runs.iter().zip(&statuses) {
                 match s {
-                    sweep::RunStatus::Failed(why) => println!("{}: failed: {why}", planned.dir),
+                    sweep::RunStatus::Failed(why) => {
+                        artifacts::outln!("{}: failed: {why}", planned.dir)
+                    }
                     sweep::RunStatus::Diverged { step } => {
-                        println!("{}: diverged at step {step}", planned.dir)
+                        artifacts::outln!("{}: diverged at step {step}", planned.dir)
                     }
                     _ => {}
                 }
             }
             let tally = Tally::of(&statuses);
-            println!("{}: {tally}", out.display());
+            artifacts::outln!("{}: {tally}", out.display());
             if tally.complete() {
                 Ok(())
             } else {
@@ -746,7 +788,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             env,
             episodes,
         } => {
-            let (episodes, seed, json) = episodes.checked()?;
+            let (episodes, seed, json) = episodes.parts();
             let name: EnvName = env.parse().map_err(|e| bad(format!("--env {env}: {e}")))?;
             let result = evaluate_baseline(controller, &name, episodes, seed)
                 .map_err(|e| bad(format!("--env {env}: {e}")))?;
@@ -758,9 +800,6 @@ fn run(cli: Cli) -> Result<(), Failure> {
             episodes,
             json,
         } => {
-            if episodes == 0 {
-                return Err(bad("--episodes must be at least 1".into()));
-            }
             let reports = dirs
                 .iter()
                 .map(|d| Report::read(d))
@@ -768,9 +807,9 @@ fn run(cli: Cli) -> Result<(), Failure> {
             let table =
                 ScoreTable::new(&reports, episodes, EVAL_SEED_BASE).map_err(TrainError::from)?;
             if json {
-                println!("{}", serde_json::to_string(&table).expect("serialisable"));
+                artifacts::outln!("{}", serde_json::to_string(&table).expect("serialisable"));
             } else {
-                print!("{}", table.markdown());
+                artifacts::out!("{}", table.markdown());
             }
             Ok(())
         }
@@ -779,11 +818,11 @@ fn run(cli: Cli) -> Result<(), Failure> {
             let out = out.unwrap_or_else(|| dir.join("report"));
             let written = report.write(&out)?;
             if json {
-                println!("{}", serde_json::to_string(&report).expect("serialisable"));
+                artifacts::outln!("{}", serde_json::to_string(&report).expect("serialisable"));
             } else {
-                print!("{}", report.markdown());
+                artifacts::out!("{}", report.markdown());
                 for path in written {
-                    println!("wrote {}", path.display());
+                    artifacts::outln!("wrote {}", path.display());
                 }
             }
             Ok(())

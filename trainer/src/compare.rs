@@ -55,6 +55,14 @@ pub enum CompareError {
         /// Why.
         source: ConfigError,
     },
+    /// A run's `metrics.csv` has a row that was edited, is corrupt or is not finite.
+    #[error("{path}: {source}")]
+    Metrics {
+        /// The file.
+        path: PathBuf,
+        /// The row and what is wrong with it.
+        source: crate::train::MetricsError,
+    },
     /// A run has no evaluation (at or before the `up_to` step, if one was given).
     #[error("{0}: no evaluation in metrics.csv{1}")]
     NoEvaluations(PathBuf, String),
@@ -318,7 +326,12 @@ pub fn label_parts(config: &Config) -> Vec<String> {
 fn read_evaluations(path: &Path) -> Result<Vec<EvalPoint>, CompareError> {
     let bytes = artifacts::read_bounded(path, MAX_METRICS_BYTES)?;
     let text = String::from_utf8_lossy(&bytes);
-    Ok(metrics_rows(&text, "eval")
+    let rows = metrics_rows(&text, "eval").map_err(|source| CompareError::Metrics {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    Ok(rows
+        .into_iter()
         .filter_map(|(step, mean, std)| {
             Some(EvalPoint {
                 step,

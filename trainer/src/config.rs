@@ -192,7 +192,9 @@ config_fields! {
     /// which explicit fields may override).
     #[arg(value_enum)]
     algo: Algo,
-    /// Seed of everything random in the run.
+    /// Seed of everything random in the run (0 to 2^63 - 1: config.toml holds it as a TOML
+    /// integer).
+    #[arg(value_parser = clap::value_parser!(u64).range(..=i64::MAX as u64))]
     seed: u64,
     /// Environment steps to train for (on a pixels: task each is 3 plant steps).
     steps: u64,

@@ -162,8 +162,21 @@ pub struct Report {
     pub left_out: Vec<LeftOut>,
 }
 
-/// Run folders (with a config.toml) under `dir`, in path order.
-fn find_runs(dir: &Path, depth: usize, found: &mut Vec<PathBuf>) -> Result<(), ReportError> {
+/// Run folders (with a config.toml) under `dir`, in path order, each once: a folder reached
+/// twice (through a symbolic link, or a loop of them) is counted at its first path only.
+fn find_runs(
+    dir: &Path,
+    depth: usize,
+    seen: &mut std::collections::HashSet<PathBuf>,
+    found: &mut Vec<PathBuf>,
+) -> Result<(), ReportError> {
+    let io = |source| ReportError::Io {
+        path: dir.to_path_buf(),
+        source,
+    };
+    if !seen.insert(dir.canonicalize().map_err(io)?) {
+        return Ok(());
+    }
     if dir.join("config.toml").is_file() {
         found.push(dir.to_path_buf());
         return Ok(());
@@ -171,10 +184,6 @@ fn find_runs(dir: &Path, depth: usize, found: &mut Vec<PathBuf>) -> Result<(), R
     if depth == MAX_DEPTH {
         return Ok(());
     }
-    let io = |source| ReportError::Io {
-        path: dir.to_path_buf(),
-        source,
-    };
     let mut entries: Vec<PathBuf> = std::fs::read_dir(dir)
         .map_err(io)?
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -182,7 +191,7 @@ fn find_runs(dir: &Path, depth: usize, found: &mut Vec<PathBuf>) -> Result<(), R
         .collect();
     entries.sort();
     for entry in entries {
-        find_runs(&entry, depth + 1, found)?;
+        find_runs(&entry, depth + 1, seen, found)?;
     }
     Ok(())
 }
@@ -191,7 +200,7 @@ impl Report {
     /// Reads every run under `dir`.
     pub fn read(dir: &Path) -> Result<Report, ReportError> {
         let mut dirs = Vec::new();
-        find_runs(dir, 0, &mut dirs)?;
+        find_runs(dir, 0, &mut Default::default(), &mut dirs)?;
         let mut by_env: Vec<(String, Vec<PathBuf>)> = Vec::new();
         let mut summaries: Vec<(PathBuf, Summary)> = Vec::new();
         let mut left_out = Vec::new();
@@ -206,13 +215,16 @@ impl Report {
                     }
                     summaries.push((run, s));
                 }
-                _ => {
+                found => {
                     let diverged = bytes
                         .as_deref()
                         .and_then(|b| serde_json::from_slice::<DivergedSummary>(b).ok());
-                    let why = match diverged {
-                        Some(d) => format!("diverged at step {}: {}", d.step, d.what),
-                        None => "not finished".into(),
+                    let why = match (diverged, found) {
+                        (Some(d), _) => format!("diverged at step {}: {}", d.step, d.what),
+                        (None, None) => "not finished".into(),
+                        (None, Some(_)) => {
+                            "summary.json is corrupt (not a finished run's summary)".into()
+                        }
                     };
                     left_out.push(LeftOut { dir: run, why });
                 }

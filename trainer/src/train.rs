@@ -39,31 +39,99 @@ use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// The header of `metrics.csv`. The last two columns are wall-clock measurements; every other
-/// column is identical between runs with the same seed on the same machine.
+/// The header of `metrics.csv`. The `steps_per_s` and `wall_s` columns are wall-clock
+/// measurements; every other column is identical between runs with the same seed on the same
+/// machine. The last column is the CRC-32 (hex) of the row before it: `report`, `compare` and
+/// `scores` read the file, so an edited or corrupt row is refused, not averaged.
 pub const METRICS_HEADER: &str =
-    "kind,step,episode,return,return_std,length,critic_loss,actor_loss,steps_per_s,wall_s";
+    "kind,step,episode,return,return_std,length,critic_loss,actor_loss,steps_per_s,wall_s,crc32";
 
-/// The `kind` rows (`episode` or `eval`) of a `metrics.csv`'s text as (step, return,
-/// return_std if given): the one reader of [`METRICS_HEADER`]'s layout. Rows it cannot read
-/// (a last line cut by a kill) are skipped.
+/// The files of a run folder.
+pub const RUN_FILES: [&str; 6] = [
+    "checkpoint.bin",
+    "config.toml",
+    "metrics.csv",
+    "summary.json",
+    "learning_curve.png",
+    ".lock",
+];
+
+/// A `metrics.csv` row with its checksum, as written.
 ///
 /// ```
-/// let text = "eval,5000,5,-150.5,3.25,10,,,900.0,1.5\nepisode,5200,6,-300,,200,0.1,,900.0,1.6";
-/// let rows: Vec<_> = trainer::train::metrics_rows(text, "eval").collect();
-/// assert_eq!(rows, vec![(5000, -150.5, Some(3.25))]);
+/// let row = trainer::train::sealed_row("eval,5000,5,-150.5,3.25,10,,,900.0,1.5");
+/// assert_eq!(trainer::train::metrics_rows(&row, "eval").unwrap(), vec![(5000, -150.5, Some(3.25))]);
 /// ```
-pub fn metrics_rows<'a>(
-    text: &'a str,
-    kind: &'a str,
-) -> impl Iterator<Item = (u64, f64, Option<f64>)> + 'a {
-    text.lines().filter_map(move |line| {
-        let mut cols = line.split(',');
-        (cols.next() == Some(kind)).then_some(())?;
-        let step = cols.next()?.parse().ok()?;
-        let ret = cols.nth(1)?.parse().ok()?;
-        Some((step, ret, cols.next()?.parse().ok()))
-    })
+pub fn sealed_row(row: &str) -> String {
+    format!(
+        "{row},{:08x}\n",
+        policy_core::format::CRC32.checksum(row.as_bytes())
+    )
+}
+
+/// Why a `metrics.csv` was refused: the line (1-based) and what is wrong with it.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("line {line}: {why}")]
+pub struct MetricsError {
+    /// The line.
+    pub line: usize,
+    /// What is wrong.
+    pub why: &'static str,
+}
+
+/// The `kind` rows (`episode` or `eval`) of a `metrics.csv`'s text as (step, return,
+/// return_std if given): the one reader of [`METRICS_HEADER`]'s layout. Every row's checksum
+/// is checked, and its figures must be finite; only a last line without its newline (cut by
+/// a kill mid-write) is skipped.
+///
+/// ```
+/// use trainer::train::{metrics_rows, sealed_row};
+/// let text = sealed_row("eval,5000,5,-150.5,3.25,10,,,900.0,1.5") + &sealed_row("episode,5200,6,-300,,200,0.1,,900.0,1.6");
+/// assert_eq!(metrics_rows(&text, "eval").unwrap(), vec![(5000, -150.5, Some(3.25))]);
+/// // An edited figure, or a NaN, is refused.
+/// assert!(metrics_rows(&text.replace("-150.5", "-15.5"), "eval").is_err());
+/// assert!(metrics_rows(&sealed_row("eval,5000,5,NaN,3.25,10,,,900.0,1.5"), "eval").is_err());
+/// ```
+pub fn metrics_rows(text: &str, kind: &str) -> Result<Vec<(u64, f64, Option<f64>)>, MetricsError> {
+    let complete = text.rfind('\n').map_or(0, |i| i + 1);
+    let mut rows = Vec::new();
+    for (i, line) in text[..complete].lines().enumerate() {
+        if i == 0 && line.starts_with("kind,") {
+            if line == METRICS_HEADER {
+                continue;
+            }
+            return Err(MetricsError {
+                line: 1,
+                why: "the header of another version (rows without their checksums)",
+            });
+        }
+        let bad = |why| MetricsError { line: i + 1, why };
+        let (row, crc) = line
+            .rsplit_once(',')
+            .ok_or_else(|| bad("no checksum column"))?;
+        let crc = u32::from_str_radix(crc, 16).map_err(|_| bad("no checksum column"))?;
+        if crc != policy_core::format::CRC32.checksum(row.as_bytes()) {
+            return Err(bad("checksum mismatch: the row was edited or is corrupt"));
+        }
+        let mut cols = row.split(',');
+        if cols.next() != Some(kind) {
+            continue;
+        }
+        let step = cols
+            .next()
+            .and_then(|c| c.parse().ok())
+            .ok_or_else(|| bad("no step"))?;
+        let ret: f64 = cols
+            .nth(1)
+            .and_then(|c| c.parse().ok())
+            .ok_or_else(|| bad("no return"))?;
+        let std: Option<f64> = cols.next().and_then(|c| c.parse().ok());
+        if !ret.is_finite() || std.is_some_and(|s| !s.is_finite()) {
+            return Err(bad("a return that is not finite"));
+        }
+        rows.push((step, ret, std));
+    }
+    Ok(rows)
 }
 
 /// What can go wrong with a run.
@@ -94,6 +162,14 @@ pub enum TrainError {
     /// Another process is training in the folder.
     #[error("{0}: another process is training in this folder (its .lock is held)")]
     Locked(PathBuf),
+    /// `metrics.csv` has a row that was edited, is corrupt or holds a non-finite figure.
+    #[error("{path}: {source}")]
+    Metrics {
+        /// The file.
+        path: PathBuf,
+        /// The row and what is wrong with it.
+        source: MetricsError,
+    },
     /// The checkpoint is corrupt, truncated or from an incompatible version.
     #[error("{path}: not a usable checkpoint ({reason})")]
     BadCheckpoint {
@@ -301,7 +377,11 @@ fn lock(dir: &Path) -> Result<std::fs::File, TrainError> {
         .open(&path)
         .map_err(io_err(&path))?;
     match file.try_lock() {
-        Ok(()) => Ok(file),
+        Ok(()) => {
+            // A write a kill cut short left its temporary file; the owner clears them.
+            artifacts::remove_temporaries(dir, &RUN_FILES);
+            Ok(file)
+        }
         Err(std::fs::TryLockError::WouldBlock) => Err(TrainError::Locked(dir.to_path_buf())),
         Err(std::fs::TryLockError::Error(e)) => Err(io_err(&path)(e)),
     }
@@ -413,6 +493,19 @@ impl Run {
         require_folder(dir, false)?;
         let lock = lock(dir)?;
         let state = load_checkpoint(dir)?;
+        // The checkpoint's settings are the run's; an edited config.toml would have
+        // `report` and `compare` read others.
+        let config_path = dir.join("config.toml");
+        let written = state.config.to_toml();
+        let on_disk = artifacts::read_bounded(&config_path, crate::config::MAX_CONFIG_BYTES).ok();
+        if on_disk.as_deref() != Some(written.as_bytes()) {
+            eprintln!(
+                "trainer: warning: {} differs from the settings the run was started with; rewritten to them (the run continues with its checkpoint's)",
+                config_path.display()
+            );
+            artifacts::write_atomic(&config_path, written.as_bytes())
+                .map_err(io_err(&config_path))?;
+        }
         let metrics = dir.join("metrics.csv");
         let f = std::fs::OpenOptions::new()
             .write(true)
@@ -467,9 +560,10 @@ impl Run {
         &self.state
     }
 
-    fn append_metrics(&mut self, line: &str) -> Result<(), TrainError> {
+    /// Appends a row (without its newline) with its checksum.
+    fn append_metrics(&mut self, row: &str) -> Result<(), TrainError> {
         self.metrics
-            .write_all(line.as_bytes())
+            .write_all(sealed_row(row).as_bytes())
             .map_err(io_err(&self.dir.join("metrics.csv")))
     }
 
@@ -668,7 +762,10 @@ impl Run {
     fn episode_points(&self) -> Result<Vec<EpisodePoint>, TrainError> {
         let path = self.dir.join("metrics.csv");
         let text = std::fs::read_to_string(&path).map_err(io_err(&path))?;
-        Ok(metrics_rows(&text, "episode")
+        let rows = metrics_rows(&text, "episode")
+            .map_err(|source| TrainError::Metrics { path, source })?;
+        Ok(rows
+            .into_iter()
             .map(|(step, ret, _)| EpisodePoint { step, ret })
             .collect())
     }
@@ -688,7 +785,7 @@ impl Run {
             }
         };
         let line = format!(
-            "episode,{},{},{:?},,{},{},{},{}\n",
+            "episode,{},{},{:?},,{},{},{},{}",
             s.env_steps,
             s.episodes,
             s.episode_return,
@@ -725,7 +822,7 @@ impl Run {
             std: r.eval_return_std,
         });
         let line = format!(
-            "eval,{},{},{:?},{:?},{},,,{}\n",
+            "eval,{},{},{:?},{:?},{},,,{}",
             s.env_steps,
             s.episodes,
             r.eval_return_mean,

@@ -100,7 +100,7 @@ fn baseline_prints_what_eval_prints_and_refuses_what_it_cannot_plan() {
                 "--episodes",
                 "0",
             ],
-            "at least 1",
+            "must be 1 to 100000",
         ),
         (&["--controller", "random", "--env", "walker"], "walker"),
     ] {

@@ -46,12 +46,12 @@ fn trainer(args: &[String]) -> Output {
         .unwrap()
 }
 
-/// metrics.csv without its two wall-clock columns.
+/// metrics.csv without its two wall-clock columns and the checksum over them.
 fn metrics_without_wall_clock(dir: &Path) -> String {
     std::fs::read_to_string(dir.join("metrics.csv"))
         .unwrap()
         .lines()
-        .map(|l| l.rsplitn(3, ',').nth(2).unwrap().to_string())
+        .map(|l| l.rsplitn(4, ',').nth(3).unwrap().to_string())
         .collect::<Vec<_>>()
         .join("\n")
 }

@@ -67,7 +67,7 @@ fn results(run: &Path) -> (String, serde_json::Value) {
     let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
     let metrics = metrics
         .lines()
-        .map(|l| l.rsplitn(3, ',').nth(2).unwrap().to_string())
+        .map(|l| l.rsplitn(4, ',').nth(3).unwrap().to_string())
         .collect::<Vec<_>>()
         .join("\n");
     let mut summary: serde_json::Value =

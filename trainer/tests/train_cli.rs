@@ -38,12 +38,12 @@ fn train(out: &Path, extra: &[&str]) -> Output {
     trainer(&args)
 }
 
-/// metrics.csv without its two wall-clock columns.
+/// metrics.csv without its two wall-clock columns and the checksum over them.
 fn metrics_without_wall_clock(dir: &Path) -> String {
     std::fs::read_to_string(dir.join("metrics.csv"))
         .unwrap()
         .lines()
-        .map(|l| l.rsplitn(3, ',').nth(2).unwrap().to_string())
+        .map(|l| l.rsplitn(4, ',').nth(3).unwrap().to_string())
         .collect::<Vec<_>>()
         .join("\n")
 }
@@ -638,9 +638,10 @@ fn compare_groups_runs_by_settings_and_reports_final_and_best_from_their_metrics
     let mean = (finals[0] + finals[1]) / 2.0;
     assert!((groups[0]["final_mean"].as_f64().unwrap() - mean).abs() < 1e-9);
 
-    // At a budget of 2000 steps the final evaluation is the one at step 2000.
+    // At a budget of 2000 steps the final evaluation is the one at step 2000 (the plot is
+    // redrawn over the first: --force).
     let mut at = args.clone();
-    at.extend(["--up-to", "2000"]);
+    at.extend(["--force", "--up-to", "2000"]);
     let c: serde_json::Value = serde_json::from_slice(&trainer(&at).stdout).unwrap();
     let first = &c["groups"][0]["runs"][0];
     assert_eq!(first["final_eval"]["step"], 2000);

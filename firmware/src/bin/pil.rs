@@ -3,7 +3,4 @@
 #![no_std]
 #![no_main]
 
-#[firmware::entry]
-fn main() -> ! {
-    firmware::pil::run::<firmware::Plant>()
-}
+firmware::processor_in_the_loop!(firmware::Plant);

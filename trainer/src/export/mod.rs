@@ -68,6 +68,17 @@ pub enum ExportError {
     /// `--out` (or the file beside it) is one of the run's own files.
     #[error("{0}: that is the run's own file; choose an --out outside the run's files")]
     WouldOverwriteRun(PathBuf),
+    /// An output path holds a device, pipe or folder, or a file not to be replaced.
+    #[error(transparent)]
+    Output(#[from] artifacts::OutputError),
+    /// More golden vectors were asked for than there are held-out states.
+    #[error("--golden {asked}: the run has {held_out} held-out states to draw golden vectors from")]
+    GoldenBeyondHeldOut {
+        /// Golden vectors asked for.
+        asked: usize,
+        /// Held-out states.
+        held_out: usize,
+    },
     /// The file written does not load back (an export bug).
     #[error("{path}: the exported policy does not load: {source}")]
     DoesNotLoad {
@@ -107,8 +118,10 @@ pub struct ExportOptions {
     pub calibration_states: Option<usize>,
     /// Evaluation episodes in the parity report.
     pub episodes: usize,
-    /// Golden vectors written beside the policy.
+    /// Golden vectors written beside the policy (at most the held-out states).
     pub golden: usize,
+    /// Replace existing output files (else an existing one is refused before any work).
+    pub force: bool,
 }
 
 impl Default for ExportOptions {
@@ -118,6 +131,7 @@ impl Default for ExportOptions {
             calibration_states: None,
             episodes: 10,
             golden: 64,
+            force: false,
         }
     }
 }
@@ -139,16 +153,6 @@ fn with_suffix(path: &Path, suffix: &str) -> PathBuf {
     PathBuf::from(name)
 }
 
-/// The files a run folder owns, which no export may replace.
-const RUN_FILES: [&str; 6] = [
-    "checkpoint.bin",
-    "config.toml",
-    "metrics.csv",
-    "summary.json",
-    "learning_curve.png",
-    ".lock",
-];
-
 /// Refuses an output path that names one of the run's own files.
 fn check_not_run_file(run: &Path, path: &Path) -> Result<(), ExportError> {
     let canonical = |p: &Path| {
@@ -159,7 +163,7 @@ fn check_not_run_file(run: &Path, path: &Path) -> Result<(), ExportError> {
         Some(std::fs::canonicalize(parent).ok()?.join(p.file_name()?))
     };
     let target = canonical(path);
-    let owned = RUN_FILES
+    let owned = crate::train::RUN_FILES
         .iter()
         .any(|f| canonical(&run.join(f)) == target && target.is_some());
     if owned {
@@ -181,6 +185,7 @@ pub fn export_run(
         with_suffix(out, ".parity.json"),
     ] {
         check_not_run_file(run, &path)?;
+        artifacts::check_output(&path, options.force)?;
     }
     let state = load_checkpoint(run)?;
     let name = &state.config.env;
@@ -212,6 +217,12 @@ pub fn export_run(
     };
     if held_out.is_empty() {
         return Err(ExportError::NoSteps(run.to_path_buf()));
+    }
+    if options.golden > held_out.len() {
+        return Err(ExportError::GoldenBeyondHeldOut {
+            asked: options.golden,
+            held_out: held_out.len(),
+        });
     }
     let mut warnings = Vec::new();
     if held_out.len() < MIN_HELD_OUT {

@@ -52,13 +52,13 @@ pub fn run(sweep: &Sweep, exe: &Path, jobs: usize, quiet: bool) -> Result<Ending
         .filter(|&i| !statuses[i].finished())
         .collect();
     let progress = Progress::new(sweep, quiet, &statuses);
-    let mut children: Vec<(usize, Child)> = Vec::new();
+    let mut children: Vec<(usize, Child, std::fs::File)> = Vec::new();
     let mut held_elsewhere: Vec<usize> = Vec::new();
     let mut forwarded = false;
     loop {
         let stopping = stop.load(Ordering::Relaxed);
         if stopping && !forwarded {
-            for (_, child) in &children {
+            for (_, child, _) in &children {
                 // The children may have had the terminal's SIGINT already; a second is harmless.
                 signal_child(child, libc::SIGINT);
             }
@@ -70,13 +70,13 @@ pub fn run(sweep: &Sweep, exe: &Path, jobs: usize, quiet: bool) -> Result<Ending
                 held_elsewhere.push(i);
                 continue;
             }
-            let child = spawn(exe, sweep, i)?;
-            children.push((i, child));
+            let (child, stderr) = spawn(exe, sweep, i)?;
+            children.push((i, child, stderr));
             progress.update(sweep);
         }
         let mut k = 0;
         while k < children.len() {
-            let (i, child) = &mut children[k];
+            let (i, child, _) = &mut children[k];
             let Some(exit) = child
                 .try_wait()
                 .map_err(|e| SweepError::Process(e.to_string()))?
@@ -85,9 +85,9 @@ pub fn run(sweep: &Sweep, exe: &Path, jobs: usize, quiet: bool) -> Result<Ending
                 continue;
             };
             let i = *i;
-            children.swap_remove(k);
-            record_exit(sweep, i, exit);
-            progress.finished(sweep, i);
+            let (_, _, stderr) = children.swap_remove(k);
+            let unrecorded = record_exit(sweep, i, exit, stderr);
+            progress.finished(sweep, i, unrecorded.as_deref());
         }
         if children.is_empty() && (stopping || queue.is_empty()) {
             if stopping {
@@ -107,8 +107,13 @@ pub fn run(sweep: &Sweep, exe: &Path, jobs: usize, quiet: bool) -> Result<Ending
     }
 }
 
-/// Starts `exe sweep --out DIR --task I`, which dies with this process.
-fn spawn(exe: &Path, sweep: &Sweep, i: usize) -> Result<Child, SweepError> {
+/// Starts `exe sweep --out DIR --task I`, which dies with this process; its stderr goes to
+/// an unnamed temporary file, read when it exits.
+fn spawn(exe: &Path, sweep: &Sweep, i: usize) -> Result<(Child, std::fs::File), SweepError> {
+    let stderr = tempfile::tempfile().map_err(|e| SweepError::Process(e.to_string()))?;
+    let child_stderr = stderr
+        .try_clone()
+        .map_err(|e| SweepError::Process(e.to_string()))?;
     let mut command = Command::new(exe);
     command
         .arg("sweep")
@@ -118,12 +123,28 @@ fn spawn(exe: &Path, sweep: &Sweep, i: usize) -> Result<Child, SweepError> {
         .arg(i.to_string())
         .stdin(Stdio::null())
         .stdout(Stdio::null())
-        .stderr(Stdio::null());
+        .stderr(Stdio::from(child_stderr));
     die_with_parent(&mut command);
-    command.spawn().map_err(|e| SweepError::Io {
+    let child = command.spawn().map_err(|e| SweepError::Io {
         path: exe.to_path_buf(),
         source: e,
-    })
+    })?;
+    Ok((child, stderr))
+}
+
+/// The last line a child wrote to stderr (its error, when it failed), at most 4 KiB of it.
+fn last_line(mut stderr: std::fs::File) -> Option<String> {
+    use std::io::{Read, Seek, SeekFrom};
+    let len = stderr.seek(SeekFrom::End(0)).ok()?;
+    stderr
+        .seek(SeekFrom::Start(len.saturating_sub(4096)))
+        .ok()?;
+    let mut text = String::new();
+    stderr.take(4096).read_to_string(&mut text).ok()?;
+    text.lines()
+        .rev()
+        .find(|l| !l.trim().is_empty())
+        .map(str::to_string)
 }
 
 #[cfg(target_os = "linux")]
@@ -151,26 +172,35 @@ fn signal_child(child: &Child, signal: libc::c_int) {
 }
 
 /// What a child's exit leaves in its run folder: the child wrote its own error.txt when its
-/// run failed; a child that died of a signal other than an interruption gets one here.
-fn record_exit(sweep: &Sweep, i: usize, exit: std::process::ExitStatus) {
+/// run failed; a child that died of a signal other than an interruption, or failed before it
+/// could write one, gets one here (its last stderr line). Returns why the run failed when
+/// not even that could be written (a read-only folder), for the caller to say.
+fn record_exit(
+    sweep: &Sweep,
+    i: usize,
+    exit: std::process::ExitStatus,
+    stderr: std::fs::File,
+) -> Option<String> {
     use std::os::unix::process::ExitStatusExt;
     let interrupted = matches!(exit.signal(), Some(libc::SIGINT | libc::SIGTERM));
     if exit.success() || interrupted {
-        return;
+        return None;
     }
     let status = sweep.status(i);
     if matches!(
         status,
         RunStatus::Failed(_) | RunStatus::Diverged { .. } | RunStatus::Running
     ) {
-        return;
+        return None;
     }
-    let why = match exit.signal() {
-        Some(s) => format!("the run's process was killed by signal {s}"),
-        None => format!("the run's process exited with {exit} and left no error"),
+    let why = match (exit.signal(), last_line(stderr)) {
+        (Some(s), _) => format!("the run's process was killed by signal {s}"),
+        (None, Some(line)) => line,
+        (None, None) => format!("the run's process exited with {exit} and left no error"),
     };
-    // Best effort: --status then shows the run as interrupted instead of failed.
-    let _ = super::record_failure(&sweep.run_dir(i), &why);
+    super::record_failure(&sweep.run_dir(i), &why)
+        .is_err()
+        .then_some(why)
 }
 
 /// A progress bar on a terminal, a line per finished run otherwise.
@@ -212,12 +242,13 @@ impl Progress {
         }
     }
 
-    fn finished(&self, sweep: &Sweep, i: usize) {
-        let line = match sweep.status(i) {
-            RunStatus::Done { final_return } => format!("final return {final_return:.1}"),
-            RunStatus::Diverged { step } => format!("diverged at step {step}"),
-            RunStatus::Failed(why) => format!("failed: {why}"),
-            RunStatus::Interrupted | RunStatus::Pending | RunStatus::Running => {
+    fn finished(&self, sweep: &Sweep, i: usize, unrecorded: Option<&str>) {
+        let line = match (unrecorded, sweep.status(i)) {
+            (Some(why), _) => format!("failed: {why}"),
+            (None, RunStatus::Done { final_return }) => format!("final return {final_return:.1}"),
+            (None, RunStatus::Diverged { step }) => format!("diverged at step {step}"),
+            (None, RunStatus::Failed(why)) => format!("failed: {why}"),
+            (None, RunStatus::Interrupted | RunStatus::Pending | RunStatus::Running) => {
                 "stopped; it resumes on the next call".into()
             }
         };

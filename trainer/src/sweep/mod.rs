@@ -73,6 +73,21 @@ pub enum SweepError {
         /// The error.
         source: std::io::Error,
     },
+    /// The sweep folder does not exist.
+    #[error(
+        "{0}: no such sweep folder (plan one there with `trainer sweep --spec SPEC --out DIR`)"
+    )]
+    NoFolder(PathBuf),
+    /// The spec no longer plans runs this folder has started.
+    #[error(
+        "the spec no longer plans {count} run(s) this sweep has started, {first} among them; restore the spec, or plan it into a new --out"
+    )]
+    Dropped {
+        /// How many.
+        count: usize,
+        /// The first one's folder.
+        first: PathBuf,
+    },
     /// The folder exists and holds something other than a sweep.
     #[error("{0} exists and is not a sweep folder (no {PLAN_FILE}); choose a new --out")]
     NotASweep(PathBuf),
@@ -193,6 +208,22 @@ impl Sweep {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
             Err(e) => return Err(io_err(dir)(e)),
         }
+        if dir.join(PLAN_FILE).exists() {
+            // A damaged plan is refused here as `--status` refuses it, and a spec that drops
+            // started runs would hide them.
+            let old = Sweep::open(dir)?;
+            let dropped: Vec<PathBuf> = (0..old.runs.len())
+                .filter(|&i| !runs.iter().any(|r| r.dir == old.runs[i].dir))
+                .map(|i| old.run_dir(i))
+                .filter(|d| d.join("checkpoint.bin").exists())
+                .collect();
+            if let Some(first) = dropped.first() {
+                return Err(SweepError::Dropped {
+                    count: dropped.len(),
+                    first: first.clone(),
+                });
+            }
+        }
         let sweep = Sweep {
             dir: dir.to_path_buf(),
             threads: spec.threads,
@@ -224,6 +255,9 @@ impl Sweep {
     /// Reads a planned sweep back from its folder.
     pub fn open(dir: &Path) -> Result<Sweep, SweepError> {
         let path = dir.join(PLAN_FILE);
+        if !dir.exists() {
+            return Err(SweepError::NoFolder(dir.to_path_buf()));
+        }
         if !path.exists() {
             return Err(SweepError::NotASweep(dir.to_path_buf()));
         }

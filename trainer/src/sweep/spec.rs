@@ -75,22 +75,27 @@ pub enum SpecError {
     /// Two settings get the same folder name.
     #[error("settings {0:?} and {1:?} map to the same folder name; rename a value")]
     NameClash(String, String),
-    /// More than [`MAX_RUNS`] runs.
+    /// More than [`MAX_RUNS`] runs (the count saturates: it is checked before any is made).
     #[error("{0} runs planned, more than the {MAX_RUNS} a sweep takes")]
     TooMany(usize),
-}
-
-#[derive(Deserialize)]
-#[serde(untagged)]
-enum SeedsField {
-    List(Vec<u64>),
-    Range(String),
+    /// A field is set in two of `cases`, `[grid]` and `[random]`: which value a run takes
+    /// would be one of them silently, and its folder name could say the other.
+    #[error("`{field}` is set in both {first} and {second}; set each field in one of them")]
+    Overlap {
+        /// The field.
+        field: String,
+        /// Where it is set first.
+        first: &'static str,
+        /// And again.
+        second: &'static str,
+    },
 }
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct SpecFile {
-    seeds: SeedsField,
+    /// A range `"A..B"` or a list of seeds (read by [`seeds_of`]).
+    seeds: toml::Value,
     #[serde(default = "one")]
     threads: u16,
     #[serde(default)]
@@ -168,6 +173,35 @@ pub struct PlannedRun {
     pub config: Config,
 }
 
+/// The spec's `seeds`: a range `"A..B"` or a non-empty list of seeds, each 0 to `i64::MAX`
+/// (TOML's largest integer), at most [`MAX_RUNS`] of them.
+fn seeds_of(value: toml::Value) -> Result<Vec<u64>, SpecError> {
+    let list = match value {
+        toml::Value::String(text) => return Ok(seed_range(&text)?.collect()),
+        toml::Value::Array(list) => list,
+        other => {
+            return Err(SpecError::Seeds(format!(
+                "{other} is neither a range like \"0..10\" nor a list like [0, 1, 2]"
+            )));
+        }
+    };
+    if list.is_empty() {
+        return Err(SpecError::Seeds("the list is empty".into()));
+    }
+    if list.len() > MAX_RUNS {
+        return Err(SpecError::TooMany(list.len()));
+    }
+    list.into_iter()
+        .map(|v| match v {
+            toml::Value::Integer(n) if n >= 0 => Ok(n as u64),
+            other => Err(SpecError::Seeds(format!(
+                "{other} is not a seed: seeds are whole numbers from 0 to {} (TOML's largest integer)",
+                i64::MAX
+            ))),
+        })
+        .collect()
+}
+
 /// Parses `"A..B"` (A < B) into a range.
 fn seed_range(text: &str) -> Result<Range<u64>, SpecError> {
     let bad = || {
@@ -178,6 +212,13 @@ fn seed_range(text: &str) -> Result<Range<u64>, SpecError> {
     let (a, b) = text.split_once("..").ok_or_else(bad)?;
     let (a, b) = (a.trim().parse::<u64>(), b.trim().parse::<u64>());
     match (a, b) {
+        (Ok(a), Ok(b)) if a < b && b - a > MAX_RUNS as u64 => Err(SpecError::TooMany(
+            usize::try_from(b - a).unwrap_or(usize::MAX),
+        )),
+        (Ok(a), Ok(b)) if a < b && b - 1 > i64::MAX as u64 => Err(SpecError::Seeds(format!(
+            "{text:?} goes beyond seed {} (TOML's largest integer)",
+            i64::MAX
+        ))),
         (Ok(a), Ok(b)) if a < b => Ok(a..b),
         (Ok(a), Ok(b)) => Err(SpecError::Seeds(format!(
             "{text:?} is empty: the range {a}..{b} holds no seed"
@@ -203,15 +244,17 @@ impl Spec {
                 .span()
                 .map(|s| format!(" (line {})", text[..s.start].lines().count().max(1)))
                 .unwrap_or_default();
-            SpecError::Toml(format!("{}{at}", e.message().trim_end()))
+            // toml's words for an integer beyond i64 ("u64 value was too large") name a type
+            // the spec never mentions.
+            let message = match e.message().trim_end() {
+                m if m.contains("value was too large") => {
+                    format!("an integer beyond TOML's largest integer, {}", i64::MAX)
+                }
+                m => m.to_string(),
+            };
+            SpecError::Toml(format!("{message}{at}"))
         })?;
-        let seeds: Vec<u64> = match file.seeds {
-            SeedsField::List(v) if v.is_empty() => {
-                return Err(SpecError::Seeds("the list is empty".into()));
-            }
-            SeedsField::List(v) => v,
-            SeedsField::Range(text) => seed_range(&text)?.collect(),
-        };
+        let seeds = seeds_of(file.seeds)?;
         let mut unique = seeds.clone();
         unique.sort_unstable();
         unique.dedup();
@@ -263,6 +306,35 @@ impl Spec {
             }
             Some(c) => c,
         };
+        let grid_fields: Vec<&String> = grid.iter().map(|(f, _)| f).collect();
+        let random_fields: Vec<&String> = random
+            .iter()
+            .flat_map(|r| r.fields.iter().map(|(f, _)| f))
+            .collect();
+        let case_fields: Vec<&String> = cases.iter().flat_map(|c| c.keys()).collect();
+        for (first, a, second, b) in [
+            ("cases", &case_fields, "[grid]", &grid_fields),
+            ("cases", &case_fields, "[random]", &random_fields),
+            ("[grid]", &grid_fields, "[random]", &random_fields),
+        ] {
+            if let Some(field) = a.iter().find(|f| b.contains(f)) {
+                return Err(SpecError::Overlap {
+                    field: field.to_string(),
+                    first,
+                    second,
+                });
+            }
+        }
+        // The size of the plan, before any of it is made.
+        let settings = grid
+            .iter()
+            .map(|(_, v)| v.len())
+            .chain(random.iter().map(|r| r.samples))
+            .fold(cases.len(), usize::saturating_mul);
+        let total = settings.saturating_mul(seeds.len());
+        if total > MAX_RUNS {
+            return Err(SpecError::TooMany(total));
+        }
         Ok(Spec {
             seeds,
             threads: file.threads,
@@ -364,8 +436,13 @@ fn parse_random(mut table: toml::Table) -> Result<RandomDraws, SpecError> {
         reason,
     };
     let samples = match table.remove("samples") {
-        Some(toml::Value::Integer(n)) if n > 0 => n as usize,
-        Some(other) => return Err(bad("samples", format!("a positive count, got {other}"))),
+        Some(toml::Value::Integer(n)) if n > 0 && n as u64 <= MAX_RUNS as u64 => n as usize,
+        Some(other) => {
+            return Err(bad(
+                "samples",
+                format!("a count from 1 to {MAX_RUNS}, got {other}"),
+            ));
+        }
         None => return Err(bad("samples", "missing: how many settings to draw".into())),
     };
     let seed = match table.remove("seed") {

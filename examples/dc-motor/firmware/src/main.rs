@@ -2,9 +2,6 @@
 //! (the link, the boot checks, the timing, the board) is the `firmware` crate's, unedited.
 #![no_std]
 #![no_main]
-#![forbid(unsafe_code)]
+#![deny(unsafe_code)]
 
-#[firmware::entry]
-fn main() -> ! {
-    firmware::pil::run::<envs::Episode<dc_motor::DcMotor>>()
-}
+firmware::processor_in_the_loop!(envs::Episode<dc_motor::DcMotor>);
