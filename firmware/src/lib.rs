@@ -19,10 +19,10 @@ mod board;
 pub mod pil;
 
 pub use board::{BOARD, BOOT_BUFFER, Uart};
-/// The reset handler's entry point (`cortex-m-rt`), for a firmware crate's `main`.
-pub use cortex_m_rt::entry;
 #[doc(hidden)]
 pub use cortex_m as __cortex_m;
+/// The reset handler's entry point (`cortex-m-rt`), for a firmware crate's `main`.
+pub use cortex_m_rt::entry;
 // Every binary of this crate, and of a firmware crate built on it, panics through
 // semihosting: the message on QEMU's stderr, then exit.
 use panic_semihosting as _;
