@@ -252,23 +252,13 @@ pub enum OutputError {
 /// assert!(artifacts::check_output(dir.path(), true).is_err());
 /// ```
 pub fn check_output(path: &Path, force: bool) -> Result<(), OutputError> {
-    match std::fs::symlink_metadata(path) {
+    let path_buf = || path.to_path_buf();
+    // `metadata` follows a link: it fails for nothing there and for a dangling link.
+    match std::fs::metadata(path) {
         Err(_) => Ok(()),
-        Ok(m) if m.file_type().is_symlink() && std::fs::metadata(path).is_err() => Ok(()),
-        Ok(_) => match std::fs::metadata(path) {
-            Ok(m) if m.is_file() => {
-                if force {
-                    Ok(())
-                } else {
-                    Err(OutputError::Exists {
-                        path: path.to_path_buf(),
-                    })
-                }
-            }
-            _ => Err(OutputError::NotAFile {
-                path: path.to_path_buf(),
-            }),
-        },
+        Ok(m) if !m.is_file() => Err(OutputError::NotAFile { path: path_buf() }),
+        Ok(_) if force => Ok(()),
+        Ok(_) => Err(OutputError::Exists { path: path_buf() }),
     }
 }
 

@@ -231,15 +231,26 @@ pub const BOARDS: [Board; 6] = [
 /// ```
 /// assert_eq!(deployment::boards::boot_buffer_of("microbit"), Some(6400));
 /// assert_eq!(deployment::boards::boot_buffer_of("esp32"), None);
+/// assert_eq!(deployment::boards::boot_buffer_of("MICROBIT"), None);
 /// ```
 pub const fn boot_buffer_of(machine: &str) -> Option<u32> {
+    // `find`'s exact comparison, by hand: `==` on strings is not `const`.
+    const fn same(a: &[u8], b: &[u8]) -> bool {
+        if a.len() != b.len() {
+            return false;
+        }
+        let mut k = 0;
+        while k < a.len() {
+            if a[k] != b[k] {
+                return false;
+            }
+            k += 1;
+        }
+        true
+    }
     let mut i = 0;
     while i < BOARDS.len() {
-        if BOARDS[i]
-            .machine
-            .as_bytes()
-            .eq_ignore_ascii_case(machine.as_bytes())
-        {
+        if same(BOARDS[i].machine.as_bytes(), machine.as_bytes()) {
             return Some(BOARDS[i].boot_buffer);
         }
         i += 1;

@@ -196,12 +196,12 @@ impl Pil {
         }
         let mut frame = vec![0u8; MAX_BOOT_FRAME + 64];
         let boot = HostFrame::Boot { policy, config };
-        let frame_bytes = link::encode(&boot, &mut frame).map_or(frame.len(), |n| n);
         match pil.exchange(&boot, &mut frame)? {
             TargetFrame::Booted { error: None } => Ok(pil),
             TargetFrame::BadFrame(controller::link::LinkError::TooLong) => {
                 Err(PilError::BootTooLong {
-                    frame: frame_bytes,
+                    // The frame `exchange` sent (it encoded without error).
+                    frame: link::encode(&boot, &mut frame).map_or(frame.len(), |n| n),
                     policy: policy.len(),
                     config: config.len(),
                     core: target.spec.core,

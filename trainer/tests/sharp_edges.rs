@@ -254,14 +254,34 @@ fn eval_f32_on_a_file_without_f32_weights_is_refused() {
 /// A copy of the fixture run in a fresh folder.
 fn copied_run(name: &str) -> TempPath {
     let dir = TempPath::new(name);
-    std::fs::create_dir_all(&*dir).unwrap();
+    copy_run_into(&dir);
+    dir
+}
+
+/// Copies the fixture run's files (not its lock) into `dir`, created if missing.
+fn copy_run_into(dir: &Path) {
+    std::fs::create_dir_all(dir).unwrap();
     for entry in std::fs::read_dir(&fixture().run).unwrap() {
         let entry = entry.unwrap();
         if entry.file_type().unwrap().is_file() && entry.file_name() != ".lock" {
             std::fs::copy(entry.path(), dir.join(entry.file_name())).unwrap();
         }
     }
-    dir
+}
+
+/// A copy of the fixture sweep (plan, spec copy and finished runs) under a fresh folder.
+fn copied_sweep(name: &str) -> (TempPath, PathBuf) {
+    let root = TempPath::new(name);
+    std::fs::create_dir_all(&*root).unwrap();
+    let copy = root.join("sweep");
+    let copied = Command::new("cp")
+        .arg("-a")
+        .arg(&fixture().sweep)
+        .arg(&copy)
+        .status()
+        .unwrap();
+    assert!(copied.success());
+    (root, copy)
 }
 
 #[test]
@@ -310,13 +330,7 @@ fn a_corrupt_summary_is_named_as_such_by_report_and_listed_by_scores() {
     let good = root.join("a");
     let bad = root.join("b");
     for d in [&good, &bad] {
-        std::fs::create_dir_all(d).unwrap();
-        for entry in std::fs::read_dir(&fixture().run).unwrap() {
-            let entry = entry.unwrap();
-            if entry.file_type().unwrap().is_file() && entry.file_name() != ".lock" {
-                std::fs::copy(entry.path(), d.join(entry.file_name())).unwrap();
-            }
-        }
+        copy_run_into(d);
     }
     std::fs::write(bad.join("summary.json"), "{ not json").unwrap();
     let out = trainer(&["report", s(&root), "--out", s(&root.join("r"))]);
@@ -463,18 +477,7 @@ fn input_paths_that_are_not_regular_files_are_refused_without_blocking() {
 #[test]
 fn a_sweep_never_rewrites_a_damaged_plan_or_hides_started_runs() {
     let f = fixture();
-    let root = TempPath::new("sweeps");
-    std::fs::create_dir_all(&*root).unwrap();
-    let copy = root.join("sweep");
-    assert!(
-        Command::new("cp")
-            .arg("-a")
-            .arg(&f.sweep)
-            .arg(&copy)
-            .status()
-            .unwrap()
-            .success()
-    );
+    let (root, copy) = copied_sweep("sweeps");
     // Fewer seeds than the runs it started.
     let fewer = root.join("fewer.toml");
     let spec = std::fs::read_to_string(&f.spec).unwrap();
@@ -522,18 +525,7 @@ fn resuming_restores_an_edited_config_and_clears_a_killed_write() {
 #[test]
 fn a_sweep_whose_run_cannot_start_says_why() {
     let f = fixture();
-    let root = TempPath::new("unwritable");
-    std::fs::create_dir_all(&*root).unwrap();
-    let copy = root.join("sweep");
-    assert!(
-        Command::new("cp")
-            .arg("-a")
-            .arg(&f.sweep)
-            .arg(&copy)
-            .status()
-            .unwrap()
-            .success()
-    );
+    let (_root, copy) = copied_sweep("unwritable");
     // A file where a run's folder goes: the run cannot start, nor can its error.txt be
     // written (as in a read-only folder, which root would write through).
     let run = walk(&copy)
