@@ -307,7 +307,11 @@ pub fn plant_of(bytes: &[u8]) -> Result<heapless::String<MAX_PLANT_NAME>, Deploy
     unpack(bytes).map(|config| config.plant)
 }
 
-/// Magic, version, CRC and postcard: the config as written, its values unchecked.
+/// Magic, version, CRC and postcard: the config as written, its values unchecked. Out of
+/// line, so that a caller's frame does not also hold postcard's 1.3 KB of temporaries: inlined
+/// into the processor-in-the-loop boot it took that frame from 4,052 to 5,356 bytes, past the
+/// micro:bit's room (16 KiB of RAM hold the boot buffer, the controller and the stack).
+#[inline(never)]
 fn unpack(bytes: &[u8]) -> Result<Deployment, DeploymentError> {
     let magic = bytes.get(..4).ok_or(if MAGIC.starts_with(bytes) {
         DeploymentError::Truncated

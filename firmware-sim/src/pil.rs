@@ -1,21 +1,26 @@
 //! Processor in the loop: the firmware's control task running on an emulated Cortex-M under
-//! QEMU, driven tick by tick over a serial port (`controller::link`'s COBS-framed postcard
-//! messages on a Unix socket). The host sends the policy file and the deployment config at
+//! QEMU, driven tick by tick over QEMU's standard input and output, which the firmware reaches
+//! through semihosting (`controller::link`'s COBS-framed postcard messages; one end of a Unix
+//! socket pair is QEMU's stdin and stdout). The host sends the policy file and the deployment config at
 //! boot and each tick's sensor sample; the target answers with its command, status word and
 //! the tick's SysTick count, which under `-icount` converts to instructions through
 //! the calibration the target reports at boot.
 
 use std::io::{BufRead, BufReader, Write};
+use std::os::fd::OwnedFd;
 use std::os::unix::net::UnixStream;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Stdio};
-use std::time::{Duration, Instant};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Duration;
+
+use rustix::thread::{CpuSet, sched_getaffinity, sched_setaffinity};
 
 use controller::link::{self, HostFrame, MAX_BOOT_FRAME, MAX_TICK_FRAME, TargetFrame};
 
 use crate::targets::{self, TargetSpec};
 
-/// How long the host waits for QEMU to open its serial socket, or for one answer.
+/// How long the host waits for one answer (QEMU's start included).
 const TIMEOUT: Duration = Duration::from_secs(30);
 
 /// Where the target runs: a QEMU machine and the PIL firmware's ELF.
@@ -114,13 +119,54 @@ pub struct RemoteTick {
     pub instructions: u64,
 }
 
-/// A running target.
+/// The calling thread, and the QEMU it spawns (a child inherits its spawner's CPUs), pinned to
+/// one CPU for a run, and unpinned when it ends. The link is a ping-pong between the two
+/// processes; on two CPUs each hand-over wakes a sleeping CPU, and on this project's virtual
+/// machines that is the run's cost: 20 pendulum episodes (4,000 ticks) took 2.9 s across two
+/// CPUs and 0.5 s on one (2026-12-21, netduinoplus2). Runs started one after another take the
+/// CPUs in turn, so parallel runs do not share one.
+struct Pinned {
+    /// The thread's CPUs before (None: pinning failed, and nothing is restored).
+    before: Option<CpuSet>,
+}
+
+impl Pinned {
+    fn next_cpu() -> Pinned {
+        static STARTED: AtomicUsize = AtomicUsize::new(0);
+        let Ok(allowed) = sched_getaffinity(None) else {
+            return Pinned { before: None };
+        };
+        let cpus: Vec<usize> = (0..CpuSet::MAX_CPU)
+            .filter(|&c| allowed.is_set(c))
+            .collect();
+        let Some(&cpu) = cpus.get(STARTED.fetch_add(1, Ordering::Relaxed) % cpus.len().max(1))
+        else {
+            return Pinned { before: None };
+        };
+        let mut one = CpuSet::new();
+        one.set(cpu);
+        Pinned {
+            before: sched_setaffinity(None, &one).is_ok().then_some(allowed),
+        }
+    }
+}
+
+impl Drop for Pinned {
+    fn drop(&mut self) {
+        if let Some(before) = &self.before {
+            let _ = sched_setaffinity(None, before);
+        }
+    }
+}
+
+/// A running target. Use it on the thread that started it: that thread is pinned to QEMU's
+/// CPU until it is dropped.
 pub struct Pil {
     qemu: Child,
     link: BufReader<UnixStream>,
     /// Instructions per SysTick tick, from the boot calibration.
     instructions_per_tick: f64,
-    _dir: tempfile::TempDir,
+    _pinned: Pinned,
 }
 
 impl Drop for Pil {
@@ -139,50 +185,27 @@ impl Pil {
                 machine: target.spec.machine,
             });
         }
-        let dir = tempfile::tempdir().map_err(|e| PilError::Qemu(e.to_string()))?;
-        let socket = dir.path().join("serial.sock");
-        let mut qemu = target
+        let io = |e: std::io::Error| PilError::Qemu(e.to_string());
+        // A socket, not pipes: its reads time out when the target stops answering.
+        let (ours, theirs) = UnixStream::pair().map_err(io)?;
+        let theirs_out = theirs.try_clone().map_err(io)?;
+        ours.set_read_timeout(Some(TIMEOUT)).map_err(io)?;
+        let pinned = Pinned::next_cpu();
+        let qemu = target
             .spec
             .qemu(&target.elf)
-            .arg("-chardev")
-            .arg(format!(
-                "socket,id=pil,path={},server=on,wait=on",
-                socket.display()
-            ))
-            .args(["-serial", "chardev:pil"])
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
+            // The serial port unused and stdio the semihosting link's alone.
+            .args(["-serial", "null"])
+            .stdin(Stdio::from(OwnedFd::from(theirs)))
+            .stdout(Stdio::from(OwnedFd::from(theirs_out)))
             .stderr(Stdio::piped())
             .spawn()
             .map_err(|e| PilError::Qemu(format!("qemu-system-arm: {e}")))?;
-        let started = Instant::now();
-        let stream = loop {
-            match UnixStream::connect(&socket) {
-                Ok(s) => break s,
-                Err(_) if started.elapsed() < TIMEOUT => {
-                    if let Ok(Some(status)) = qemu.try_wait() {
-                        let mut err = String::new();
-                        if let Some(mut e) = qemu.stderr.take() {
-                            let _ = std::io::Read::read_to_string(&mut e, &mut err);
-                        }
-                        return Err(PilError::Qemu(format!("exited {status}: {}", err.trim())));
-                    }
-                    std::thread::sleep(Duration::from_millis(10));
-                }
-                Err(e) => {
-                    let _ = qemu.kill();
-                    return Err(PilError::Qemu(format!("{}: {e}", socket.display())));
-                }
-            }
-        };
-        stream
-            .set_read_timeout(Some(TIMEOUT))
-            .map_err(|e| PilError::Qemu(e.to_string()))?;
         let mut pil = Pil {
             qemu,
-            link: BufReader::new(stream),
+            link: BufReader::new(ours),
             instructions_per_tick: 0.0,
-            _dir: dir,
+            _pinned: pinned,
         };
         match pil.receive()? {
             TargetFrame::Ready {
@@ -238,9 +261,25 @@ impl Pil {
             .read_until(0, &mut reply)
             .map_err(|e| PilError::Qemu(format!("no answer: {e}")))?;
         if reply.last() != Some(&0) {
-            return Err(PilError::Protocol("the link closed mid-frame".into()));
+            return Err(self.closed());
         }
         link::decode(&mut reply).map_err(|e| PilError::Protocol(e.to_string()))
+    }
+
+    /// Why the link closed: QEMU's exit and what it said, if it has ended (a panic's message
+    /// comes through semihosting on its stderr).
+    fn closed(&mut self) -> PilError {
+        std::thread::sleep(Duration::from_millis(100));
+        match self.qemu.try_wait() {
+            Ok(Some(status)) => {
+                let mut err = String::new();
+                if let Some(mut e) = self.qemu.stderr.take() {
+                    let _ = std::io::Read::read_to_string(&mut e, &mut err);
+                }
+                PilError::Qemu(format!("exited {status}: {}", err.trim()))
+            }
+            _ => PilError::Protocol("the link closed mid-frame".into()),
+        }
     }
 
     /// Power-up state on the target (a new episode).

@@ -1,6 +1,5 @@
 //! What the firmware's binaries share: SysTick timing calibrated in instructions, the stack's
-//! high-water mark, the exit
-//! through semihosting, and the board's polled UART for the processor-in-the-loop link.
+//! high-water mark, the exit through semihosting, and the processor-in-the-loop server.
 //!
 //! One build is for one board, chosen by a cargo feature named after its QEMU machine
 //! (`netduinoplus2`, the default, `microbit`, `mps2-an385`, `mps2-an500`, `mps2-an505`,
@@ -18,7 +17,7 @@
 mod board;
 pub mod pil;
 
-pub use board::{BOARD, BOOT_BUFFER, Uart};
+pub use board::{BOARD, BOOT_BUFFER};
 #[doc(hidden)]
 pub use cortex_m as __cortex_m;
 /// The reset handler's entry point (`cortex-m-rt`), for a firmware crate's `main`.
@@ -132,31 +131,4 @@ pub fn stack_high_water() -> usize {
         p = p.wrapping_add(1);
     }
     top - p as usize
-}
-
-impl Uart {
-    /// Sends every byte, waiting for room for each.
-    pub fn write(&mut self, bytes: &[u8]) {
-        bytes.iter().for_each(|b| self.write_byte(*b));
-    }
-
-    /// Reads one COBS frame (through its zero delimiter) into `buf`; returns its length, or
-    /// `None` if it did not fit (the rest of that frame is skipped).
-    pub fn read_frame(&mut self, buf: &mut [u8]) -> Option<usize> {
-        let mut n = 0;
-        let mut overflow = false;
-        loop {
-            let b = self.read_byte();
-            match buf.get_mut(n) {
-                Some(slot) if !overflow => {
-                    *slot = b;
-                    n += 1;
-                }
-                _ => overflow = true,
-            }
-            if b == 0 {
-                return (!overflow).then_some(n);
-            }
-        }
-    }
 }

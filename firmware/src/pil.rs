@@ -1,5 +1,6 @@
 //! Processor in the loop: the control task on the board, driven tick by tick by
-//! `firmware-sim run --target qemu:<machine>` over the board's UART (`controller::link`'s frames).
+//! `firmware-sim run --target qemu:<machine>` over QEMU's standard input and output
+//! (`controller::link`'s frames, through semihosting: [`Link`]).
 //! [`run`] boots the `controller` crate from the policy file and deployment config the host
 //! sends (the same checks as from flash: on any error it refuses, and answers every tick with
 //! a bad frame), then answers each sample with the command, the status word and the tick's
@@ -18,12 +19,96 @@ use controller::link::{self, HostFrame, LinkError, MAX_TICK_FRAME, TargetFrame};
 use envs::Model;
 use policy_core::format::Aligned;
 
-use crate::{BOOT_BUFFER, Mcu, Timer, Uart, exit};
+use crate::{BOOT_BUFFER, Mcu, Timer, exit};
 
-fn send(uart: &mut Uart, frame: &TargetFrame) {
-    let mut out = [0u8; MAX_TICK_FRAME + link::MAX_ERROR + 16];
-    if let Ok(n) = link::encode(frame, &mut out) {
-        uart.write(&out[..n]);
+/// Bytes the link reads from the host per semihosting call, at most: a pendulum tick's frame
+/// is about 30 (a call costs a trap, so a frame should take one or two).
+const READ_CHUNK: usize = 48;
+
+/// The link to the host: QEMU's standard input and output, reached through Arm semihosting
+/// (`SYS_OPEN` of `:tt`, `SYS_READ`, `SYS_WRITE`; Arm's "Semihosting for AArch32 and AArch64"
+/// 2.0, chapter 6). QEMU serves each call whole, where its emulated UARTs deliver one byte per
+/// turn of its main loop: 20 pendulum episodes (4,000 ticks) in the loop took 13.0 s of wall
+/// time over the STM32's USART and 0.5 s here (2026-12-21, netduinoplus2, both pinned to one
+/// CPU). The tick's instructions are timed around the controller alone, so the link costs
+/// none of them.
+pub struct Link {
+    input: usize,
+    output: cortex_m_semihosting::hio::HostStream,
+    /// Bytes read but not yet taken: `chunk[taken..filled]`.
+    chunk: [u8; READ_CHUNK],
+    taken: usize,
+    filled: usize,
+}
+
+impl Link {
+    /// Opens QEMU's standard input and output; `None` without a semihosting host.
+    pub fn open() -> Option<Link> {
+        // SAFETY: SYS_OPEN reads the NUL-terminated name (length 3 without its NUL) and
+        // writes nothing of ours; mode 0 is "r", which `:tt` maps to the host's standard input.
+        let input = unsafe { cortex_m_semihosting::syscall!(OPEN, c":tt".as_ptr(), 0, 3) };
+        let output = cortex_m_semihosting::hio::hstdout().ok()?;
+        (input as isize >= 0).then_some(Link {
+            input,
+            output,
+            chunk: [0; READ_CHUNK],
+            taken: 0,
+            filled: 0,
+        })
+    }
+
+    /// Sends `frame`, encoded. A frame that does not encode is not sent (the host then times
+    /// out naming the missing answer). Out of line: its buffer is then not on the stack while
+    /// the controller boots, the deepest the stack goes.
+    #[inline(never)]
+    pub fn send(&mut self, frame: &TargetFrame) {
+        let mut out = [0u8; MAX_TICK_FRAME + link::MAX_ERROR + 16];
+        if let Ok(n) = link::encode(frame, &mut out)
+            && self.output.write_all(&out[..n]).is_err()
+        {
+            exit(false)
+        }
+    }
+
+    /// The next byte from the host; ends the program when the host has closed the link.
+    fn read_byte(&mut self) -> u8 {
+        if self.taken == self.filled {
+            let chunk = &mut self.chunk;
+            // SAFETY: SYS_READ writes at most `chunk.len()` bytes into `chunk`, which is ours
+            // and live for the call; it returns how many of them it did not write.
+            let left = unsafe {
+                cortex_m_semihosting::syscall!(READ, self.input, chunk.as_mut_ptr(), chunk.len())
+            };
+            // All of it left: the host closed the link; more than asked: an error (-1).
+            match READ_CHUNK.checked_sub(left) {
+                Some(0) => exit(true),
+                Some(read) => (self.taken, self.filled) = (0, read),
+                None => exit(false),
+            }
+        }
+        let b = self.chunk[self.taken];
+        self.taken += 1;
+        b
+    }
+
+    /// Reads one COBS frame (through its zero delimiter) into `buf`; returns its length, or
+    /// `None` if it did not fit (the rest of that frame is skipped).
+    pub fn read_frame(&mut self, buf: &mut [u8]) -> Option<usize> {
+        let mut n = 0;
+        let mut overflow = false;
+        loop {
+            let b = self.read_byte();
+            match buf.get_mut(n) {
+                Some(slot) if !overflow => {
+                    *slot = b;
+                    n += 1;
+                }
+                _ => overflow = true,
+            }
+            if b == 0 {
+                return (!overflow).then_some(n);
+            }
+        }
     }
 }
 
@@ -55,15 +140,14 @@ pub fn run<M: Model>(slot: &'static mut Option<Mcu<'static, M>>) -> ! {
         exit(false)
     };
     let mut timer = Timer::new(peripherals.SYST);
-    let mut uart = Uart::new();
+    let Some(mut host) = Link::open() else {
+        exit(false)
+    };
     let (calibration_instructions, calibration_ticks) = crate::calibrate(&mut timer);
-    send(
-        &mut uart,
-        &TargetFrame::Ready {
-            calibration_instructions,
-            calibration_ticks,
-        },
-    );
+    host.send(&TargetFrame::Ready {
+        calibration_instructions,
+        calibration_ticks,
+    });
     // The boot frame's buffer lives as long as the controller that borrows the policy in it.
     let Some(buf) = cortex_m::singleton!(: Aligned<[u8; BOOT_BUFFER]> = Aligned([0; BOOT_BUFFER]))
     else {
@@ -71,9 +155,9 @@ pub fn run<M: Model>(slot: &'static mut Option<Mcu<'static, M>>) -> ! {
     };
     // The first frame must boot the controller. If it does not (a bad frame, a refused
     // bundle), the target refuses every frame after it: it never drives the actuator.
-    match boot(&mut uart, &mut buf.0, slot) {
-        Some(controller) => serve(controller, &mut uart, &mut timer),
-        None => refuse(&mut uart),
+    match boot(&mut host, &mut buf.0, slot) {
+        Some(controller) => serve(controller, &mut host, &mut timer),
+        None => refuse(&mut host),
     }
 }
 
@@ -86,13 +170,13 @@ pub fn run<M: Model>(slot: &'static mut Option<Mcu<'static, M>>) -> ! {
 /// tag and a length, and the DSP kernel reads its weights with aligned loads, as from flash.
 #[inline(never)]
 fn boot<M: Model>(
-    uart: &mut Uart,
+    host: &mut Link,
     buf: &'static mut [u8],
     slot: &'static mut Option<Mcu<'static, M>>,
 ) -> Option<&'static mut Mcu<'static, M>> {
     let base = buf.as_ptr() as usize;
     let at = |s: &[u8]| s.as_ptr() as usize - base..s.as_ptr() as usize - base + s.len();
-    let parts = match uart.read_frame(buf) {
+    let parts = match host.read_frame(buf) {
         None => Err(TargetFrame::BadFrame(LinkError::TooLong)),
         Some(n) => match link::decode::<HostFrame<'_>>(&mut buf[..n]) {
             Ok(HostFrame::Boot { policy, config }) => Ok((at(policy), at(config))),
@@ -110,7 +194,7 @@ fn boot<M: Model>(
             let buf: &'static [u8] = buf;
             match Mcu::boot_into(slot, &buf[policy], &buf[config]) {
                 Ok(()) => {
-                    send(uart, &TargetFrame::Booted { error: None });
+                    host.send(&TargetFrame::Booted { error: None });
                     return slot.as_mut();
                 }
                 Err(e) => booted_with(&e),
@@ -118,7 +202,7 @@ fn boot<M: Model>(
         }
         Err(refusal) => refusal,
     };
-    send(uart, &refusal);
+    host.send(&refusal);
     None
 }
 
@@ -134,11 +218,11 @@ fn booted_with(e: &controller::BootError) -> TargetFrame {
 /// Answers every frame after a failed boot as out of order: the target never drives the
 /// actuator.
 #[inline(never)]
-fn refuse(uart: &mut Uart) -> ! {
+fn refuse(host: &mut Link) -> ! {
     loop {
         let mut buf = [0u8; MAX_TICK_FRAME];
-        let _ = uart.read_frame(&mut buf);
-        send(uart, &TargetFrame::BadFrame(LinkError::OutOfOrder));
+        let _ = host.read_frame(&mut buf);
+        host.send(&TargetFrame::BadFrame(LinkError::OutOfOrder));
     }
 }
 
@@ -146,11 +230,11 @@ fn refuse(uart: &mut Uart) -> ! {
 /// boots, the deepest the stack goes: on the micro:bit the boot needs 8 KiB of stack with them
 /// and 7 KiB without, of the 7.7 KiB the boot buffer leaves.
 #[inline(never)]
-fn serve<M: Model>(controller: &mut Mcu<'_, M>, uart: &mut Uart, timer: &mut Timer) -> ! {
+fn serve<M: Model>(controller: &mut Mcu<'_, M>, host: &mut Link, timer: &mut Timer) -> ! {
     let mut buf = [0u8; MAX_TICK_FRAME];
     loop {
-        let Some(n) = uart.read_frame(&mut buf) else {
-            send(uart, &TargetFrame::BadFrame(LinkError::TooLong));
+        let Some(n) = host.read_frame(&mut buf) else {
+            host.send(&TargetFrame::BadFrame(LinkError::TooLong));
             continue;
         };
         let reply = match link::decode::<HostFrame>(&mut buf[..n]) {
@@ -170,6 +254,6 @@ fn serve<M: Model>(controller: &mut Mcu<'_, M>, uart: &mut Uart, timer: &mut Tim
             Ok(HostFrame::Boot { .. }) => TargetFrame::BadFrame(LinkError::OutOfOrder),
             Err(e) => TargetFrame::BadFrame(e),
         };
-        send(uart, &reply);
+        host.send(&reply);
     }
 }

@@ -3,10 +3,7 @@
 //! simulated firmware on every tick of 100 episodes, and every tick meets its deadline on the
 //! core in the loop at that core's clock: the pendulum on every core, the pendulum-faults and
 //! cartpole swing-up scenarios on the Cortex-M4F (`netduinoplus2`) and the Cortex-M7
-//! (`mps2-an500`), each with the firmware built for its plant (cartpole for 20 episodes on the
-//! M4F, 20,000 ticks: QEMU's STM32 USART takes a byte per main-loop turn, so a tick costs
-//! about 7 ms of wall time there whatever the core computes; 100 episodes took 17 minutes);
-//! bad bundles and bad frames are refused on the target with a typed answer, never a panic.
+//! (`mps2-an500`), each with the firmware built for its plant; bad bundles and bad frames are refused on the target with a typed answer, never a panic.
 //!
 //! Ignored (the counts say so) without `qemu-system-arm` on a developer's machine; under
 //! `CI=true` a missing QEMU fails.
@@ -84,7 +81,7 @@ in_the_loop! {
     pendulum_on_cortex_m55: "mps3-an547", "pendulum", "pendulum-td3-tiny-int8.policy", 100;
     pendulum_faults_on_cortex_m4f: "netduinoplus2", "pendulum-faults", "pendulum-td3-tiny-int8.policy", 100;
     pendulum_faults_on_cortex_m7: "mps2-an500", "pendulum-faults", "pendulum-td3-tiny-int8.policy", 100;
-    cartpole_on_cortex_m4f: "netduinoplus2", "cartpole-swingup", "cartpole-td3-tiny-int8.policy", 20;
+    cartpole_on_cortex_m4f: "netduinoplus2", "cartpole-swingup", "cartpole-td3-tiny-int8.policy", 100;
     cartpole_on_cortex_m7: "mps2-an500", "cartpole-swingup", "cartpole-td3-tiny-int8.policy", 100;
 }
 
