@@ -4,28 +4,35 @@
 //! `max_predicted_ticks` ticks in a row. With `compensate_latency`, the estimate acted on is
 //! predicted on from the sample's time to the tick's over the commands still in flight.
 //!
-//! The estimator computes in single precision, the FPU's of every Cortex-M core that has one
-//! (the M0 and M3, which have none, run the whole pendulum tick in software f32 in 122,178
-//! and 67,330 instructions: `firmware/budgets.toml`): a sample's channels are rounded to f32
-//! as they arrive (a 12-bit ADC's step is 2^11 times f32's at full scale).
-//! The prediction integrates the plant's model with `prediction_steps` RK4 steps per control
-//! period (one by default), in f32 where the model has an f32 form (every built-in plant but
-//! the reacher), else in f64. Its distance from the f64
-//! integration at the simulator's 1 kHz (`tests/prediction.rs` checks it over each plant's
-//! state and action box), against the sample checks' thresholds:
+//! The estimator computes in single precision, the FPU's of every Cortex-M core that has one:
+//! a sample's channels are rounded to f32 as they arrive (a 12-bit ADC's step is 2^11 times
+//! f32's at full scale). The prediction integrates the plant's model with `prediction_steps`
+//! RK4 steps per control period (one by default), in the deployment's arithmetic: f32, or on
+//! the cores without an FPU (the M0 and M3) Q16.16 fixed point (`envs::q16`: one pendulum
+//! step 2,272 instructions on the M0 against 11,066 in software f32, 492 on the M3 against
+//! 8,066), for the plants with
+//! that form (the pendulum); else in f32 where the model has an f32 form (every built-in
+//! plant but the reacher), else in f64. Its distance from the f64 integration at the
+//! simulator's 1 kHz (`tests/prediction.rs` checks it over each plant's state and action
+//! box), against the sample checks' thresholds:
 //!
-//! | plant, period | state box | one step's error, at most (measured on a grid) | residual threshold (built-in scenario) |
+//! | plant, period, arithmetic | state box | one step's error, at most (measured on a grid) | residual threshold (built-in scenario) |
 //! | --- | --- | --- | --- |
-//! | pendulum, 50 ms | \|theta\| <= pi, \|thetadot\| <= 16, \|u\| <= 2 | 5e-5 rad (3.6e-5), 3e-4 rad/s (2.0e-4) | 0.05 rad, 0.5 rad/s |
-//! | cartpole-swingup, 10 ms | \|x\| <= 2, \|xdot\| <= 10, \|thetadot\| <= 30, \|u\| <= 1 | 1e-6 m, 3e-6 rad, 1e-5 m/s, 5e-5 rad/s (5.5e-7, 1.7e-6, 3.6e-6, 2.4e-5) | none (channels are not checked for plausibility) |
+//! | pendulum, 50 ms, f32 | \|theta\| <= pi, \|thetadot\| <= 16, \|u\| <= 2 | 5e-5 rad (3.6e-5), 3e-4 rad/s (2.0e-4) | 0.05 rad, 0.5 rad/s |
+//! | pendulum, 50 ms, Q16.16 | the same | 3e-4 rad (2.4e-4), 5e-4 rad/s (3.2e-4) | 0.05 rad, 0.5 rad/s |
+//! | cartpole-swingup, 10 ms, f32 | \|x\| <= 2, \|xdot\| <= 10, \|thetadot\| <= 30, \|u\| <= 1 | 1e-6 m, 3e-6 rad, 1e-5 m/s, 5e-5 rad/s (5.5e-7, 1.7e-6, 3.6e-6, 2.4e-5) | none (channels are not checked for plausibility) |
 //!
-//! The pendulum's thresholds are 1,000 and 1,700 times the bound: a reading is rejected for
-//! what the sensor got wrong, never for what the prediction did.
+//! The pendulum's thresholds are 1,000 and 1,700 times the f32 bound and 167 and 1,000 times
+//! the Q16.16 one: a reading is rejected for what the sensor got wrong, never for what the
+//! prediction did. (Q16.16's error is mostly its step of 2^-16 in the RK4 weights `dt/2`
+//! and `dt/6`: 2.4e-4 of `dt/6` at 50 ms.)
 
+use envs::q16::Q16;
+use envs::real::Real;
 use envs::{AnyEnv, MAX_STATE_DIM, Model};
 
 use crate::Status;
-use deployment::Deployment;
+use deployment::{Arithmetic, Deployment};
 
 /// Where this tick's estimate came from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -66,8 +73,9 @@ pub struct Estimator<const QUEUE: usize, M = AnyEnv> {
     /// The estimate acted on: the sample's, or with latency compensation, predicted to now.
     acted: State,
     predicted_run: u32,
-    /// The prediction's RK4 step, s.
+    /// The prediction's RK4 step, s, in f32 and in Q16.16.
     step_s: f32,
+    step_q16: Q16,
     checks: [Check; MAX_STATE_DIM],
 }
 
@@ -83,6 +91,7 @@ impl<const QUEUE: usize, M: Model> Estimator<QUEUE, M> {
             acted: [0.0; MAX_STATE_DIM],
             predicted_run: 0,
             step_s: 0.0,
+            step_q16: Q16::default(),
             checks: [Check::default(); MAX_STATE_DIM],
         }
     }
@@ -90,6 +99,7 @@ impl<const QUEUE: usize, M: Model> Estimator<QUEUE, M> {
     /// Forgets the estimate; the actuator holds the safe action at power-up.
     pub fn reset(&mut self, config: &Deployment) {
         self.step_s = config.prediction_step_s() as f32;
+        self.step_q16 = Q16::constant(config.prediction_step_s());
         for (check, c) in self.checks.iter_mut().zip(&config.channels) {
             *check = Check {
                 low: c.low as f32,
@@ -117,13 +127,26 @@ impl<const QUEUE: usize, M: Model> Estimator<QUEUE, M> {
     }
 
     /// The state one control period after `x` under the command `u`: `prediction_steps` RK4
-    /// steps, in f32 where the model has an f32 form, else in f64.
+    /// steps, in the deployment's arithmetic where the model has that form, else in f32 where
+    /// it has an f32 form, else in f64.
     pub fn predict(&self, config: &Deployment, x: &State, u: f32) -> State {
         let mut x = *x;
         let Some(model) = self.model.control_affine() else {
             return x;
         };
         let (n, steps) = (self.n, config.prediction_steps);
+        if config.prediction_arithmetic == Arithmetic::Q16 {
+            let mut fixed = [Q16::default(); MAX_STATE_DIM];
+            for (q, v) in fixed.iter_mut().zip(&x) {
+                *q = Q16::from_f32(*v);
+            }
+            if model.rk4_q16(&mut fixed[..n], &[Q16::from_f32(u)], self.step_q16, steps) {
+                for (v, q) in x.iter_mut().zip(&fixed) {
+                    *v = q.to_f32();
+                }
+                return x;
+            }
+        }
         if model.rk4_f32(&mut x[..n], &[u], self.step_s, steps) {
             return x;
         }

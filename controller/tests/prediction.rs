@@ -1,11 +1,11 @@
 //! The estimator's prediction against the plant's integration at the simulator's step: one
-//! f32 RK4 step over the control period (the deployments' default) stays within the bound
-//! `controller::estimator`'s table states, for each plant, over its state and action box
-//! (the scenario's ADC ranges and the actuator's range).
+//! RK4 step over the control period (the deployments' default), in f32 and in Q16.16 fixed
+//! point, stays within the bound `controller::estimator`'s table states, for each plant, over
+//! its state and action box (the scenario's ADC ranges and the actuator's range).
 
 use controller::estimator::Estimator;
 use deployment::testing::pendulum_deployment;
-use deployment::{Channel, Deployment};
+use deployment::{Arithmetic, Channel, Deployment};
 use envs::cartpole_swingup::CartpoleSwingup;
 use envs::pendulum::Pendulum;
 use envs::{Episode, MAX_STATE_DIM, Model};
@@ -65,6 +65,15 @@ fn cartpole_deployment() -> Deployment {
 
 /// Pendulum, 50 ms: the bound `controller::estimator` states, rad and rad/s.
 const PENDULUM_BOUND: [f64; 2] = [5e-5, 3e-4];
+/// The same in Q16.16, rad and rad/s.
+const PENDULUM_Q16_BOUND: [f64; 2] = [3e-4, 5e-4];
+
+/// The pendulum's deployment predicting in Q16.16 (a micro:bit's).
+fn pendulum_q16_deployment() -> Deployment {
+    let mut config = pendulum_deployment();
+    config.prediction_arithmetic = Arithmetic::Q16;
+    config
+}
 /// Cartpole, 10 ms: m, rad, m/s, rad/s.
 const CARTPOLE_BOUND: [f64; 4] = [1e-6, 3e-6, 1e-5, 5e-5];
 
@@ -81,6 +90,32 @@ proptest! {
         for k in 0..2 {
             prop_assert!(e[k] <= PENDULUM_BOUND[k], "component {k}: {:e} at {theta}, {thetadot}, {u}", e[k]);
         }
+    }
+
+    #[test]
+    fn the_pendulum_prediction_in_fixed_point_is_within_its_bound(
+        theta in -PI..PI,
+        thetadot in -16.0f64..16.0,
+        u in -2.0f64..2.0,
+    ) {
+        let e = error(Episode::<Pendulum>::named("pendulum").unwrap(), &pendulum_q16_deployment(), &[theta, thetadot], u);
+        for k in 0..2 {
+            prop_assert!(e[k] <= PENDULUM_Q16_BOUND[k], "component {k}: {:e} at {theta}, {thetadot}, {u}", e[k]);
+        }
+    }
+
+    /// The cartpole has no Q16.16 form: a Q16.16 deployment predicts it in f32.
+    #[test]
+    fn a_plant_without_a_fixed_point_form_predicts_in_f32(
+        x in -2.0f64..2.0,
+        theta in -PI..PI,
+        u in -1.0f64..1.0,
+    ) {
+        let model = Episode::<CartpoleSwingup>::named("cartpole-swingup").unwrap();
+        let mut q16 = cartpole_deployment();
+        q16.prediction_arithmetic = Arithmetic::Q16;
+        let state = [x, theta, 0.5, -1.0];
+        prop_assert_eq!(error(model.clone(), &q16, &state, u), error(model, &cartpole_deployment(), &state, u));
     }
 
     #[test]
@@ -127,6 +162,27 @@ fn worst_errors_on_a_grid() {
         worst[0], worst[1]
     );
     assert!(worst.iter().zip(PENDULUM_BOUND).all(|(w, b)| *w <= b));
+    let mut worst = [0.0f64; 2];
+    for theta in grid(-PI, PI, 40) {
+        for thetadot in grid(-16.0, 16.0, 40) {
+            for u in grid(-2.0, 2.0, 4) {
+                let e = error(
+                    pendulum.clone(),
+                    &pendulum_q16_deployment(),
+                    &[theta, thetadot],
+                    u,
+                );
+                for k in 0..2 {
+                    worst[k] = worst[k].max(e[k]);
+                }
+            }
+        }
+    }
+    println!(
+        "pendulum in Q16.16 worst: {:.2e} rad, {:.2e} rad/s",
+        worst[0], worst[1]
+    );
+    assert!(worst.iter().zip(PENDULUM_Q16_BOUND).all(|(w, b)| *w <= b));
     let cartpole = Episode::<CartpoleSwingup>::named("cartpole-swingup").unwrap();
     let mut worst = [0.0f64; 4];
     for x in grid(-2.0, 2.0, 4) {

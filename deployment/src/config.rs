@@ -6,8 +6,9 @@ use serde::{Deserialize, Serialize};
 /// The first four bytes of a deployment config.
 pub const MAGIC: [u8; 4] = *b"DCFG";
 /// The format version this crate reads and writes (2: the prediction's steps per period and
-/// the latency compensation replaced the plant step and its substeps).
-pub const VERSION: u16 = 2;
+/// the latency compensation replaced the plant step and its substeps; 3: the prediction's
+/// arithmetic).
+pub const VERSION: u16 = 3;
 /// The longest plant name.
 pub const MAX_PLANT_NAME: usize = 32;
 /// The most RK4 steps per control period the prediction integrates (a 1 kHz model over a
@@ -27,6 +28,46 @@ pub struct Channel {
     /// Largest plausible |reading - prediction|; a reading further off is rejected. None:
     /// never rejected for implausibility.
     pub max_residual: Option<f64>,
+}
+
+/// The number format of the estimator's prediction: the core's FPU where it has one, fixed
+/// point where it has none (there it took the pendulum's RK4 step from 11,067 instructions in
+/// software f32 to 2,272 on the Cortex-M0: `envs::q16`).
+///
+/// ```
+/// use deployment::{Arithmetic, boards};
+/// assert_eq!(Arithmetic::for_board(boards::find("microbit").unwrap()), Arithmetic::Q16);
+/// assert_eq!(Arithmetic::for_board(boards::find("netduinoplus2").unwrap()), Arithmetic::F32);
+/// assert_eq!(Arithmetic::Q16.name(), "q16");
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Arithmetic {
+    /// Single precision (the Cortex-M4F's, M7's, M33's and M55's FPUs).
+    F32,
+    /// Q16.16 fixed point (`envs::q16::Q16`), for plants with a Q16.16 form
+    /// (`envs::ControlAffine::rk4_q16`); the others predict in f32.
+    Q16,
+}
+
+impl Arithmetic {
+    /// Every arithmetic, by [`Arithmetic::name`].
+    pub const ALL: [Arithmetic; 2] = [Arithmetic::F32, Arithmetic::Q16];
+
+    /// The cheaper on `board`: f32 on a core with an FPU, Q16.16 on one without.
+    pub fn for_board(board: &crate::boards::Board) -> Arithmetic {
+        match board.fpu {
+            crate::boards::Fpu::None => Arithmetic::Q16,
+            _ => Arithmetic::F32,
+        }
+    }
+
+    /// Its name in a scenario (`f32`, `q16`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Arithmetic::F32 => "f32",
+            Arithmetic::Q16 => "q16",
+        }
+    }
 }
 
 /// The safety filter's settings: the barriers (bounds already tightened by the scenario's
@@ -51,6 +92,8 @@ pub struct Deployment {
     /// RK4 steps per control period of the estimator's prediction (one is within a few
     /// millionths of a radian of a 1 kHz integration on the pendulum: `controller::estimator`).
     pub prediction_steps: u32,
+    /// The number format the prediction computes in.
+    pub prediction_arithmetic: Arithmetic,
     /// Whether the estimate acted on is predicted forward from the sample's time to the tick's,
     /// over the `latency_ticks` commands still in flight (a Smith-predictor-style forward
     /// prediction); without it the policy acts on the state `latency_ticks` periods old.

@@ -33,6 +33,7 @@ pub fn pendulum_deployment() -> Deployment {
         plant: heapless::String::try_from("pendulum").unwrap_or_default(),
         control_period_s: 0.05,
         prediction_steps: 1,
+        prediction_arithmetic: crate::Arithmetic::F32,
         compensate_latency: true,
         safe_action: 0.0,
         actuator: [-2.0, 2.0],

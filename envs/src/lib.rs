@@ -39,6 +39,7 @@ pub mod cartpole_swingup;
 pub mod math;
 pub mod mountain_car;
 pub mod pendulum;
+pub mod q16;
 pub mod reacher;
 pub mod real;
 pub mod render;
@@ -512,6 +513,23 @@ pub trait ControlAffine {
     /// assert!((f64::from(x[0]) - y[0]).abs() < 1e-6 && (f64::from(x[1]) - y[1]).abs() < 1e-5);
     /// ```
     fn rk4_f32(&self, _x: &mut [f32], _u: &[f32], _dt: f32, _steps: u32) -> bool {
+        false
+    }
+    /// [`ControlAffine::rk4_f32`] in Q16.16 fixed point ([`q16::Q16`]), for a prediction on a
+    /// core without an FPU; `false`, and `x` unchanged, if the model has no Q16.16 form (the
+    /// prediction then computes in f32). A plant has one when its states, derivatives and step
+    /// keep well inside Q16.16's range and resolution (the pendulum's do; the cartpole's 10 ms
+    /// step is 109 steps of 2^-16 over six, too coarse for its RK4 weights).
+    ///
+    /// ```
+    /// use envs::{ControlAffine, pendulum::Pendulum, q16::Q16};
+    /// let mut x = [Q16::from_f32(0.5), Q16::from_f32(1.0)];
+    /// let mut y = [0.5f32, 1.0];
+    /// assert!(Pendulum::default().rk4_q16(&mut x, &[Q16::from_f32(1.0)], Q16::from_f32(0.05), 1));
+    /// assert!(Pendulum::default().rk4_f32(&mut y, &[1.0], 0.05, 1));
+    /// assert!((x[0].to_f32() - y[0]).abs() < 2e-4 && (x[1].to_f32() - y[1]).abs() < 5e-4);
+    /// ```
+    fn rk4_q16(&self, _x: &mut [q16::Q16], _u: &[q16::Q16], _dt: q16::Q16, _steps: u32) -> bool {
         false
     }
 }

@@ -27,6 +27,7 @@
 
 use crate::bounded::Bounded;
 use crate::math::Math;
+use crate::q16::Q16;
 use crate::real::Real;
 use crate::rng::NumpyRng;
 use crate::{ControlAffine, Plant, Spec, StepReward};
@@ -224,6 +225,24 @@ impl Pendulum {
             torque: self.torque_gain_in(),
         }
     }
+
+    /// `steps` RK4 steps of `dt` seconds with the torque `u` held, in place, in any [`Real`]
+    /// (the controller's f32 prediction is this in f32; other arithmetics are measured
+    /// against it). False if `x` is not the state `[theta, theta_dot]` or `u` not one torque.
+    ///
+    /// ```
+    /// use envs::pendulum::Pendulum;
+    /// let mut x = [0.0f32, 0.0];
+    /// assert!(Pendulum::default().rk4_in(&mut x, &[0.0], 0.05, 1));
+    /// assert_eq!(x, [0.0, 0.0]); // upright and still: an equilibrium
+    /// ```
+    pub fn rk4_in<R: Real>(&self, x: &mut [R], u: &[R], dt: R, steps: u32) -> bool {
+        let k = self.gains();
+        crate::rk4_steps::<_, 2>(x, u, dt, steps, |x, f, g| {
+            drift_in(k, x, f);
+            input_matrix_in(k, g);
+        })
+    }
 }
 
 /// `f(x)`, in any [`Real`].
@@ -258,10 +277,10 @@ impl ControlAffine for Pendulum {
     }
 
     fn rk4_f32(&self, x: &mut [f32], u: &[f32], dt: f32, steps: u32) -> bool {
-        let k = self.gains();
-        crate::rk4_steps::<_, 2>(x, u, dt, steps, |x, f, g| {
-            drift_in(k, x, f);
-            input_matrix_in(k, g);
-        })
+        self.rk4_in(x, u, dt, steps)
+    }
+
+    fn rk4_q16(&self, x: &mut [Q16], u: &[Q16], dt: Q16, steps: u32) -> bool {
+        self.rk4_in(x, u, dt, steps)
     }
 }

@@ -2,7 +2,7 @@
 //!
 //! Every field is checked when the file is read; an error names the field.
 
-use deployment::{Deployment, FilterSettings};
+use deployment::{Arithmetic, Deployment, FilterSettings};
 use envs::{AnyEnv, Model, Spec};
 use safety_filter::{Barrier, LinearBarrier};
 use serde::Deserialize;
@@ -103,6 +103,10 @@ pub struct Estimator {
     /// RK4 steps per control period of the prediction (default 1).
     #[serde(default = "default_prediction_steps")]
     pub prediction_steps: u32,
+    /// The prediction's number format, `f32` or `q16` (Q16.16 fixed point; default: `q16` on
+    /// a target without an FPU, the M0's and M3's, where it is the cheaper, else `f32`).
+    #[serde(default)]
+    pub arithmetic: Option<String>,
     /// Predict the estimate forward over the sensor latency, through the commands still in
     /// flight, before acting on it (default on: on the pendulum with one tick of latency it
     /// made the unfiltered task return 23% better, with three 24%; BENCHMARKS.md).
@@ -114,6 +118,7 @@ impl Default for Estimator {
     fn default() -> Self {
         Estimator {
             prediction_steps: default_prediction_steps(),
+            arithmetic: None,
             compensate_latency: default_compensate_latency(),
         }
     }
@@ -396,6 +401,8 @@ pub struct Resolved<M = AnyEnv> {
     pub faults: Vec<ActiveFault>,
     /// The corruption applied to the policy file before boot: byte offset and XOR mask.
     pub corrupt_policy: Option<(usize, u8)>,
+    /// The prediction's number format (`estimator.arithmetic`, or the target's cheaper).
+    pub arithmetic: Arithmetic,
 }
 
 /// A bound with its components as indices.
@@ -480,6 +487,7 @@ impl<M: Model> Resolved<M> {
             plant: heapless::String::try_from(self.env.spec().name).unwrap_or_default(),
             control_period_s: sc.control_period_s,
             prediction_steps: sc.estimator.prediction_steps,
+            prediction_arithmetic: self.arithmetic,
             compensate_latency: sc.estimator.compensate_latency,
             safe_action: sc.safe_action[0],
             actuator: [self.actuator_low[0], self.actuator_high[0]],
@@ -900,6 +908,19 @@ impl Scenario {
             });
         }
 
+        let arithmetic = match self.estimator.arithmetic.as_deref() {
+            None => crate::targets::find(&self.mcu.target)
+                .map_or(Arithmetic::F32, |t| Arithmetic::for_board(t)),
+            Some(name) => Arithmetic::ALL
+                .into_iter()
+                .find(|a| a.name() == name)
+                .ok_or_else(|| {
+                    field(
+                        "estimator.arithmetic",
+                        format!("`{}` is neither f32 nor q16", artifacts::printable(name)),
+                    )
+                })?,
+        };
         let resolved = Resolved {
             env,
             substeps: substeps as u32,
@@ -909,6 +930,7 @@ impl Scenario {
             actuator_high,
             faults,
             corrupt_policy,
+            arithmetic,
             scenario: self,
         };
         // The deployment's own values (the prediction's steps among them) are checked once,

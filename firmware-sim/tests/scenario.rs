@@ -116,12 +116,39 @@ fn bad_values_name_their_field() {
             edit("latency_ticks = 1", "latency_ticks = 200"),
         ),
         ("episodes", edit("episodes = 100", "episodes = 0")),
+        (
+            "estimator.arithmetic",
+            format!("{t}\n[estimator]\narithmetic = \"f16\"\n"),
+        ),
     ];
     for (field, text) in cases {
         let err = error_of(&text);
         assert!(err.contains(field), "expected `{field}` in: {err}");
         assert!(!err.contains('\n'), "one line: {err}");
     }
+}
+
+#[test]
+fn the_prediction_computes_in_the_targets_cheaper_arithmetic_unless_the_scenario_says() {
+    use deployment::Arithmetic;
+    let t = BUILT_IN[0].1;
+    let on = |target: &str, extra: &str| {
+        let text = t.replace(
+            "target = \"netduinoplus2\"",
+            &format!("target = \"{target}\""),
+        ) + extra;
+        let s = Scenario::parse(&text).unwrap().resolve().unwrap();
+        assert_eq!(s.deployment(true).prediction_arithmetic, s.arithmetic);
+        s.arithmetic
+    };
+    assert_eq!(on("netduinoplus2", ""), Arithmetic::F32);
+    assert_eq!(on("mps3-an547", ""), Arithmetic::F32);
+    assert_eq!(on("microbit", ""), Arithmetic::Q16);
+    assert_eq!(on("mps2-an385", ""), Arithmetic::Q16);
+    let f32_on_m0 = "\n[estimator]\narithmetic = \"f32\"\n";
+    assert_eq!(on("microbit", f32_on_m0), Arithmetic::F32);
+    let q16_on_m4f = "\n[estimator]\narithmetic = \"q16\"\n";
+    assert_eq!(on("netduinoplus2", q16_on_m4f), Arithmetic::Q16);
 }
 
 #[test]

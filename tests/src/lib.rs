@@ -92,10 +92,20 @@ pub fn gym_trainer() -> PathBuf {
         .clone()
 }
 
+/// The `pendulum` scenario's deployment config with its `[mcu] target` set to this machine:
+/// the deployment that ships on that core (the prediction's arithmetic is the core's cheaper;
+/// on the cores with an FPU it is `tests/fixtures/policies/pendulum.config` exactly).
+pub fn pendulum_deployment_for(machine: &str) -> Vec<u8> {
+    let mut scenario = firmware_sim::scenario::Scenario::load("pendulum").unwrap();
+    scenario.mcu.target = machine.to_string();
+    scenario.resolve().unwrap().deployment_bytes(true)
+}
+
 /// Builds `firmware/` (every binary) for the target with this QEMU machine name (once per
-/// test process) and returns the folder of the ELFs: for the pendulum fixtures (`scenario`
-/// `None`), or for a built-in scenario's deployment, linking that scenario's plant, with the
-/// fixture policy [`policy_for`] gives for it.
+/// test process) and returns the folder of the ELFs: for the pendulum fixture policy and the
+/// pendulum deployment for that machine ([`pendulum_deployment_for`]; `scenario` `None`), or
+/// for a built-in scenario's deployment, linking that scenario's plant, with the fixture
+/// policy [`policy_for`] gives for it.
 pub fn build_firmware(machine: &str, scenario: Option<&str>) -> PathBuf {
     static BUILT: Mutex<Vec<(String, Option<String>, PathBuf)>> = Mutex::new(Vec::new());
     let mut built = BUILT.lock().unwrap_or_else(|e| e.into_inner());
@@ -105,7 +115,7 @@ pub fn build_firmware(machine: &str, scenario: Option<&str>) -> PathBuf {
     }
     let spec = target(machine);
     let dir = match scenario {
-        None => spec.build_firmware(&firmware_dir()),
+        None => spec.build_firmware_for(&firmware_dir(), &pendulum_deployment_for(machine), None),
         Some(name) => {
             let scenario = firmware_sim::scenario::Scenario::load(name)
                 .and_then(firmware_sim::scenario::Scenario::resolve)

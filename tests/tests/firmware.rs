@@ -17,6 +17,7 @@ use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 use controller::{Controller, mcu};
+use deployment::Arithmetic;
 use deployment::cost::{OpCount, PerPlant, TimingModel};
 use e2e_tests::{build_firmware, firmware_dir, fixture, target};
 use envs::{Env, Episode, pendulum::Pendulum};
@@ -311,18 +312,18 @@ fn bit_exact_and_within_budget(machine: &str) {
     let (code, stdout) = run_qemu(spec, &elf);
     assert_eq!(code, Some(0), "firmware exited {code:?}:\n{stdout}");
 
-    // The embedded deployment config is the pendulum scenario's, as `firmware-sim bundle`
-    // writes it.
-    let config_bytes = fixture("pendulum.config");
+    // The fixture deployment config is the pendulum scenario's, as `firmware-sim bundle`
+    // writes it; the build embeds the same scenario's deployment for this core.
     let scenario = firmware_sim::scenario::Scenario::load("pendulum")
         .unwrap()
         .resolve()
         .unwrap();
     assert_eq!(
-        config_bytes,
+        fixture("pendulum.config"),
         scenario.deployment_bytes(true),
         "tests/fixtures/policies/pendulum.config is stale: run `firmware-sim bundle --scenario pendulum --out tests/fixtures/policies/pendulum.config --force`"
     );
+    let config_bytes = e2e_tests::pendulum_deployment_for(machine);
 
     let policy_bytes = fixture("pendulum-td3-tiny-int8.policy");
     let golden_bytes = fixture("pendulum-td3-tiny.policy.golden");
@@ -484,6 +485,36 @@ fn bit_exact_and_within_budget(machine: &str) {
         within_budget(&budgets, table, key, figure, &mut failures);
     }
     assert!(failures.is_empty(), "{failures:#?}");
+    prediction_arithmetic_is_the_cheaper(spec, &elf.with_file_name("estimator"));
+}
+
+/// The deployment's default arithmetic for this core (`deployment::Arithmetic::for_board`) is
+/// the one `src/bin/estimator.rs` measures cheaper for the pendulum's prediction step there,
+/// and both stay close to the step in f64.
+fn prediction_arithmetic_is_the_cheaper(spec: &TargetSpec, elf: &Path) {
+    let (code, stdout) = run_qemu(spec, elf);
+    assert_eq!(code, Some(0), "estimator exited {code:?}:\n{stdout}");
+    let row = &records(&stdout, "estimator")[0];
+    let (single, fixed) = (num(row, "f32_instructions"), num(row, "q16_instructions"));
+    let error = |key: &str| row[key].parse::<f64>().unwrap();
+    println!(
+        "{} ({}): the pendulum's prediction step {single} instructions in f32, {fixed} in Q16.16; \
+         errors against f64 {:.1e} / {:.1e} rad and {:.1e} / {:.1e} rad/s",
+        spec.core,
+        spec.machine,
+        error("f32_error_theta"),
+        error("q16_error_theta"),
+        error("f32_error_rate"),
+        error("q16_error_rate"),
+    );
+    let cheaper = if fixed < single {
+        Arithmetic::Q16
+    } else {
+        Arithmetic::F32
+    };
+    assert_eq!(Arithmetic::for_board(spec), cheaper, "{}", spec.machine);
+    assert!(error("f32_error_theta") < 1e-6 && error("f32_error_rate") < 1e-6);
+    assert!(error("q16_error_theta") < 3e-4 && error("q16_error_rate") < 5e-4);
 }
 
 macro_rules! cartpole_on_target {

@@ -1,6 +1,7 @@
 //! Processor in the loop: the firmware's control task on the target, driven tick by tick by
 //! firmware-sim, gives bit-identical commands, policy actions and status words to the
-//! simulated firmware on every tick of 100 episodes, and every tick meets its deadline on the
+//! simulated firmware on every tick of 100 episodes (the deployment the core's own: its
+//! prediction in Q16.16 on the M0 and M3), and every tick meets its deadline on the
 //! core in the loop at that core's clock: the pendulum on every core, the pendulum-faults and
 //! cartpole swing-up scenarios on the Cortex-M4F (`netduinoplus2`) and the Cortex-M7
 //! (`mps2-an500`), each with the firmware built for its plant; bad bundles and bad frames are refused on the target with a typed answer, never a panic.
@@ -29,7 +30,11 @@ fn target(machine: &str, scenario: &str) -> Target {
 }
 
 fn in_the_loop(machine: &str, scenario_name: &str, policy: &str, episodes: u32) {
-    let scenario = Scenario::load(scenario_name).unwrap().resolve().unwrap();
+    // The deployment for the core in the loop: its `[mcu] target` that core's board (so the
+    // prediction computes in Q16.16 on the M0 and M3).
+    let mut scenario = Scenario::load(scenario_name).unwrap();
+    scenario.mcu.target = machine.to_string();
+    let scenario = scenario.resolve().unwrap();
     let options = RunOptions {
         episodes,
         filter: FilterKind::CbfQp,
