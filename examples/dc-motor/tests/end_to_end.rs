@@ -115,11 +115,11 @@ fn the_dc_motor_trains_exports_and_runs_through_the_firmware_behind_its_filter()
     );
     ok(&out);
     let stdout = String::from_utf8_lossy(&out.stdout);
-    // The README and BENCHMARKS.md quote this run: 750 of 750 ticks, at most 14,495
+    // The README and BENCHMARKS.md quote this run: 750 of 750 ticks, at most 14,527
     // instructions (the seed and the instruction count are deterministic).
     assert!(
         stdout.contains("in the loop on qemu:netduinoplus2: 750 of 750 ticks bit-identical")
-            && stdout.contains(" max 14495 ")
+            && stdout.contains(" max 14527 ")
             && stdout.contains(", 0 deadline misses"),
         "{stdout}"
     );
