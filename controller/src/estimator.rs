@@ -9,7 +9,7 @@
 //! f32's at full scale). The prediction integrates the plant's model with `prediction_steps`
 //! RK4 steps per control period (one by default), in the deployment's arithmetic: f32, or on
 //! the cores without an FPU (the M0 and M3) Q16.16 fixed point (`envs::q16`: one pendulum
-//! step 2,272 instructions on the M0 against 11,066 in software f32, 492 on the M3 against
+//! step 2,191 instructions on the M0 against 11,067 in software f32, 494 on the M3 against
 //! 8,066), for the plants with
 //! that form (the pendulum); else in f32 where the model has an f32 form (every built-in
 //! plant but the reacher), else in f64. Its distance from the f64 integration at the
@@ -19,7 +19,7 @@
 //! | plant, period, arithmetic | state box | one step's error, at most (measured on a grid) | residual threshold (built-in scenario) |
 //! | --- | --- | --- | --- |
 //! | pendulum, 50 ms, f32 | \|theta\| <= pi, \|thetadot\| <= 16, \|u\| <= 2 | 5e-5 rad (3.6e-5), 3e-4 rad/s (2.0e-4) | 0.05 rad, 0.5 rad/s |
-//! | pendulum, 50 ms, Q16.16 | the same | 3e-4 rad (2.4e-4), 5e-4 rad/s (3.2e-4) | 0.05 rad, 0.5 rad/s |
+//! | pendulum, 50 ms, Q16.16 | the same | 3e-4 rad (2.4e-4), 5e-4 rad/s (3.1e-4) | 0.05 rad, 0.5 rad/s |
 //! | cartpole-swingup, 10 ms, f32 | \|x\| <= 2, \|xdot\| <= 10, \|thetadot\| <= 30, \|u\| <= 1 | 1e-6 m, 3e-6 rad, 1e-5 m/s, 5e-5 rad/s (5.5e-7, 1.7e-6, 3.6e-6, 2.4e-5) | none (channels are not checked for plausibility) |
 //!
 //! The pendulum's thresholds are 1,000 and 1,700 times the f32 bound and 167 and 1,000 times

@@ -140,49 +140,32 @@ proptest! {
 fn worst_errors_on_a_grid() {
     let grid =
         |lo: f64, hi: f64, n: usize| (0..=n).map(move |i| lo + (hi - lo) * i as f64 / n as f64);
-    let pendulum = Episode::<Pendulum>::named("pendulum").unwrap();
-    let mut worst = [0.0f64; 2];
-    for theta in grid(-PI, PI, 40) {
-        for thetadot in grid(-16.0, 16.0, 40) {
-            for u in grid(-2.0, 2.0, 4) {
-                let e = error(
-                    pendulum.clone(),
-                    &pendulum_deployment(),
-                    &[theta, thetadot],
-                    u,
-                );
-                for k in 0..2 {
-                    worst[k] = worst[k].max(e[k]);
+    let pendulum = |config: &Deployment| {
+        let model = Episode::<Pendulum>::named("pendulum").unwrap();
+        let mut worst = [0.0f64; 2];
+        for theta in grid(-PI, PI, 40) {
+            for thetadot in grid(-16.0, 16.0, 40) {
+                for u in grid(-2.0, 2.0, 4) {
+                    let e = error(model.clone(), config, &[theta, thetadot], u);
+                    for k in 0..2 {
+                        worst[k] = worst[k].max(e[k]);
+                    }
                 }
             }
         }
+        worst
+    };
+    for (arithmetic, config, bound) in [
+        ("f32", pendulum_deployment(), PENDULUM_BOUND),
+        ("Q16.16", pendulum_q16_deployment(), PENDULUM_Q16_BOUND),
+    ] {
+        let worst = pendulum(&config);
+        println!(
+            "pendulum in {arithmetic} worst: {:.2e} rad, {:.2e} rad/s",
+            worst[0], worst[1]
+        );
+        assert!(worst.iter().zip(bound).all(|(w, b)| *w <= b));
     }
-    println!(
-        "pendulum worst: {:.2e} rad, {:.2e} rad/s",
-        worst[0], worst[1]
-    );
-    assert!(worst.iter().zip(PENDULUM_BOUND).all(|(w, b)| *w <= b));
-    let mut worst = [0.0f64; 2];
-    for theta in grid(-PI, PI, 40) {
-        for thetadot in grid(-16.0, 16.0, 40) {
-            for u in grid(-2.0, 2.0, 4) {
-                let e = error(
-                    pendulum.clone(),
-                    &pendulum_q16_deployment(),
-                    &[theta, thetadot],
-                    u,
-                );
-                for k in 0..2 {
-                    worst[k] = worst[k].max(e[k]);
-                }
-            }
-        }
-    }
-    println!(
-        "pendulum in Q16.16 worst: {:.2e} rad, {:.2e} rad/s",
-        worst[0], worst[1]
-    );
-    assert!(worst.iter().zip(PENDULUM_Q16_BOUND).all(|(w, b)| *w <= b));
     let cartpole = Episode::<CartpoleSwingup>::named("cartpole-swingup").unwrap();
     let mut worst = [0.0f64; 4];
     for x in grid(-2.0, 2.0, 4) {

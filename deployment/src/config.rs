@@ -32,7 +32,7 @@ pub struct Channel {
 
 /// The number format of the estimator's prediction: the core's FPU where it has one, fixed
 /// point where it has none (there it took the pendulum's RK4 step from 11,067 instructions in
-/// software f32 to 2,272 on the Cortex-M0: `envs::q16`).
+/// software f32 to 2,191 on the Cortex-M0: `envs::q16`).
 ///
 /// ```
 /// use deployment::{Arithmetic, boards};
