@@ -439,8 +439,14 @@ impl Agent {
             vec![Shard::new(s, 0..self.batch)]
         };
         let inner = self.pool.is_some() && !halves;
-        let learn = &mut self.shards[0].learn;
-        for ws in learn.ws_critics.iter_mut().chain([&mut learn.ws_actor]) {
+        let Shard { learn, targets, .. } = &mut self.shards[0];
+        let targets = [&mut targets.ws_actor, &mut targets.ws_critic];
+        for ws in learn
+            .ws_critics
+            .iter_mut()
+            .chain([&mut learn.ws_actor])
+            .chain(targets)
+        {
             ws.set_parallel(inner);
         }
     }

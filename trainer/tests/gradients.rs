@@ -271,9 +271,10 @@ fn check_convs(layers: Vec<Conv2d>, batch: usize, probes: usize, seed: u64) {
         let mut d_in = vec![0.0; batch * conv.input_len()];
         conv.backward(
             &params[i],
+            &values[i],
             &mut scratches[i],
             &dy,
-            &mut grads[i],
+            Some(&mut grads[i]),
             Some(&mut d_in),
         );
         if i > 0 {
@@ -353,6 +354,137 @@ fn convolutions_of_other_shapes() {
         Conv2d::new([6, 8, 3], 4, 3, 2).unwrap(),
     ];
     check_convs(layers, 3, 60, 12);
+}
+
+#[test]
+fn convolutions_on_every_kernel_block() {
+    // Filter counts that take each filter block (6: 2 wide, 40: 8, 48: 16, 5: 1, 4: 4), kernel
+    // rows longer than one patch block (3 x 12 = 36 > 32 values), and output pixel counts that
+    // leave partial tiles.
+    let layers = vec![
+        Conv2d::new([11, 13, 5], 6, 3, 1).unwrap(),
+        Conv2d::new([9, 11, 6], 40, 2, 2).unwrap(),
+        Conv2d::new([4, 5, 40], 48, 3, 1).unwrap(),
+    ];
+    check_convs(layers, 3, 40, 13);
+    let layers = vec![
+        Conv2d::new([8, 8, 12], 5, 3, 2).unwrap(),
+        Conv2d::new([3, 3, 5], 4, 2, 1).unwrap(),
+    ];
+    check_convs(layers, 1, 40, 14);
+}
+
+/// A direct convolution, value by value: the definition the kernels are checked against.
+fn direct_convolution(conv: &Conv2d, params: &[f64], x: &[f64], batch: usize) -> Vec<f64> {
+    let [_, w, c] = conv.input;
+    let [oh, ow, f] = conv.output_shape();
+    let (k, s, patch) = (conv.kernel, conv.stride, conv.patch_len());
+    let mut y = vec![0.0; batch * oh * ow * f];
+    for b in 0..batch {
+        for (oy, ox, filter) in output_grid(oh, ow, f) {
+            let mut sum = params[patch * f + filter];
+            for ky in 0..k {
+                for kx in 0..k {
+                    for ch in 0..c {
+                        let v =
+                            x[b * conv.input_len() + ((oy * s + ky) * w + ox * s + kx) * c + ch];
+                        sum += v * params[((ky * k + kx) * c + ch) * f + filter];
+                    }
+                }
+            }
+            y[((b * oh + oy) * ow + ox) * f + filter] = sum;
+        }
+    }
+    y
+}
+
+fn output_grid(a: usize, b: usize, c: usize) -> impl Iterator<Item = (usize, usize, usize)> {
+    (0..a).flat_map(move |i| (0..b).flat_map(move |j| (0..c).map(move |k| (i, j, k))))
+}
+
+#[test]
+fn the_forward_pass_is_the_direct_convolution() {
+    let mut rng = ChaCha8Rng::seed_from_u64(15);
+    for (input, filters, kernel, stride, batch) in [
+        ([64, 64, 9], 32, 3, 2, 3),
+        ([11, 13, 5], 6, 3, 1, 2),
+        ([9, 11, 6], 40, 2, 2, 1),
+        ([5, 7, 33], 3, 5, 1, 4),
+    ] {
+        let conv = Conv2d::new(input, filters, kernel, stride).unwrap();
+        let params: Vec<f64> = conv.init_params(&mut rng);
+        let x: Vec<f64> = (0..batch * conv.input_len())
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect();
+        let mut scratch = ConvScratch::new(&conv, batch);
+        let mut y = vec![0.0; batch * conv.output_len()];
+        conv.forward(&params, &x, &mut scratch, &mut y);
+        let want = direct_convolution(&conv, &params, &x, batch);
+        for (i, (a, b)) in y.iter().zip(&want).enumerate() {
+            assert!(
+                (a - b).abs() <= 1e-12,
+                "{conv:?} output {i}: {a} against {b}"
+            );
+        }
+        for (filter, sum) in scratch.column_sums().iter().enumerate() {
+            let want: f64 = want.iter().skip(filter).step_by(filters).sum();
+            assert!((sum - want).abs() <= 1e-9, "{conv:?} column sum {filter}");
+        }
+    }
+}
+
+/// Every pass of one layer in f32, its halves on one thread or on two.
+fn passes_bits(conv: &Conv2d, batch: usize, parallel: bool) -> Vec<u32> {
+    let mut rng = ChaCha8Rng::seed_from_u64(16);
+    let params: Vec<f32> = conv.init_params(&mut rng);
+    let x: Vec<f32> = (0..batch * conv.input_len())
+        .map(|_| rng.random_range(0.0..1.0))
+        .collect();
+    let dy: Vec<f32> = (0..batch * conv.output_len())
+        .map(|_| rng.random_range(-1.0..1.0))
+        .collect();
+    let mut scratch = ConvScratch::new(conv, batch);
+    scratch.set_parallel(parallel);
+    let mut y = vec![0.0f32; batch * conv.output_len()];
+    let mut d_params = vec![0.0f32; conv.n_params()];
+    let mut dx = vec![0.0f32; batch * conv.input_len()];
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    pool.install(|| {
+        conv.forward(&params, &x, &mut scratch, &mut y);
+        conv.backward(
+            &params,
+            &x,
+            &mut scratch,
+            &dy,
+            Some(&mut d_params),
+            Some(&mut dx),
+        );
+    });
+    y.iter()
+        .chain(scratch.column_sums())
+        .chain(&d_params)
+        .chain(&dx)
+        .map(|v| v.to_bits())
+        .collect()
+}
+
+#[test]
+fn one_thread_and_two_give_the_same_bits() {
+    for (input, filters, batch) in [
+        ([31, 31, 32], 32, 7),
+        ([15, 15, 32], 32, 16),
+        ([9, 11, 6], 40, 1),
+    ] {
+        let conv = Conv2d::new(input, filters, 3, 2).unwrap();
+        assert_eq!(
+            passes_bits(&conv, batch, false),
+            passes_bits(&conv, batch, true),
+            "{conv:?} at batch {batch}"
+        );
+    }
 }
 
 /// The pixel networks' gradient path, through [`Network`]: a critic head (the action entering

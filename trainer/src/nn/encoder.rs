@@ -23,7 +23,7 @@
 //! ```
 
 use super::Norm;
-use super::batch_norm::{BnBuffers, batch_norm_backward, batch_norm_forward, norm_stats};
+use super::batch_norm::{BnBuffers, batch_norm_relu_forward, norm_stats, relu_batch_norm_backward};
 use super::conv::{Conv2d, ConvScratch, ConvShapeError};
 use super::gemm::Real;
 use serde::{Deserialize, Serialize};
@@ -91,6 +91,7 @@ impl TryFrom<EncoderLayers> for Encoder {
 pub struct EncoderScratch<T> {
     batch: usize,
     batch_stats: bool,
+    parallel: bool,
     convs: Vec<ConvScratch<T>>,
     norms: Vec<Option<BnBuffers<T>>>,
     /// Each layer's output after its ReLU.
@@ -112,6 +113,7 @@ impl<T: Real> EncoderScratch<T> {
         EncoderScratch {
             batch,
             batch_stats: false,
+            parallel: false,
             convs: encoder
                 .layers
                 .iter()
@@ -128,6 +130,15 @@ impl<T: Real> EncoderScratch<T> {
                 .collect(),
             outputs: sized(),
             d_outputs: sized(),
+        }
+    }
+
+    /// Runs each pass's two halves (of the images, or of the rows of batch norm) on two threads
+    /// of the current rayon pool, with the same bits as one thread.
+    pub fn set_parallel(&mut self, parallel: bool) {
+        self.parallel = parallel;
+        for c in &mut self.convs {
+            c.set_parallel(parallel);
         }
     }
 
@@ -279,28 +290,34 @@ impl Encoder {
                 &mut scratch.convs[i],
                 out,
             );
-            if let Some(bn) = scratch.norms[i].as_mut() {
-                let (g, b, s) = self.norm_offsets(i);
-                let f = conv.filters;
-                batch_norm_forward(
-                    out,
-                    bn,
-                    &params[g..g + f],
-                    &params[b..b + f],
-                    norm_stats(&mut norm, s, f),
-                    scratch.batch * conv.positions(),
-                );
+            let rows = scratch.batch * conv.positions();
+            match scratch.norms[i].as_mut() {
+                Some(bn) => {
+                    let (g, b, s) = self.norm_offsets(i);
+                    let f = conv.filters;
+                    batch_norm_relu_forward(
+                        out,
+                        bn,
+                        &params[g..g + f],
+                        &params[b..b + f],
+                        norm_stats(&mut norm, s, f),
+                        rows,
+                        scratch.convs[i].column_sums(),
+                        scratch.parallel,
+                    );
+                }
+                None => out.iter_mut().for_each(|v| *v = v.max(T::zero())),
             }
-            out.iter_mut().for_each(|v| *v = v.max(T::zero()));
         }
         &scratch.outputs[self.layers.len() - 1][..scratch.batch * self.features()]
     }
 
-    /// From the gradient at the features of the last [`Encoder::forward`] with `scratch`,
-    /// writes every parameter's gradient into `d_params` (overwriting).
+    /// From the gradient at the features of the last [`Encoder::forward`] with `scratch` (on
+    /// the images `x`), writes every parameter's gradient into `d_params` (overwriting).
     pub fn backward<T: Real>(
         &self,
         params: &[T],
+        x: &[T],
         scratch: &mut EncoderScratch<T>,
         d_features: &[T],
         d_params: &mut [T],
@@ -312,31 +329,43 @@ impl Encoder {
             let conv = &self.layers[i];
             let (below, rest) = scratch.d_outputs.split_at_mut(i);
             let d = &mut rest[0];
-            for (g, y) in d.iter_mut().zip(&scratch.outputs[i]) {
-                if *y <= T::zero() {
-                    *g = T::zero();
+            match scratch.norms[i].as_mut() {
+                Some(bn) => {
+                    let (g, b, _) = self.norm_offsets(i);
+                    let f = conv.filters;
+                    let (d_gamma, d_beta) = d_params[g..b + f].split_at_mut(f);
+                    relu_batch_norm_backward(
+                        d,
+                        &scratch.outputs[i],
+                        bn,
+                        &params[g..g + f],
+                        d_gamma,
+                        d_beta,
+                        scratch.batch * conv.positions(),
+                        scratch.batch_stats,
+                        scratch.parallel,
+                    );
+                }
+                None => {
+                    for (g, y) in d.iter_mut().zip(&scratch.outputs[i]) {
+                        if *y <= T::zero() {
+                            *g = T::zero();
+                        }
+                    }
                 }
             }
-            if let Some(bn) = scratch.norms[i].as_mut() {
-                let (g, b, _) = self.norm_offsets(i);
-                let f = conv.filters;
-                let (d_gamma, d_beta) = d_params[g..b + f].split_at_mut(f);
-                batch_norm_backward(
-                    d,
-                    bn,
-                    &params[g..g + f],
-                    Some(d_gamma),
-                    Some(d_beta),
-                    scratch.batch * conv.positions(),
-                    scratch.batch_stats,
-                );
-            }
             let at = self.offsets[i]..self.offsets[i] + conv.n_params();
+            let input = if i == 0 {
+                x
+            } else {
+                &scratch.outputs[i - 1][..]
+            };
             conv.backward(
                 &params[at.clone()],
+                input,
                 &mut scratch.convs[i],
                 d,
-                &mut d_params[at],
+                Some(&mut d_params[at]),
                 below.last_mut().map(|v| &mut v[..]),
             );
         }

@@ -64,9 +64,13 @@ impl<T: Real> NetWorkspace<T> {
         }
     }
 
-    /// Splits the head's backward products across the current rayon pool's threads.
+    /// Splits the head's backward products and the encoder's passes across the current rayon
+    /// pool's threads.
     pub fn set_parallel(&mut self, parallel: bool) {
         self.head.set_parallel(parallel);
+        if let Some((scratch, _)) = &mut self.encoder {
+            scratch.set_parallel(parallel);
+        }
     }
 
     /// The output of the last forward pass.
@@ -224,7 +228,7 @@ impl Network {
                 let features = scratch.features();
                 self.head
                     .backward(&params[e..], features, extra, head, d_out, through);
-                enc.backward(&params[..e], scratch, d_features, d_enc);
+                enc.backward(&params[..e], x, scratch, d_features, d_enc);
             }
             None => {
                 let features = scratch.features();
