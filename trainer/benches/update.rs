@@ -1,6 +1,6 @@
 //! The DDPG update step (critic + actor + soft updates) at reference shapes of state
-//! networks and at the `pixels` preset's (bench/torch_pixels_update.py times PyTorch on the
-//! same), and the single-core sgemm peak of the same GEMM crate, so that the update's share of
+//! networks and at the `pixels` and `drq` presets' (bench/torch_pixels_update.py and
+//! bench/torch_drq_update.py time PyTorch on the same), and the single-core sgemm peak of the same GEMM crate, so that the update's share of
 //! the peak can be read off.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
@@ -100,6 +100,30 @@ fn pixel_update_step(c: &mut Criterion) {
     group.finish();
 }
 
+/// The `drq` preset's update: one encoder of the same three convolutions shared by the actor
+/// and two critics, random shifts of 4 pixels, 200-200 heads, batch 256, one action
+/// (bench/torch_drq_update.py times PyTorch on the same).
+fn drq_update_step(c: &mut Criterion) {
+    let _ftz = trainer::nn::flush_denormals();
+    let mut group = c.benchmark_group("ddpg_update");
+    group.sample_size(10);
+    let cfg = Config::preset(Preset::Drq);
+    let (obs, act) = (trainer::pixels::STACKED_LEN, 1);
+    let mut b = filled_batch(cfg.batch_size, obs, act);
+    for v in b.obs.iter_mut().chain(&mut b.next_obs) {
+        *v = (*v + 1.0) / 2.0;
+    }
+    for threads in [1, 2] {
+        let mut agent = Agent::new(&cfg, obs, act);
+        agent.set_threads(threads);
+        let id = format!("drq_64x64x9_batch{}_threads{threads}", cfg.batch_size);
+        group.bench_function(BenchmarkId::from_parameter(id), |bench| {
+            bench.iter(|| black_box(agent.update(black_box(&b))))
+        });
+    }
+    group.finish();
+}
+
 fn sgemm_peak(c: &mut Criterion) {
     let mut group = c.benchmark_group("sgemm");
     let n = 512usize;
@@ -113,5 +137,11 @@ fn sgemm_peak(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, update_step, pixel_update_step, sgemm_peak);
+criterion_group!(
+    benches,
+    update_step,
+    pixel_update_step,
+    drq_update_step,
+    sgemm_peak
+);
 criterion_main!(benches);

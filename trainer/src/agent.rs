@@ -15,8 +15,9 @@
 //! assert!(stats.critic_loss.is_finite());
 //! ```
 
+use crate::augment::random_shift;
 use crate::config::{Config, OutputInit};
-use crate::nn::encoder::Encoder;
+use crate::nn::encoder::{Encoder, EncoderScratch};
 use crate::nn::{
     Adam, FINAL_LAYER_INIT, FINAL_LAYER_INIT_PIXELS, Gradients, Mlp, NetWorkspace, Network, Norm,
     join, soft_update,
@@ -52,6 +53,23 @@ pub struct UpdateRule {
     pub target_noise_clip: f64,
     /// Batch norm running-statistics momentum.
     pub bn_momentum: f32,
+    /// DrQ's random shift of the shared encoder's images, pixels each way (0: off).
+    pub augment_shift: usize,
+}
+
+/// DrQ-v2's shared encoder (Yarats et al. 2021, drqv2.py): one encoder in front of the actor
+/// and the critics, trained by the critics' loss only; the actor learns on its features as they
+/// are (detached), and the targets read the online encoder, as DrQ-v2's do.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SharedEncoder {
+    /// Architecture.
+    pub net: Encoder,
+    /// Parameters.
+    pub params: Vec<f32>,
+    /// Batch norm running statistics (empty without batch norm).
+    pub stats: Vec<f32>,
+    /// Adam state, at the critic's learning rate.
+    pub opt: Adam<f32>,
 }
 
 /// One critic (or one of TD3's twins): parameters, target, optimiser.
@@ -85,6 +103,9 @@ pub struct AgentState {
     /// Each critic's batch norm running statistics (apart, so that the target computation
     /// can read the critics while their forward passes update these).
     pub critic_stats: Vec<Vec<f32>>,
+    /// The encoder in front of both networks, if they share one (then `actor` and `critic`
+    /// are the fully connected heads that read its features).
+    pub encoder: Option<SharedEncoder>,
     /// The update's hyperparameters.
     pub rule: UpdateRule,
     /// Updates done.
@@ -114,6 +135,41 @@ pub struct Agent {
     target_noise: Vec<f32>,
     ws_act: NetWorkspace<f32>,
     ws_q: NetWorkspace<f32>,
+    /// With a shared encoder: its passes' buffers and the features the heads learn on.
+    features: Option<Box<FeatureScratch>>,
+}
+
+/// The shared encoder's buffers for one minibatch.
+#[derive(Clone, Debug)]
+struct FeatureScratch {
+    obs: EncoderScratch<f32>,
+    next_obs: EncoderScratch<f32>,
+    /// One observation's, for acting.
+    one: EncoderScratch<f32>,
+    /// The shifted images (when augmenting).
+    shifted_obs: Vec<f32>,
+    shifted_next: Vec<f32>,
+    /// The minibatch as the heads see it: features in place of images.
+    batch: Batch,
+    /// The critics' loss's gradient at the features, summed over the critics.
+    d_features: Vec<f32>,
+    grads: Vec<f32>,
+}
+
+impl FeatureScratch {
+    fn new(e: &SharedEncoder, batch: usize, act_dim: usize) -> Self {
+        let images = batch * e.net.layers[0].input_len();
+        FeatureScratch {
+            obs: EncoderScratch::new(&e.net, batch),
+            next_obs: EncoderScratch::new(&e.net, batch),
+            one: EncoderScratch::new(&e.net, 1),
+            shifted_obs: vec![0.0; images],
+            shifted_next: vec![0.0; images],
+            batch: Batch::new(batch, e.net.features(), act_dim),
+            d_features: vec![0.0; batch * e.net.features()],
+            grads: vec![0.0; e.net.n_params()],
+        }
+    }
 }
 
 /// Buffers of the target computation.
@@ -136,6 +192,9 @@ pub(crate) struct LearnScratch {
     d_action: Vec<f32>,
     pub(crate) actor_grads: Vec<f32>,
     pub(crate) critic_grads: Vec<Vec<f32>>,
+    /// Per critic, its loss's gradient at its input (the shared encoder's features; empty
+    /// without a shared encoder).
+    pub(crate) d_features: Vec<Vec<f32>>,
     /// Per critic, the sum of squared Bellman errors over the shard's rows.
     squared_errors: [f64; 2],
     /// Sum of `Q(s, mu(s))` over the shard's rows.
@@ -154,7 +213,8 @@ impl TargetScratch {
         }
     }
 
-    /// y_i = r_i + gamma (1 - terminated_i) Q'(s_{i+1}, mu'(s_{i+1})). A truncated episode is
+    /// y_i = r_i + gamma b_i (1 - terminated_i) Q'(s_{i+1}, mu'(s_{i+1})), with b_i the row's
+    /// extra discount of n-step returns ([`Batch::bootstrap`], 1 for one step). A truncated episode is
     /// not terminated, so its last transition still bootstraps. TD3 smooths the target action
     /// with clipped noise and takes the smaller twin target.
     pub(crate) fn compute(&mut self, nets: Nets<'_>, rows: &Rows<'_>) {
@@ -184,14 +244,16 @@ impl TargetScratch {
             }
         }
         let gamma = nets.rule.gamma;
-        for (((y, r), d), q) in self
+        let bootstrap = rows.bootstrap.iter().zip(rows.terminated);
+        for (((y, r), (b, d)), q) in self
             .y
             .iter_mut()
             .zip(rows.rewards)
-            .zip(rows.terminated)
+            .zip(bootstrap)
             .zip(&self.target_q)
         {
-            *y = r + gamma * (1.0 - d) * q;
+            // An n-step row's reward sums k steps: its bootstrap is gamma^k, gamma b.
+            *y = r + gamma * b * (1.0 - d) * q;
         }
     }
 }
@@ -209,6 +271,17 @@ impl LearnScratch {
             d_action: vec![0.0; n * act_dim],
             actor_grads: vec![0.0; state.actor.n_params()],
             critic_grads: vec![vec![0.0; state.critic.n_params()]; n_critics],
+            d_features: vec![
+                vec![
+                    0.0;
+                    if state.encoder.is_some() {
+                        n * state.critic.input_dim()
+                    } else {
+                        0
+                    }
+                ];
+                n_critics
+            ],
             squared_errors: [0.0; 2],
             q_sum: 0.0,
         }
@@ -294,7 +367,8 @@ impl LearnScratch {
 }
 
 /// Critic `k`'s gradient of L = 1/N sum_i (y_i - Q(s_i, a_i))^2 over one shard's rows (N is
-/// the whole minibatch), from its forward pass in `ws`. Returns the sum of squared errors.
+/// the whole minibatch), from its forward pass in `ws`, and its gradient at the critic's input
+/// into `d_input` unless that is empty. Returns the sum of squared errors.
 #[allow(clippy::too_many_arguments)]
 fn critic_gradient(
     nets: Nets<'_>,
@@ -305,6 +379,7 @@ fn critic_gradient(
     ws: &mut NetWorkspace<f32>,
     dq: &mut [f32],
     grads: &mut [f32],
+    d_input: &mut [f32],
 ) -> f64 {
     let mut sum = 0.0f64;
     for ((d, q), y) in dq.iter_mut().zip(ws.output()).zip(y) {
@@ -321,7 +396,7 @@ fn critic_gradient(
         Gradients {
             params: Some(grads),
             extra: None,
-            input: None,
+            input: (!d_input.is_empty()).then_some(d_input),
         },
     );
     sum
@@ -331,11 +406,25 @@ impl Agent {
     /// A freshly initialised agent for `obs_dim` observations and `act_dim` actions.
     pub fn new(cfg: &Config, obs_dim: usize, act_dim: usize) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x6167_656e_7421);
-        // Pixels: actor and critic each see them through an encoder of their own.
+        // Pixels: actor and critic each see them through an encoder of their own, or both
+        // through one they share.
         let encoder = cfg.env.image().map(|image| {
             Encoder::paper(image, cfg.batch_norm).expect("the camera's frames fit the encoder")
         });
         let head_in = encoder.as_ref().map_or(obs_dim, Encoder::features);
+        let shared = match encoder {
+            Some(ref net) if cfg.shared_encoder => {
+                let params = net.init_params(&mut rng);
+                Some(SharedEncoder {
+                    stats: net.init_stats(),
+                    opt: Adam::new(net.n_params(), cfg.critic_lr),
+                    params,
+                    net: net.clone(),
+                })
+            }
+            _ => None,
+        };
+        let encoder = encoder.filter(|_| shared.is_none());
         let actor = Network {
             encoder: encoder.clone(),
             head: Mlp::actor(head_in, &cfg.actor_hidden, act_dim, cfg.batch_norm),
@@ -350,9 +439,12 @@ impl Agent {
             ),
             encoder,
         };
-        assert_eq!(actor.input_dim(), obs_dim, "observations fit the actor");
+        let input_dim = shared
+            .as_ref()
+            .map_or(actor.input_dim(), |e| e.net.layers[0].input_len());
+        assert_eq!(input_dim, obs_dim, "observations fit the actor");
         // Lillicrap et al. 2015, supplement 7: the final layers start smaller for pixels.
-        let output_range = match (cfg.output_init, &actor.encoder) {
+        let output_range = match (cfg.output_init, cfg.env.image()) {
             (OutputInit::Paper, None) => Some(FINAL_LAYER_INIT),
             (OutputInit::Paper, Some(_)) => Some(FINAL_LAYER_INIT_PIXELS),
             (OutputInit::FanIn, _) => None,
@@ -377,6 +469,7 @@ impl Agent {
             actor_params,
             critics,
             critic_stats,
+            encoder: shared,
             rule: UpdateRule {
                 gamma: cfg.gamma as f32,
                 tau: cfg.tau,
@@ -387,6 +480,7 @@ impl Agent {
                 target_policy_noise: cfg.target_policy_noise,
                 target_noise_clip: cfg.target_noise_clip,
                 bn_momentum: cfg.bn_momentum as f32,
+                augment_shift: cfg.augment_shift,
             },
             updates: 0,
             rng,
@@ -404,6 +498,10 @@ impl Agent {
             target_noise: vec![0.0; batch * state.actor.output_dim()],
             ws_act: NetWorkspace::new(&state.actor, 1),
             ws_q: NetWorkspace::new(&state.critic, 1),
+            features: state
+                .encoder
+                .as_ref()
+                .map(|e| Box::new(FeatureScratch::new(e, batch, state.actor.output_dim()))),
             batch,
             state,
         }
@@ -449,6 +547,11 @@ impl Agent {
         {
             ws.set_parallel(inner);
         }
+        if let Some(f) = &mut self.features {
+            // The shared encoder runs on the whole minibatch, outside the shards.
+            f.obs.set_parallel(self.pool.is_some());
+            f.next_obs.set_parallel(self.pool.is_some());
+        }
     }
 
     /// The checkpointable state.
@@ -460,10 +563,17 @@ impl Agent {
     /// with batch norm on its running statistics.
     pub fn act(&mut self, obs: &[f32], action: &mut [f32]) {
         let s = &self.state;
+        let input = match (&s.encoder, &mut self.features) {
+            (Some(e), Some(f)) => {
+                e.net
+                    .forward(&e.params, Norm::Running(&e.stats), obs, &mut f.one)
+            }
+            _ => obs,
+        };
         let out = s.actor.forward(
             &s.actor_params,
             Norm::Running(&s.actor_stats),
-            obs,
+            input,
             None,
             &mut self.ws_act,
         );
@@ -475,10 +585,17 @@ impl Agent {
     /// climbs (TD3's too: its actor follows the first twin).
     pub fn q_value(&mut self, obs: &[f32], action: &[f32]) -> f32 {
         let s = &self.state;
+        let input = match (&s.encoder, &mut self.features) {
+            (Some(e), Some(f)) => {
+                e.net
+                    .forward(&e.params, Norm::Running(&e.stats), obs, &mut f.one)
+            }
+            _ => obs,
+        };
         let q = s.critic.forward(
             &s.critics[0].params,
             Norm::Running(&s.critic_stats[0]),
-            obs,
+            input,
             Some(action),
             &mut self.ws_q,
         );
@@ -501,9 +618,66 @@ impl Agent {
         self.pool.clone()
     }
 
+    /// One update. With a shared encoder (DrQ-v2's): the images (shifted, if augmenting)
+    /// through the online encoder, Algorithm 1's inner loop on the heads with the features as
+    /// the states, then the encoder's step on the critics' gradient at the features.
+    fn update_with(&mut self, batch: &Batch, parallel: bool) -> UpdateStats {
+        let Some(mut f) = self.features.take() else {
+            return self.update_heads(batch, parallel);
+        };
+        let s = &mut self.state;
+        let e = s
+            .encoder
+            .as_mut()
+            .expect("feature buffers come with a shared encoder");
+        let shape = e.net.layers[0].input;
+        let pad = s.rule.augment_shift;
+        if pad > 0 {
+            random_shift(&batch.obs, &mut f.shifted_obs, shape, pad, &mut s.rng);
+            random_shift(&batch.next_obs, &mut f.shifted_next, shape, pad, &mut s.rng);
+        }
+        let (obs, next_obs) = match pad {
+            0 => (&batch.obs[..], &batch.next_obs[..]),
+            _ => (&f.shifted_obs[..], &f.shifted_next[..]),
+        };
+        let running = Some((&mut e.stats[..], s.rule.bn_momentum));
+        let features = e
+            .net
+            .forward(&e.params, Norm::Batch { running }, obs, &mut f.obs);
+        f.batch.obs.copy_from_slice(features);
+        let none = Norm::Batch { running: None };
+        let next = e.net.forward(&e.params, none, next_obs, &mut f.next_obs);
+        f.batch.next_obs.copy_from_slice(next);
+        f.batch.actions.copy_from_slice(&batch.actions);
+        f.batch.rewards.copy_from_slice(&batch.rewards);
+        f.batch.terminated.copy_from_slice(&batch.terminated);
+        f.batch.bootstrap.copy_from_slice(&batch.bootstrap);
+        let stats = self.update_heads(&f.batch, parallel);
+        // The critics' gradient at the features, row by row from the shards, summed over the
+        // critics in order.
+        let width = self.state.critic.input_dim();
+        f.d_features.fill(0.0);
+        for shard in &self.shards {
+            let rows = &mut f.d_features[shard.rows.start * width..shard.rows.end * width];
+            for d in &shard.learn.d_features {
+                rows.iter_mut().zip(d).for_each(|(t, v)| *t += v);
+            }
+        }
+        let e = self.state.encoder.as_mut().expect("checked above");
+        let obs = match pad {
+            0 => &batch.obs[..],
+            _ => &f.shifted_obs[..],
+        };
+        e.net
+            .backward(&e.params, obs, &mut f.obs, &f.d_features, &mut f.grads);
+        e.opt.step_on(&mut e.params, &f.grads, parallel);
+        self.features = Some(f);
+        stats
+    }
+
     /// Algorithm 1's inner loop, step by step in the paper's order and names. With
     /// `parallel`, `crate::threads` runs the passes on two cores.
-    fn update_with(&mut self, batch: &Batch, parallel: bool) -> UpdateStats {
+    fn update_heads(&mut self, batch: &Batch, parallel: bool) -> UpdateStats {
         let Agent {
             state: s,
             shards,
@@ -592,22 +766,25 @@ impl Step<'_> {
                 ws_critics,
                 dq,
                 critic_grads,
+                d_features,
                 squared_errors,
                 ..
             } = &mut shard.learn;
-            let learn = |k, ws, dq, grads| critic_gradient(nets, &rows, y, n, k, ws, dq, grads);
+            let learn = |k, ws, dq, grads, d_in: &mut Vec<f32>| {
+                critic_gradient(nets, &rows, y, n, k, ws, dq, grads, d_in)
+            };
             match (
                 &mut ws_critics[..],
                 &mut dq[..],
-                &mut critic_grads[..],
+                (&mut critic_grads[..], &mut d_features[..]),
                 squared_errors,
             ) {
-                ([w0, w1], [d0, d1], [g0, g1], [e0, e1]) => join(
+                ([w0, w1], [d0, d1], ([g0, g1], [f0, f1]), [e0, e1]) => join(
                     self.inner,
-                    || *e0 = learn(0, w0, d0, g0),
-                    || *e1 = learn(1, w1, d1, g1),
+                    || *e0 = learn(0, w0, d0, g0, f0),
+                    || *e1 = learn(1, w1, d1, g1, f1),
                 ),
-                ([w0], [d0], [g0], [e0, _]) => *e0 = learn(0, w0, d0, g0),
+                ([w0], [d0], ([g0], [f0]), [e0, _]) => *e0 = learn(0, w0, d0, g0, f0),
                 _ => unreachable!("one or two critics, each with its buffers"),
             }
         });

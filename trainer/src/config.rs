@@ -40,6 +40,12 @@ pub enum Preset {
     /// The `paper` preset's pixel networks (Lillicrap et al. 2015, section 7): on
     /// `pixels:pendulum`, 200-200 fully connected layers behind the convolutions, batch 16.
     Pixels,
+    /// DDPG with DrQ-v2's changes for pixels (Yarats et al. 2021, cfgs/config.yaml and
+    /// drqv2.py): one encoder shared by the actor and the twin critics and trained by the
+    /// critics only, random shifts of 4 pixels, clipped double Q with clipped target noise,
+    /// exploration noise falling from 1.0 to 0.1, learning rates 1e-4, batch 256; the paper's
+    /// encoder and 200-200 heads, so that the policy still fits a Cortex-M4F.
+    Drq,
 }
 
 impl Preset {
@@ -55,6 +61,7 @@ impl Preset {
             Preset::Tiny => "tiny",
             Preset::Fujimoto => "fujimoto",
             Preset::Pixels => "pixels",
+            Preset::Drq => "drq",
         }
     }
 }
@@ -84,6 +91,11 @@ pub fn paper_reward_scale(env: &EnvName) -> f64 {
         }
         _ => 1.0,
     }
+}
+
+/// One-step returns: the default of configuration files from before `n_step`.
+fn one_step() -> usize {
+    1
 }
 
 /// Parses `--env`: a plant's name or `gym:<id>`.
@@ -237,6 +249,11 @@ config_fields! {
     reward_scale: f64,
     /// Minibatch size.
     batch_size: usize,
+    /// Steps of reward in each learning target (n-step returns, Sutton and Barto 2018, 7.1;
+    /// DrQ-v2 uses 3), fewer where an episode ends first; above 1 only on pixels, whose frame
+    /// memory links the steps of an episode.
+    #[serde(default = "one_step")]
+    n_step: usize,
     /// Replay buffer capacity, transitions.
     buffer_size: usize,
     /// Steps of uniform random actions before learning starts.
@@ -250,6 +267,14 @@ config_fields! {
     noise: NoiseKind,
     /// Exploration noise scale, in units of the action half-range.
     noise_sigma: f64,
+    /// Environment steps over which the noise scale falls linearly from `noise_sigma` to
+    /// `noise_final_sigma`, counted from the first step (DrQ-v2's `linear(1.0, 0.1, 100000)`
+    /// schedule; 0: constant).
+    #[serde(default)]
+    noise_decay_steps: u64,
+    /// The noise scale at the end of that decay, in action half-ranges.
+    #[serde(default)]
+    noise_final_sigma: f64,
     /// Ornstein-Uhlenbeck mean reversion rate.
     ou_theta: f64,
     /// Ornstein-Uhlenbeck time step.
@@ -265,6 +290,17 @@ config_fields! {
     /// Normalise observations with running statistics, which travel with the policy
     /// (true/false).
     obs_norm: bool,
+    /// DrQ-v2's shared encoder (Yarats et al. 2021, drqv2.py): on pixels, one encoder in
+    /// front of the actor and the critic(s), trained by the critic's loss only, the actor
+    /// learning on its features as they are (true/false; false: each network has its own
+    /// encoder, as in the paper).
+    #[serde(default)]
+    shared_encoder: bool,
+    /// DrQ's random-shift augmentation (Kostrikov et al. 2020; DrQ-v2 uses 4): on pixels, each
+    /// sampled observation and next observation moves by up to this many whole pixels along
+    /// each axis, drawn apart, edges repeated (0: off).
+    #[serde(default)]
+    augment_shift: usize,
     /// Environment steps between evaluations (0 = only at the end).
     eval_freq: u64,
     /// Episodes per evaluation.
@@ -321,6 +357,12 @@ pub const MAX_HIDDEN_LAYERS: usize = policy_core::format::MAX_FILE_LAYERS - 1;
 pub const MAX_REPLAY_BYTES: u64 = 12 << 30;
 /// The largest minibatch.
 pub const MAX_BATCH_SIZE: usize = 1 << 16;
+/// The largest random shift, pixels: a quarter of the 64-pixel frame (DrQ's is 4).
+pub const MAX_AUGMENT_SHIFT: usize = 16;
+/// The longest n-step return, steps (DrQ-v2 uses 3).
+pub const MAX_N_STEP: usize = 100;
+/// The `drq` preset's random shift, pixels: DrQ-v2's pad of 4 (Yarats et al. 2021).
+pub const DRQ_SHIFT: usize = 4;
 
 impl Config {
     /// A preset's configuration for Pendulum.
@@ -352,12 +394,15 @@ impl Config {
             gamma: 0.98,
             reward_scale: 1.0,
             batch_size: 256,
+            n_step: 1,
             buffer_size: 200_000,
             learning_starts: 10_000,
             train_freq: 1,
             gradient_steps: 1,
             noise: NoiseKind::Gaussian,
             noise_sigma: 0.1,
+            noise_decay_steps: 0,
+            noise_final_sigma: 0.0,
             ou_theta: 0.15,
             ou_dt: 1e-2,
             twin_critics: false,
@@ -365,6 +410,8 @@ impl Config {
             target_policy_noise: 0.0,
             target_noise_clip: 0.5,
             obs_norm: false,
+            shared_encoder: false,
+            augment_shift: 0,
             eval_freq: 5_000,
             eval_episodes: 10,
             checkpoint_freq: 5_000,
@@ -427,6 +474,42 @@ impl Config {
                 critic_hidden: vec![200, 200],
                 batch_size: 16,
                 ..Config::preset(Preset::Paper)
+            },
+            Preset::Drq => Config {
+                preset,
+                env: EnvName::Pixels(EnvId::Pendulum),
+                steps: 20_000,
+                actor_hidden: vec![200, 200],
+                critic_hidden: vec![200, 200],
+                // DrQ-v2 has no batch norm (its trunk has layer norm, which we do not have).
+                batch_norm: false,
+                output_init: OutputInit::FanIn,
+                shared_encoder: true,
+                augment_shift: DRQ_SHIFT,
+                twin_critics: true,
+                target_policy_noise: 0.2,
+                // DrQ-v2's stddev_clip.
+                target_noise_clip: 0.3,
+                actor_lr: 1e-4,
+                critic_lr: 1e-4,
+                // DrQ-v2's critic_target_tau.
+                tau: 0.01,
+                gamma: 0.99,
+                batch_size: 256,
+                // DrQ-v2's nstep.
+                n_step: 3,
+                buffer_size: 100_000,
+                // DrQ-v2's 4000 seed frames at its action repeat of 2 are 2000 plant steps.
+                learning_starts: 1_000,
+                // DrQ-v2's update_every_steps.
+                train_freq: 2,
+                noise: NoiseKind::Gaussian,
+                noise_sigma: 1.0,
+                noise_final_sigma: 0.1,
+                // DrQ-v2's 100k frames of decay on easy tasks, as agent steps of 3 plant steps.
+                noise_decay_steps: 33_333,
+                eval_freq: 1_000,
+                ..zoo
             },
         }
     }
@@ -540,6 +623,7 @@ impl Config {
         for (field, v) in [
             ("critic_l2", self.critic_l2),
             ("noise_sigma", self.noise_sigma),
+            ("noise_final_sigma", self.noise_final_sigma),
             ("ou_theta", self.ou_theta),
             ("target_policy_noise", self.target_policy_noise),
             ("target_noise_clip", self.target_noise_clip),
@@ -578,6 +662,38 @@ impl Config {
                 format!(
                     "{} observes pixels, already scaled to [0, 1]; set it false",
                     self.env
+                ),
+            );
+        }
+        if !(1..=MAX_N_STEP).contains(&self.n_step) {
+            return bad(
+                "n_step",
+                format!("must be 1 to {MAX_N_STEP}, got {}", self.n_step),
+            );
+        }
+        if self.env.image().is_none() {
+            for (field, on) in [
+                ("shared_encoder", self.shared_encoder),
+                ("augment_shift", self.augment_shift > 0),
+                ("n_step", self.n_step > 1),
+            ] {
+                if on {
+                    return bad(field, format!("{} does not observe pixels", self.env));
+                }
+            }
+        }
+        if self.noise_decay_steps > 0 && self.noise_sigma == 0.0 {
+            return bad(
+                "noise_decay_steps",
+                "a decay needs a noise_sigma above 0 to fall from".into(),
+            );
+        }
+        if self.augment_shift > MAX_AUGMENT_SHIFT {
+            return bad(
+                "augment_shift",
+                format!(
+                    "must be at most {MAX_AUGMENT_SHIFT} pixels, got {}",
+                    self.augment_shift
                 ),
             );
         }

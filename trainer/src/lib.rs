@@ -27,6 +27,7 @@
 //! ```
 
 pub mod agent;
+pub mod augment;
 pub mod baseline;
 pub mod cli;
 pub mod compare;

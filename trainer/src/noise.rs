@@ -121,3 +121,22 @@ impl ExplorationNoise {
         }
     }
 }
+
+/// The exploration noise's scale at environment step `step`: `start` falling linearly to `end`
+/// over the first `steps` steps, then `end` (DrQ-v2's `linear(init, final, duration)`
+/// schedule, Yarats et al. 2021, utils.py); `start` throughout if `steps` is 0.
+///
+/// ```
+/// use trainer::noise::linear_schedule;
+/// assert_eq!(linear_schedule(1.0, 0.1, 100, 0), 1.0);
+/// assert!((linear_schedule(1.0, 0.1, 100, 50) - 0.55).abs() < 1e-12);
+/// assert_eq!(linear_schedule(1.0, 0.1, 100, 250), 0.1);
+/// assert_eq!(linear_schedule(1.0, 0.1, 0, 250), 1.0);
+/// ```
+pub fn linear_schedule(start: f64, end: f64, steps: u64, step: u64) -> f64 {
+    match steps {
+        0 => start,
+        _ if step >= steps => end,
+        _ => start + (end - start) * (step as f64 / steps as f64),
+    }
+}

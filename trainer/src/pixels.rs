@@ -296,6 +296,11 @@ impl FrameReplay {
     ///
     /// Panics if no transition can be sampled yet.
     pub fn sample(&self, rng: &mut impl Rng, batch: &mut Batch) {
+        self.sample_n_step(rng, batch, 1, 1.0);
+    }
+
+    /// [`FrameReplay::sample`] with `n`-step returns, as [`crate::replay::Memory::sample_n_step`].
+    pub fn sample_n_step(&self, rng: &mut impl Rng, batch: &mut Batch, n: usize, gamma: f32) {
         let (len, oldest) = (self.len() as u64, self.total - self.len() as u64);
         let ad = self.act_dim;
         for row in 0..batch.size {
@@ -316,12 +321,26 @@ impl FrameReplay {
             let i = self.slot(entry);
             let obs = &mut batch.obs[row * STACKED_LEN..(row + 1) * STACKED_LEN];
             stack_into(self.stack_of(entry), obs);
-            let next = &mut batch.next_obs[row * STACKED_LEN..(row + 1) * STACKED_LEN];
-            stack_into(self.stack_of(entry + 1), next);
             batch.actions[row * ad..(row + 1) * ad]
                 .copy_from_slice(&self.actions[i * ad..(i + 1) * ad]);
-            batch.rewards[row] = self.rewards[i];
-            batch.terminated[row] = if self.terminated[i] { 1.0 } else { 0.0 };
+            // The steps from `entry` on: each next entry exists (the last step acted), and
+            // one acted on means the episode went on from it.
+            let (mut last, mut reward, mut discount) = (entry, self.rewards[i], 1.0f32);
+            for _ in 1..n {
+                let (j, after) = (self.slot(last), self.slot(last + 1));
+                if self.terminated[j] || !self.acted[after] {
+                    break;
+                }
+                last += 1;
+                discount *= gamma;
+                reward += discount * self.rewards[after];
+            }
+            let next = &mut batch.next_obs[row * STACKED_LEN..(row + 1) * STACKED_LEN];
+            stack_into(self.stack_of(last + 1), next);
+            batch.rewards[row] = reward;
+            let ended = self.terminated[self.slot(last)];
+            batch.terminated[row] = if ended { 1.0 } else { 0.0 };
+            batch.bootstrap[row] = discount;
         }
     }
 }

@@ -89,9 +89,24 @@ impl Memory {
 
     /// Fills `batch` with transitions drawn uniformly.
     pub fn sample(&self, rng: &mut impl Rng, batch: &mut Batch) {
+        self.sample_n_step(rng, batch, 1, 1.0);
+    }
+
+    /// Fills `batch` with `n`-step transitions drawn uniformly (Sutton and Barto 2018, 7.1;
+    /// DrQ-v2's `nstep`): from each drawn step, the rewards of up to `n` steps discounted by
+    /// `gamma`, stopping early where the episode terminates or was cut off, the observation
+    /// after the last of them, and its extra discount in [`Batch::bootstrap`].
+    ///
+    /// Panics if `n` > 1 on a memory of whole transitions, which does not link them into
+    /// episodes (the configuration refuses it).
+    pub fn sample_n_step(&self, rng: &mut impl Rng, batch: &mut Batch, n: usize, gamma: f32) {
         match self {
-            Memory::Transitions(r) => r.sample(rng, batch),
-            Memory::Frames(f) => f.sample(rng, batch),
+            Memory::Transitions(r) => {
+                assert_eq!(n, 1, "n-step returns need a memory of frames");
+                r.sample(rng, batch);
+                batch.bootstrap.fill(1.0);
+            }
+            Memory::Frames(f) => f.sample_n_step(rng, batch, n, gamma),
         }
     }
 
@@ -133,6 +148,9 @@ pub struct Batch {
     pub next_obs: Vec<f32>,
     /// 1 where the next state is terminal (no bootstrap), else 0. Truncation is not terminal.
     pub terminated: Vec<f32>,
+    /// The discount of the bootstrapped value beyond one step's `gamma`: `gamma^(k - 1)` when
+    /// the row's reward sums `k` steps (n-step returns, [`Memory::sample_n_step`]); 1 for one.
+    pub bootstrap: Vec<f32>,
 }
 
 impl Batch {
@@ -145,6 +163,7 @@ impl Batch {
             rewards: vec![0.0; size],
             next_obs: vec![0.0; size * obs_dim],
             terminated: vec![0.0; size],
+            bootstrap: vec![1.0; size],
         }
     }
 }

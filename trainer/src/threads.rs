@@ -38,6 +38,7 @@ pub(crate) struct Rows<'a> {
     pub(crate) rewards: &'a [f32],
     pub(crate) next_obs: &'a [f32],
     pub(crate) terminated: &'a [f32],
+    pub(crate) bootstrap: &'a [f32],
     pub(crate) target_noise: &'a [f32],
 }
 
@@ -53,6 +54,7 @@ impl<'a> Rows<'a> {
             rewards: per_row(&batch.rewards),
             next_obs: per_row(&batch.next_obs),
             terminated: per_row(&batch.terminated),
+            bootstrap: per_row(&batch.bootstrap),
             target_noise: per_row(noise),
         }
     }

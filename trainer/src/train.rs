@@ -26,7 +26,7 @@ use crate::agent::{Agent, AgentState};
 use crate::config::{Config, ConfigError};
 use crate::environment::{EnvFailure, TrainEnv};
 use crate::eval::{EVAL_SEED_BASE, EvalResult, evaluate_agent, scale_action};
-use crate::noise::ExplorationNoise;
+use crate::noise::{ExplorationNoise, linear_schedule};
 use crate::obs_norm::RunningMeanStd;
 use crate::plot::{EpisodePoint, EvalPoint, learning_curve};
 use crate::replay::{Batch, Memory};
@@ -259,10 +259,11 @@ pub struct TrainState {
     pub stopped_early: bool,
 }
 
+/// Version 5: the shared encoder of DrQ-v2 and the random shift in the agent's state.
 /// Version 4: networks with encoders and a replay [`Memory`] of frames, for pixels.
 /// Version 3: the environment as its [`TrainEnv::snapshot`] (version 2 added a CRC-32
 /// trailer over the postcard bytes).
-const CHECKPOINT_VERSION: u32 = 4;
+const CHECKPOINT_VERSION: u32 = 5;
 /// The largest checkpoint read: the replay buffer's limit and room for the largest networks.
 const MAX_CHECKPOINT_BYTES: u64 = crate::config::MAX_REPLAY_BYTES + (8 << 30);
 
@@ -644,8 +645,21 @@ impl Run {
                 self.normalized(&mut policy_obs);
                 self.agent.act(&policy_obs, &mut action);
                 self.state.noise.sample(&mut self.state.rng, &mut noise);
+                // The noise was drawn at noise_sigma; the schedule scales it from there.
+                let scale = match cfg.noise_decay_steps {
+                    0 => 1.0,
+                    steps => {
+                        let sigma = linear_schedule(
+                            cfg.noise_sigma,
+                            cfg.noise_final_sigma,
+                            steps,
+                            self.state.env_steps,
+                        );
+                        sigma / cfg.noise_sigma
+                    }
+                };
                 for (a, e) in action.iter_mut().zip(&noise) {
-                    *a = (*a + *e as f32).clamp(-1.0, 1.0);
+                    *a = (*a + (*e * scale) as f32).clamp(-1.0, 1.0);
                 }
             }
             env_action.copy_from_slice(&action);
@@ -685,9 +699,12 @@ impl Run {
 
             if t > cfg.learning_starts && t.is_multiple_of(cfg.train_freq) {
                 for _ in 0..cfg.gradient_steps {
-                    self.state
-                        .replay
-                        .sample(&mut self.state.rng, &mut self.batch);
+                    self.state.replay.sample_n_step(
+                        &mut self.state.rng,
+                        &mut self.batch,
+                        cfg.n_step,
+                        cfg.gamma as f32,
+                    );
                     if let Some(rms) = &self.state.obs_rms {
                         rms.normalize(&mut self.batch.obs);
                         rms.normalize(&mut self.batch.next_obs);

@@ -8,6 +8,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use trainer::agent::{Agent, AgentState};
 use trainer::config::{Config, NoiseKind, Preset};
+use trainer::nn::encoder::EncoderScratch;
 use trainer::nn::{NetWorkspace, Network, Norm};
 use trainer::replay::Batch;
 
@@ -431,4 +432,93 @@ fn a_panic_beside_the_spinning_thread_propagates_instead_of_hanging() {
         trainer::threads::keep_threads_spinning(Some(&pool), || 7),
         7
     );
+}
+
+/// DrQ-v2's shared encoder: after one update its Adam state holds the gradient of the critics'
+/// losses alone, sum over both critics of 1/N sum_i (y_i - Q_k(E(s_i), a_i))^2 with the
+/// targets y held fixed, checked against central differences at probed parameters; and the
+/// actor's step leaves it as it is.
+#[test]
+fn the_shared_encoder_learns_from_the_critics_loss_alone() {
+    let mut cfg = Config::preset(Preset::Drq);
+    cfg.batch_size = N;
+    cfg.augment_shift = 0;
+    cfg.target_policy_noise = 0.0;
+    cfg.critic_lr = 1e-3;
+    let obs = trainer::pixels::STACKED_LEN;
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let mut b = Batch::new(N, obs, ACT);
+    for v in b.obs.iter_mut().chain(&mut b.next_obs) {
+        *v = rng.random_range(0.0..1.0);
+    }
+    b.actions = vec![0.4, -0.7];
+    b.rewards = vec![-2.0, 0.5];
+    b.terminated = vec![0.0, 1.0];
+    let mut agent = Agent::new(&cfg, obs, ACT);
+    let before = agent.state().clone();
+    agent.update(&b);
+    let e0 = before.encoder.as_ref().expect("drq shares its encoder");
+    let features = |p: &[f64], x: &[f32]| -> Vec<f64> {
+        let mut scratch = EncoderScratch::new(&e0.net, N);
+        e0.net
+            .forward(p, Norm::Batch { running: None }, &f64s(x), &mut scratch)
+            .to_vec()
+    };
+    let enc = f64s(&e0.params);
+    // Targets from the initial networks, the next features through the online encoder.
+    let next = features(&enc, &b.next_obs);
+    let mu = forward(&before.actor, &f64s(&before.actor_target), &next, None);
+    let q_next: Vec<Vec<f64>> = before
+        .critics
+        .iter()
+        .map(|c| forward(&before.critic, &f64s(&c.target), &next, Some(&mu)))
+        .collect();
+    let y: Vec<f64> = (0..N)
+        .map(|i| {
+            let q = q_next[0][i].min(q_next[1][i]);
+            f64::from(b.rewards[i]) + cfg.gamma * (1.0 - f64::from(b.terminated[i])) * q
+        })
+        .collect();
+    let actions = f64s(&b.actions);
+    let loss = |p: &[f64]| -> f64 {
+        let f = features(p, &b.obs);
+        before
+            .critics
+            .iter()
+            .map(|c| {
+                let q = forward(&before.critic, &f64s(&c.params), &f, Some(&actions));
+                q.iter().zip(&y).map(|(q, y)| (y - q).powi(2)).sum::<f64>() / N as f64
+            })
+            .sum()
+    };
+    let after = agent.state().encoder.as_ref().unwrap();
+    let beta1 = after.opt.beta1;
+    let mut p = enc.clone();
+    let h = 1e-5;
+    let mut probed = 0;
+    for _ in 0..40 {
+        let i = rng.random_range(0..enc.len());
+        p[i] = enc[i] + h;
+        let up = loss(&p);
+        p[i] = enc[i] - h;
+        let down = loss(&p);
+        p[i] = enc[i];
+        let numeric = (up - down) / (2.0 * h);
+        let ours = f64::from(after.opt.first_moment()[i]) / (1.0 - beta1);
+        assert!(
+            (ours - numeric).abs() <= 2e-3 * numeric.abs().max(1e-3),
+            "encoder parameter {i}: ours {ours}, numeric {numeric}"
+        );
+        probed += usize::from(numeric.abs() > 1e-4);
+    }
+    assert!(probed >= 10, "only {probed} probes carried a gradient");
+    assert_ne!(after.params, e0.params, "the encoder learned");
+    // The actor's learning rate changes the actor's step, not the encoder's.
+    let mut fast = cfg.clone();
+    fast.actor_lr = 0.1;
+    let mut other = Agent::new(&fast, obs, ACT);
+    other.update(&b);
+    let other_state = other.state();
+    assert_eq!(other_state.encoder.as_ref().unwrap().params, after.params);
+    assert_ne!(other_state.actor_params, agent.state().actor_params);
 }

@@ -1,7 +1,8 @@
-//! A short training from pixels as a user runs it (`trainer train --preset pixels`): the run's
-//! episodes are the pixel task's, it learns on its convolutional networks, its actor exports
-//! to an int8 policy file with convolutions that acts as the float actor does, and a run
-//! killed mid-way, with frames in its replay memory, resumes to exactly the uninterrupted run.
+//! A short training from pixels as a user runs it (`trainer train --preset pixels`, and
+//! `--preset drq` with its shared encoder and random shifts): the run's episodes are the pixel
+//! task's, it learns on its convolutional networks, its actor exports to an int8 policy file
+//! with convolutions that acts as the float actor does, and a run killed mid-way, with frames
+//! in its replay memory, resumes to exactly the uninterrupted run.
 
 mod common;
 use common::TempPath;
@@ -10,10 +11,9 @@ use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 use trainer::export::HostPolicy;
 
-/// The `pixels` preset on pendulum, short: 100 random steps, then 260 updates at batch 16.
+/// A preset on pendulum, short: 100 random steps, then its updates (260 at batch 16 for
+/// `pixels`; 130 at batch 32 for `drq`, which updates every other step).
 const SHORT: &[&str] = &[
-    "--preset",
-    "pixels",
     "--steps",
     "360",
     "--learning-starts",
@@ -29,15 +29,18 @@ const SHORT: &[&str] = &[
     "--quiet",
 ];
 
-fn train_args(out: &Path) -> Vec<String> {
+fn train_args(out: &Path, preset: &[&str]) -> Vec<String> {
     let mut args = vec![
         "train".to_string(),
         "--out".into(),
         out.display().to_string(),
     ];
-    args.extend(SHORT.iter().map(|s| s.to_string()));
+    args.extend(preset.iter().chain(SHORT).map(|s| s.to_string()));
     args
 }
+
+const PIXELS: &[&str] = &["--preset", "pixels"];
+const DRQ: &[&str] = &["--preset", "drq", "--batch-size", "32"];
 
 fn trainer(args: &[String]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_trainer"))
@@ -58,8 +61,17 @@ fn metrics_without_wall_clock(dir: &Path) -> String {
 
 #[test]
 fn a_pixel_run_trains_and_resumes_after_kill_9_exactly() {
-    let whole = TempPath::new("pixels-whole");
-    let out = trainer(&train_args(&whole));
+    trains_exports_and_resumes_after_kill_9(PIXELS, "batch_size = 16");
+}
+
+#[test]
+fn a_drq_run_trains_and_resumes_after_kill_9_exactly() {
+    trains_exports_and_resumes_after_kill_9(DRQ, "shared_encoder = true");
+}
+
+fn trains_exports_and_resumes_after_kill_9(preset: &[&str], in_config: &str) {
+    let whole = TempPath::new(&format!("{}-whole", preset[1]));
+    let out = trainer(&train_args(&whole, preset));
     assert!(
         out.status.success(),
         "{}",
@@ -80,12 +92,12 @@ fn a_pixel_run_trains_and_resumes_after_kill_9_exactly() {
     let last: Vec<&str> = episodes.last().unwrap().split(',').collect();
     assert!(last[6].parse::<f64>().unwrap().is_finite(), "{metrics}");
     let config = std::fs::read_to_string(whole.join("config.toml")).unwrap();
-    assert!(config.contains("env = \"pixels:pendulum\"") && config.contains("batch_size = 16"));
+    assert!(config.contains("env = \"pixels:pendulum\"") && config.contains(in_config));
     exports_to_an_int8_camera_policy(&whole);
 
-    let killed = TempPath::new("pixels-killed");
+    let killed = TempPath::new(&format!("{}-killed", preset[1]));
     let mut child = Command::new(env!("CARGO_BIN_EXE_trainer"))
-        .args(train_args(&killed))
+        .args(train_args(&killed, preset))
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()

@@ -204,3 +204,91 @@ fn every_plant_has_its_own_pixel_spec() {
         );
     }
 }
+
+/// One step of the test's episodes, as the live episode showed it.
+struct Step {
+    episode: u32,
+    reward: f32,
+    terminated: bool,
+    next_obs: Vec<f32>,
+}
+
+#[test]
+fn n_step_targets_stop_at_episode_ends_and_time_limits() {
+    const N: usize = 3;
+    const GAMMA: f32 = 0.9;
+    let mut rng = ChaCha8Rng::seed_from_u64(6);
+    let mut replay = FrameReplay::new(400, 1);
+    let mut live = FrameStack::new();
+    let mut steps: Vec<Step> = Vec::new();
+    let mut frame_no = 0u32;
+    // Episodes of 1 to 6 steps: every third terminates, the others hit their time limit.
+    for episode in 0..30u32 {
+        let first = numbered(frame_no);
+        frame_no += 1;
+        replay.start_episode(&first);
+        live.reset(&first);
+        let length = rng.random_range(1..7);
+        for t in 0..length {
+            let next = numbered(frame_no);
+            frame_no += 1;
+            let terminated = episode % 3 == 0 && t + 1 == length;
+            let id = steps.len();
+            let reward = 1.0 + id as f64 / 8.0;
+            replay.push(&[id as f32], reward, terminated, &next);
+            live.push(&next);
+            steps.push(Step {
+                episode,
+                reward: reward as f32,
+                terminated,
+                next_obs: live.observation().to_vec(),
+            });
+        }
+    }
+    let mut batch = Batch::new(256, STACKED_LEN, 1);
+    replay.sample_n_step(&mut rng, &mut batch, N, GAMMA);
+    let (mut cut_short, mut whole) = (0, 0);
+    for row in 0..batch.size {
+        let id = batch.actions[row] as usize;
+        // By hand: add the next step's reward while the episode goes on and fewer than N are in.
+        let (mut last, mut reward, mut discount) = (id, steps[id].reward, 1.0f32);
+        for _ in 1..N {
+            let on = !steps[last].terminated
+                && steps
+                    .get(last + 1)
+                    .is_some_and(|s| s.episode == steps[id].episode);
+            if !on {
+                break;
+            }
+            last += 1;
+            discount *= GAMMA;
+            reward += discount * steps[last].reward;
+        }
+        assert_eq!(
+            batch.rewards[row].to_bits(),
+            reward.to_bits(),
+            "row {row}, step {id}"
+        );
+        assert_eq!(batch.bootstrap[row], discount, "row {row}, step {id}");
+        assert_eq!(
+            batch.terminated[row] == 1.0,
+            steps[last].terminated,
+            "row {row}, step {id}"
+        );
+        let rows = row * STACKED_LEN..(row + 1) * STACKED_LEN;
+        assert!(
+            batch.next_obs[rows] == steps[last].next_obs[..],
+            "row {row}, step {id}"
+        );
+        if last - id + 1 < N {
+            cut_short += 1;
+        } else {
+            whole += 1;
+        }
+    }
+    // The draw covered both: returns cut short by an episode's end and whole ones.
+    assert!(
+        cut_short > 20 && whole > 20,
+        "{cut_short} cut short, {whole} whole"
+    );
+}

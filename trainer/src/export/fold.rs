@@ -94,9 +94,18 @@ impl FoldedActor {
     /// Folds an actor's batch norms and the observation normalisation.
     pub fn from_agent(state: &AgentState, obs_rms: Option<&RunningMeanStd>) -> FoldedActor {
         let mlp = &state.actor.head;
-        let p: Vec<f64> = state.actor_params.iter().map(|v| f64::from(*v)).collect();
-        let s: Vec<f64> = state.actor_stats.iter().map(|v| f64::from(*v)).collect();
-        let (convs, p, s) = match &state.actor.encoder {
+        // A shared encoder's parameters and statistics go in front of the head's, where the
+        // actor's own encoder keeps them.
+        let (encoder, front, front_stats) = match &state.encoder {
+            Some(e) => (Some(&e.net), &e.params[..], &e.stats[..]),
+            None => (state.actor.encoder.as_ref(), &[][..], &[][..]),
+        };
+        let widen = |a: &[f32], b: &[f32]| -> Vec<f64> {
+            a.iter().chain(b).map(|v| f64::from(*v)).collect()
+        };
+        let p = widen(front, &state.actor_params);
+        let s = widen(front_stats, &state.actor_stats);
+        let (convs, p, s) = match encoder {
             Some(e) => (
                 fold_encoder(e, &p, &s),
                 &p[e.n_params()..],

@@ -193,7 +193,7 @@ pub fn export_run(
         return Err(ExportError::EnvNameTooLong(name.to_string()));
     }
     let spec = name.spec()?;
-    let images = state.agent.actor.encoder.is_some();
+    let images = state.agent.actor.encoder.is_some() || state.agent.encoder.is_some();
     let count = options.calibration_states.unwrap_or(if images {
         CALIBRATION_IMAGES
     } else {

@@ -46,6 +46,17 @@ impl<T: Real> Adam<T> {
         self.step_on(params, grads, false);
     }
 
+    /// The first moment: after the first step, `(1 - beta1)` times that step's gradient.
+    ///
+    /// ```
+    /// let mut opt = trainer::nn::Adam::new(1, 0.1);
+    /// opt.step(&mut [1.0f64], &[2.0]);
+    /// assert!((opt.first_moment()[0] - 0.1 * 2.0).abs() < 1e-12);
+    /// ```
+    pub fn first_moment(&self) -> &[T] {
+        &self.m
+    }
+
     /// [`Adam::step`], with each half of the parameters on its own thread of the current
     /// rayon pool when `parallel`. Every parameter's update is the same either way.
     pub fn step_on(&mut self, params: &mut [T], grads: &[T], parallel: bool) {

@@ -170,10 +170,11 @@ impl Conv2d {
         let (s0, rest) = scratch.sums.split_at_mut(f);
         let (s1, total) = rest.split_at_mut(f);
         let (packed, corners, bias) = (&scratch.packed[..], &scratch.corners[..], &bias[..f]);
+        let relu = scratch.relu;
         join(
             scratch.parallel,
-            || forward_images(st, packed, bias, corners, x0, y0, s0),
-            || forward_images(st, packed, bias, corners, x1, y1, s1),
+            || forward_images(st, packed, bias, corners, x0, y0, s0, relu),
+            || forward_images(st, packed, bias, corners, x1, y1, s1, relu),
         );
         for ((t, a), b) in total.iter_mut().zip(&*s0).zip(&*s1) {
             *t = *a + *b;
@@ -295,6 +296,8 @@ const PATCH_BLOCK: usize = 32;
 pub struct ConvScratch<T> {
     batch: usize,
     parallel: bool,
+    /// Whether the forward pass applies ReLU to its output as it writes it.
+    relu: bool,
     /// The offset in one image of each output pixel's patch corner.
     corners: Vec<usize>,
     /// The weights by blocks of filters, `[block][patch value][filter in block]`.
@@ -315,6 +318,7 @@ impl<T: Real> ConvScratch<T> {
         ConvScratch {
             batch,
             parallel: false,
+            relu: false,
             corners: (0..oh * ow)
                 .map(|p| ((p / ow) * s * w + (p % ow) * s) * c)
                 .collect(),
@@ -331,6 +335,12 @@ impl<T: Real> ConvScratch<T> {
     /// one thread).
     pub fn set_parallel(&mut self, parallel: bool) {
         self.parallel = parallel;
+    }
+
+    /// Has the forward pass write `max(0, conv(x) + bias)`: ReLU in the same pass, for a layer
+    /// without batch norm between the two.
+    pub fn set_relu(&mut self, relu: bool) {
+        self.relu = relu;
     }
 
     /// Per filter, the sum of the last forward pass's outputs over every image and position.
@@ -400,8 +410,10 @@ impl Strides {
     }
 }
 
-/// `y = conv(x) + bias` for the images of `x`, and the column sums of `y` into `sums`.
+/// `y = conv(x) + bias` for the images of `x` (then `max(0, y)` if `relu`), and the column
+/// sums of `y` into `sums`.
 #[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma"))]
+#[allow(clippy::too_many_arguments)]
 fn forward_images<T: Real>(
     st: Strides,
     packed: &[T],
@@ -410,14 +422,16 @@ fn forward_images<T: Real>(
     x: &[T],
     y: &mut [T],
     sums: &mut [T],
+    relu: bool,
 ) {
     by_filter_block!(
         filter_block(st.filters),
-        forward_blocks(st, packed, bias, corners, x, y, sums)
+        forward_blocks(st, packed, bias, corners, x, y, sums, relu)
     )
 }
 
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn forward_blocks<T: Real, const FB: usize>(
     st: Strides,
     packed: &[T],
@@ -426,6 +440,7 @@ fn forward_blocks<T: Real, const FB: usize>(
     x: &[T],
     y: &mut [T],
     sums: &mut [T],
+    relu: bool,
 ) {
     let patch = st.kernel * st.run;
     let total = y.len() / st.filters;
@@ -439,7 +454,7 @@ fn forward_blocks<T: Real, const FB: usize>(
             let sums: &mut [T; FB] = block_mut(&mut sums[blk * FB..]);
             by_tile!(
                 n,
-                forward_tile::<FB>(st, w, bias, corners, x, y, q, blk, sums)
+                forward_tile::<FB>(st, w, bias, corners, x, y, q, blk, sums, relu)
             );
             q += n;
         }
@@ -459,6 +474,7 @@ fn forward_tile<T: Real, const FB: usize, const R: usize>(
     q: usize,
     blk: usize,
     sums: &mut [T; FB],
+    relu: bool,
 ) {
     let mut acc = [*bias; R];
     let corner: [usize; R] = std::array::from_fn(|r| {
@@ -482,6 +498,11 @@ fn forward_tile<T: Real, const FB: usize, const R: usize>(
                     acc[r][c] = a.mul_add(wv[c], acc[r][c]);
                 }
             }
+        }
+    }
+    if relu {
+        for v in acc.iter_mut().flatten() {
+            *v = v.max(T::zero());
         }
     }
     for (r, acc) in acc.iter().enumerate() {

@@ -26,6 +26,8 @@ use super::Norm;
 use super::batch_norm::{BnBuffers, batch_norm_relu_forward, norm_stats, relu_batch_norm_backward};
 use super::conv::{Conv2d, ConvScratch, ConvShapeError};
 use super::gemm::Real;
+use super::mlp::join;
+use multiversion::multiversion;
 use serde::{Deserialize, Serialize};
 
 /// Filters of each of the paper's three convolutional layers (Lillicrap et al. 2015, section 7).
@@ -110,7 +112,7 @@ impl<T: Real> EncoderScratch<T> {
                 .map(|l| vec![T::zero(); batch * l.output_len()])
                 .collect::<Vec<_>>()
         };
-        EncoderScratch {
+        let mut scratch = EncoderScratch {
             batch,
             batch_stats: false,
             parallel: false,
@@ -130,7 +132,11 @@ impl<T: Real> EncoderScratch<T> {
                 .collect(),
             outputs: sized(),
             d_outputs: sized(),
+        };
+        for c in scratch.convs.iter_mut().filter(|_| !encoder.batch_norm) {
+            c.set_relu(true);
         }
+        scratch
     }
 
     /// Runs each pass's two halves (of the images, or of the rows of batch norm) on two threads
@@ -291,22 +297,20 @@ impl Encoder {
                 out,
             );
             let rows = scratch.batch * conv.positions();
-            match scratch.norms[i].as_mut() {
-                Some(bn) => {
-                    let (g, b, s) = self.norm_offsets(i);
-                    let f = conv.filters;
-                    batch_norm_relu_forward(
-                        out,
-                        bn,
-                        &params[g..g + f],
-                        &params[b..b + f],
-                        norm_stats(&mut norm, s, f),
-                        rows,
-                        scratch.convs[i].column_sums(),
-                        scratch.parallel,
-                    );
-                }
-                None => out.iter_mut().for_each(|v| *v = v.max(T::zero())),
+            // Without batch norm the convolution applied ReLU as it wrote its output.
+            if let Some(bn) = scratch.norms[i].as_mut() {
+                let (g, b, s) = self.norm_offsets(i);
+                let f = conv.filters;
+                batch_norm_relu_forward(
+                    out,
+                    bn,
+                    &params[g..g + f],
+                    &params[b..b + f],
+                    norm_stats(&mut norm, s, f),
+                    rows,
+                    scratch.convs[i].column_sums(),
+                    scratch.parallel,
+                );
             }
         }
         &scratch.outputs[self.layers.len() - 1][..scratch.batch * self.features()]
@@ -347,11 +351,11 @@ impl Encoder {
                     );
                 }
                 None => {
-                    for (g, y) in d.iter_mut().zip(&scratch.outputs[i]) {
-                        if *y <= T::zero() {
-                            *g = T::zero();
-                        }
-                    }
+                    let rows = scratch.batch * conv.positions();
+                    let half = rows.div_ceil(2) * conv.filters;
+                    let (d0, d1) = d[..rows * conv.filters].split_at_mut(half);
+                    let (y0, y1) = scratch.outputs[i][..rows * conv.filters].split_at(half);
+                    join(scratch.parallel, || relu_mask(d0, y0), || relu_mask(d1, y1));
                 }
             }
             let at = self.offsets[i]..self.offsets[i] + conv.n_params();
@@ -369,5 +373,13 @@ impl Encoder {
                 below.last_mut().map(|v| &mut v[..]),
             );
         }
+    }
+}
+
+/// ReLU's gradient: zero where the layer's output `y` is (a select, so that it vectorises).
+#[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma"))]
+fn relu_mask<T: Real>(d: &mut [T], y: &[T]) {
+    for (g, y) in d.iter_mut().zip(y) {
+        *g = if *y > T::zero() { *g } else { T::zero() };
     }
 }
