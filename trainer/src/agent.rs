@@ -137,6 +137,8 @@ pub struct Agent {
     ws_q: NetWorkspace<f32>,
     /// With a shared encoder: its passes' buffers and the features the heads learn on.
     features: Option<Box<FeatureScratch>>,
+    /// With an encoder per network and random shifts: the shifted minibatch.
+    shifted: Option<Box<Batch>>,
 }
 
 /// The shared encoder's buffers for one minibatch.
@@ -502,6 +504,14 @@ impl Agent {
                 .encoder
                 .as_ref()
                 .map(|e| Box::new(FeatureScratch::new(e, batch, state.actor.output_dim()))),
+            shifted: match (&state.actor.encoder, state.rule.augment_shift) {
+                (Some(e), 1..) => Some(Box::new(Batch::new(
+                    batch,
+                    e.layers[0].input_len(),
+                    state.actor.output_dim(),
+                ))),
+                _ => None,
+            },
             batch,
             state,
         }
@@ -623,7 +633,31 @@ impl Agent {
     /// the states, then the encoder's step on the critics' gradient at the features.
     fn update_with(&mut self, batch: &Batch, parallel: bool) -> UpdateStats {
         let Some(mut f) = self.features.take() else {
-            return self.update_heads(batch, parallel);
+            let Some(mut shifted) = self.shifted.take() else {
+                return self.update_heads(batch, parallel);
+            };
+            // Each network's own encoder sees the same shifted images.
+            let s = &mut self.state;
+            let (pad, shape) = (
+                s.rule.augment_shift,
+                s.actor.encoder.as_ref().map(|e| e.layers[0].input),
+            );
+            let shape = shape.expect("a shifted minibatch comes with an encoder");
+            random_shift(&batch.obs, &mut shifted.obs, shape, pad, &mut s.rng);
+            random_shift(
+                &batch.next_obs,
+                &mut shifted.next_obs,
+                shape,
+                pad,
+                &mut s.rng,
+            );
+            shifted.actions.copy_from_slice(&batch.actions);
+            shifted.rewards.copy_from_slice(&batch.rewards);
+            shifted.terminated.copy_from_slice(&batch.terminated);
+            shifted.bootstrap.copy_from_slice(&batch.bootstrap);
+            let stats = self.update_heads(&shifted, parallel);
+            self.shifted = Some(shifted);
+            return stats;
         };
         let s = &mut self.state;
         let e = s

@@ -522,3 +522,26 @@ fn the_shared_encoder_learns_from_the_critics_loss_alone() {
     assert_eq!(other_state.encoder.as_ref().unwrap().params, after.params);
     assert_ne!(other_state.actor_params, agent.state().actor_params);
 }
+
+/// Random shifts reach networks that each have their own encoder (the `pixels` preset with
+/// `augment_shift`): the update differs from the unshifted one, and repeats itself exactly.
+#[test]
+fn random_shifts_reach_networks_with_their_own_encoders() {
+    let obs = trainer::pixels::STACKED_LEN;
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut b = Batch::new(N, obs, ACT);
+    for v in b.obs.iter_mut().chain(&mut b.next_obs) {
+        *v = rng.random_range(0.0..1.0);
+    }
+    let updated = |shift: usize| {
+        let mut cfg = Config::preset(Preset::Pixels);
+        cfg.batch_size = N;
+        cfg.augment_shift = shift;
+        let mut agent = Agent::new(&cfg, obs, ACT);
+        agent.update(&b);
+        agent.state().critics[0].params.clone()
+    };
+    let shifted = updated(4);
+    assert_ne!(shifted, updated(0));
+    assert_eq!(shifted, updated(4));
+}
