@@ -30,6 +30,43 @@ impl<T: Real> BnBuffers<T> {
             halves: vec![T::zero(); 4 * n],
         }
     }
+
+    /// Takes the mean and the inverse standard deviation from running statistics `s`
+    /// (`[means | variances]`).
+    fn use_running(&mut self, s: &[T]) {
+        let n = self.mean.len();
+        let eps = T::of(BN_EPS);
+        self.mean.copy_from_slice(&s[..n]);
+        for (inv, var) in self.inv_std.iter_mut().zip(&s[n..2 * n]) {
+            *inv = T::one() / (*var + eps).sqrt();
+        }
+    }
+
+    /// From the batch's mean and its centred sums of squares over `rows` rows (held in
+    /// `inv_std` until now): moves the running statistics towards them if `stats` asks, then
+    /// turns the sums into the inverse standard deviation.
+    fn settle(&mut self, stats: StatsUse<'_, T>, rows: usize) {
+        let n = self.mean.len();
+        let eps = T::of(BN_EPS);
+        let inv_b = T::one() / T::of(rows as f64);
+        if let StatsUse::Update(s, momentum) = stats {
+            // The running variance is unbiased, as PyTorch keeps it.
+            let unbias = if rows > 1 {
+                T::of(rows as f64 / (rows as f64 - 1.0))
+            } else {
+                T::one()
+            };
+            let keep = T::one() - momentum;
+            let (rm, rv) = s.split_at_mut(n);
+            for j in 0..n {
+                rm[j] = keep * rm[j] + momentum * self.mean[j];
+                rv[j] = keep * rv[j] + momentum * self.inv_std[j] * inv_b * unbias;
+            }
+        }
+        for v in self.inv_std.iter_mut() {
+            *v = T::one() / (*v * inv_b + eps).sqrt();
+        }
+    }
 }
 
 /// The running statistics a batch norm layer uses or updates, for the given norm mode.
@@ -64,16 +101,10 @@ pub(super) fn batch_norm_forward<T: Real>(
     batch: usize,
 ) {
     let n = gamma.len();
-    let eps = T::of(BN_EPS);
     let inv_b = T::one() / T::of(batch as f64);
     match stats {
-        StatsUse::Use(s) => {
-            bn.mean.copy_from_slice(&s[..n]);
-            for (inv, var) in bn.inv_std.iter_mut().zip(&s[n..2 * n]) {
-                *inv = T::one() / (*var + eps).sqrt();
-            }
-        }
-        StatsUse::Update(..) | StatsUse::Ignore => {
+        StatsUse::Use(s) => bn.use_running(s),
+        _ => {
             // Two passes (mean, then centred variance) for accuracy; the variance sums
             // accumulate in inv_std until they are inverted.
             bn.mean.fill(T::zero());
@@ -83,30 +114,8 @@ pub(super) fn batch_norm_forward<T: Real>(
                 }
             }
             bn.mean.iter_mut().for_each(|m| *m *= inv_b);
-            bn.inv_std.fill(T::zero());
-            for row in z.chunks_exact(n) {
-                for ((acc, v), m) in bn.inv_std.iter_mut().zip(row).zip(&bn.mean) {
-                    let d = *v - *m;
-                    *acc += d * d;
-                }
-            }
-            if let StatsUse::Update(s, momentum) = stats {
-                // The running variance is unbiased, as PyTorch keeps it.
-                let unbias = if batch > 1 {
-                    T::of(batch as f64 / (batch as f64 - 1.0))
-                } else {
-                    T::one()
-                };
-                let keep = T::one() - momentum;
-                let (rm, rv) = s.split_at_mut(n);
-                for j in 0..n {
-                    rm[j] = keep * rm[j] + momentum * bn.mean[j];
-                    rv[j] = keep * rv[j] + momentum * bn.inv_std[j] * inv_b * unbias;
-                }
-            }
-            for v in bn.inv_std.iter_mut() {
-                *v = T::one() / (*v * inv_b + eps).sqrt();
-            }
+            centred_squares(z, &bn.mean, &mut bn.inv_std);
+            bn.settle(stats, batch);
         }
     }
     for (zr, xr) in z.chunks_exact_mut(n).zip(bn.xhat.chunks_exact_mut(n)) {
@@ -147,16 +156,8 @@ pub(super) fn batch_norm_backward<T: Real>(
         b.copy_from_slice(&bn.sum_d);
     }
     let inv_b = T::one() / T::of(batch as f64);
-    for (dr, xr) in d.chunks_exact_mut(n).zip(bn.xhat.chunks_exact(n)) {
-        for j in 0..n {
-            let scale = gamma[j] * bn.inv_std[j];
-            dr[j] = if batch_stats {
-                scale * (dr[j] - inv_b * bn.sum_d[j] - xr[j] * inv_b * bn.sum_dx[j])
-            } else {
-                scale * dr[j]
-            };
-        }
-    }
+    let sums = batch_stats.then_some((&bn.sum_d[..], &bn.sum_dx[..], inv_b));
+    normalisation_grad(d, &bn.xhat, gamma, &bn.inv_std, sums);
 }
 
 /// Splits `rows` rows of `n` values into the two fixed halves the two-half passes work on.
@@ -181,16 +182,10 @@ pub(super) fn batch_norm_relu_forward<T: Real>(
     parallel: bool,
 ) {
     let n = gamma.len();
-    let eps = T::of(BN_EPS);
     let inv_b = T::one() / T::of(rows as f64);
     match stats {
-        StatsUse::Use(s) => {
-            bn.mean.copy_from_slice(&s[..n]);
-            for (inv, var) in bn.inv_std.iter_mut().zip(&s[n..2 * n]) {
-                *inv = T::one() / (*var + eps).sqrt();
-            }
-        }
-        StatsUse::Update(..) | StatsUse::Ignore => {
+        StatsUse::Use(s) => bn.use_running(s),
+        _ => {
             for (m, s) in bn.mean.iter_mut().zip(sums) {
                 *m = *s * inv_b;
             }
@@ -205,23 +200,7 @@ pub(super) fn batch_norm_relu_forward<T: Real>(
             for ((t, a), b) in bn.inv_std.iter_mut().zip(&*v0).zip(&*v1) {
                 *t = *a + *b;
             }
-            if let StatsUse::Update(s, momentum) = stats {
-                // The running variance is unbiased, as PyTorch keeps it.
-                let unbias = if rows > 1 {
-                    T::of(rows as f64 / (rows as f64 - 1.0))
-                } else {
-                    T::one()
-                };
-                let keep = T::one() - momentum;
-                let (rm, rv) = s.split_at_mut(n);
-                for j in 0..n {
-                    rm[j] = keep * rm[j] + momentum * bn.mean[j];
-                    rv[j] = keep * rv[j] + momentum * bn.inv_std[j] * inv_b * unbias;
-                }
-            }
-            for v in bn.inv_std.iter_mut() {
-                *v = T::one() / (*v * inv_b + eps).sqrt();
-            }
+            bn.settle(stats, rows);
         }
     }
     let (mean, inv_std) = (&bn.mean[..], &bn.inv_std[..]);
@@ -270,12 +249,12 @@ pub(super) fn relu_batch_norm_backward<T: Real>(
     d_beta.copy_from_slice(&bn.sum_d);
     let inv_b = T::one() / T::of(rows as f64);
     let (sum_d, sum_dx, inv_std) = (&bn.sum_d[..], &bn.sum_dx[..], &bn.inv_std[..]);
-    let sums = (sum_d, sum_dx, inv_b);
-    let through = |d: &mut [T], xhat: &[T]| match batch_stats {
-        true => normalisation_grad(d, xhat, gamma, inv_std, Some(sums)),
-        false => normalisation_grad(d, xhat, gamma, inv_std, None),
-    };
-    join(parallel, || through(d0, x0), || through(d1, x1));
+    let sums = batch_stats.then_some((sum_d, sum_dx, inv_b));
+    join(
+        parallel,
+        || normalisation_grad(d0, x0, gamma, inv_std, sums),
+        || normalisation_grad(d1, x1, gamma, inv_std, sums),
+    );
 }
 
 // The passes of the two-half functions, each over its half's rows of n values: element-wise
