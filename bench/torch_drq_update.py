@@ -16,11 +16,12 @@ the targets at 0.01. Batch 256, one action.
 """
 
 import argparse
-import time
 
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+from torch_pixels_update import time_updates
 
 FRAMES = 9  # 3 stacked RGB frames
 SIDE = 64
@@ -125,15 +126,8 @@ def main():
         with torch.no_grad():
             torch._foreach_lerp_(target, online, 0.01)
 
-    for _ in range(5):
-        update()
-    start = time.perf_counter()
-    for _ in range(args.updates):
-        update()
-    per_update = (time.perf_counter() - start) / args.updates
-    print(
-        f"pytorch {torch.__version__} threads {args.threads}: "
-        f"{per_update * 1e3:.2f} ms per update (drq, batch {BATCH}, {args.updates} updates)"
+    time_updates(
+        update, warmup=5, updates=args.updates, threads=args.threads, what=f"drq, batch {BATCH}"
     )
 
 

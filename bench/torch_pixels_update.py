@@ -107,15 +107,23 @@ def main():
         with torch.no_grad():
             torch._foreach_lerp_(target, online, 1e-3)
 
-    for _ in range(20):
+    time_updates(
+        update, warmup=20, updates=args.updates, threads=args.threads, what=f"batch {BATCH}"
+    )
+
+
+def time_updates(update, warmup, updates, threads, what):
+    """Runs `update` `warmup` times, then times `updates` more and prints the mean (shared
+    with bench/torch_drq_update.py)."""
+    for _ in range(warmup):
         update()
     start = time.perf_counter()
-    for _ in range(args.updates):
+    for _ in range(updates):
         update()
-    per_update = (time.perf_counter() - start) / args.updates
+    per_update = (time.perf_counter() - start) / updates
     print(
-        f"pytorch {torch.__version__} threads {args.threads}: "
-        f"{per_update * 1e3:.2f} ms per update (batch {BATCH}, {args.updates} updates)"
+        f"pytorch {torch.__version__} threads {threads}: "
+        f"{per_update * 1e3:.2f} ms per update ({what}, {updates} updates)"
     )
 
 

@@ -7,13 +7,14 @@
 //! cargo bench -p trainer --bench conv
 //! ```
 
+mod peak;
+
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::hint::black_box;
 use trainer::nn::conv::ConvScratch;
 use trainer::nn::encoder::Encoder;
-use trainer::nn::gemm::{Op, matmul};
 
 /// The minibatch of the `drq` preset (DrQ-v2's batch size, Yarats et al. 2021).
 const BATCH: usize = 256;
@@ -87,18 +88,5 @@ fn convolutions(c: &mut Criterion) {
     }
 }
 
-fn sgemm_peak(c: &mut Criterion) {
-    let mut group = c.benchmark_group("sgemm");
-    let n = 512usize;
-    let a = vec![0.5f32; n * n];
-    let b = vec![0.25f32; n * n];
-    let mut out = vec![0.0f32; n * n];
-    group.throughput(Throughput::Elements((2 * n * n * n) as u64));
-    group.bench_function(BenchmarkId::from_parameter(n), |bench| {
-        bench.iter(|| matmul(&mut out, 0.0, Op::N(&a), Op::N(&b), (n, n, n)))
-    });
-    group.finish();
-}
-
-criterion_group!(benches, sgemm_peak, convolutions);
+criterion_group!(benches, peak::sgemm_peak, convolutions);
 criterion_main!(benches);

@@ -3,13 +3,14 @@
 //! bench/torch_drq_update.py time PyTorch on the same), and the single-core sgemm peak of the same GEMM crate, so that the update's share of
 //! the peak can be read off.
 
+mod peak;
+
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::hint::black_box;
 use trainer::agent::Agent;
 use trainer::config::{Config, Preset};
-use trainer::nn::gemm::{Op, matmul};
 use trainer::replay::Batch;
 
 /// Floating-point operations of one DDPG update: nine products of the batch with a layer's
@@ -77,71 +78,37 @@ fn update_step(c: &mut Criterion) {
     group.finish();
 }
 
-/// The `pixels` preset's update: actor and critic each behind their own encoder of three
-/// 3x3 stride-2 convolutions of 32 filters, batch norm throughout, 200-200 heads, batch 16,
-/// one action (pendulum).
+/// The pixel presets' updates, one action (pendulum): `pixels` (actor and critic each behind
+/// their own encoder of three 3x3 stride-2 convolutions of 32 filters, batch norm throughout,
+/// 200-200 heads, batch 16) and `drq` (one encoder of the same convolutions shared by the actor
+/// and two critics, random shifts of 4 pixels, 200-200 heads, batch 256).
 fn pixel_update_step(c: &mut Criterion) {
     let _ftz = trainer::nn::flush_denormals();
     let mut group = c.benchmark_group("ddpg_update");
-    let cfg = Config::preset(Preset::Pixels);
     let (obs, act) = (trainer::pixels::STACKED_LEN, 1);
-    let mut b = filled_batch(cfg.batch_size, obs, act);
-    for v in b.obs.iter_mut().chain(&mut b.next_obs) {
-        *v = (*v + 1.0) / 2.0;
-    }
-    for threads in [1, 2] {
-        let mut agent = Agent::new(&cfg, obs, act);
-        agent.set_threads(threads);
-        let id = format!("pixels_64x64x9_batch{}_threads{threads}", cfg.batch_size);
-        group.bench_function(BenchmarkId::from_parameter(id), |bench| {
-            bench.iter(|| black_box(agent.update(black_box(&b))))
-        });
-    }
-    group.finish();
-}
-
-/// The `drq` preset's update: one encoder of the same three convolutions shared by the actor
-/// and two critics, random shifts of 4 pixels, 200-200 heads, batch 256, one action
-/// (bench/torch_drq_update.py times PyTorch on the same).
-fn drq_update_step(c: &mut Criterion) {
-    let _ftz = trainer::nn::flush_denormals();
-    let mut group = c.benchmark_group("ddpg_update");
-    group.sample_size(10);
-    let cfg = Config::preset(Preset::Drq);
-    let (obs, act) = (trainer::pixels::STACKED_LEN, 1);
-    let mut b = filled_batch(cfg.batch_size, obs, act);
-    for v in b.obs.iter_mut().chain(&mut b.next_obs) {
-        *v = (*v + 1.0) / 2.0;
-    }
-    for threads in [1, 2] {
-        let mut agent = Agent::new(&cfg, obs, act);
-        agent.set_threads(threads);
-        let id = format!("drq_64x64x9_batch{}_threads{threads}", cfg.batch_size);
-        group.bench_function(BenchmarkId::from_parameter(id), |bench| {
-            bench.iter(|| black_box(agent.update(black_box(&b))))
-        });
+    for preset in [Preset::Pixels, Preset::Drq] {
+        let cfg = Config::preset(preset);
+        // An update at batch 256 takes 0.1-0.2 s: ten samples of it, criterion's 100 of the rest.
+        group.sample_size(if cfg.batch_size > 64 { 10 } else { 100 });
+        let mut b = filled_batch(cfg.batch_size, obs, act);
+        for v in b.obs.iter_mut().chain(&mut b.next_obs) {
+            *v = (*v + 1.0) / 2.0;
+        }
+        for threads in [1, 2] {
+            let mut agent = Agent::new(&cfg, obs, act);
+            agent.set_threads(threads);
+            let id = format!(
+                "{}_64x64x9_batch{}_threads{threads}",
+                preset.name(),
+                cfg.batch_size
+            );
+            group.bench_function(BenchmarkId::from_parameter(id), |bench| {
+                bench.iter(|| black_box(agent.update(black_box(&b))))
+            });
+        }
     }
     group.finish();
 }
 
-fn sgemm_peak(c: &mut Criterion) {
-    let mut group = c.benchmark_group("sgemm");
-    let n = 512usize;
-    let a = vec![0.5f32; n * n];
-    let b = vec![0.25f32; n * n];
-    let mut out = vec![0.0f32; n * n];
-    group.throughput(Throughput::Elements((2 * n * n * n) as u64));
-    group.bench_function(BenchmarkId::from_parameter(n), |bench| {
-        bench.iter(|| matmul(&mut out, 0.0, Op::N(&a), Op::N(&b), (n, n, n)))
-    });
-    group.finish();
-}
-
-criterion_group!(
-    benches,
-    update_step,
-    pixel_update_step,
-    drq_update_step,
-    sgemm_peak
-);
+criterion_group!(benches, update_step, pixel_update_step, peak::sgemm_peak);
 criterion_main!(benches);

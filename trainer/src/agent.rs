@@ -15,7 +15,7 @@
 //! assert!(stats.critic_loss.is_finite());
 //! ```
 
-use crate::augment::random_shift;
+use crate::augment::shift_batch;
 use crate::config::{Config, OutputInit};
 use crate::nn::encoder::{Encoder, EncoderScratch};
 use crate::nn::{
@@ -114,6 +114,31 @@ pub struct AgentState {
     pub rng: ChaCha8Rng,
 }
 
+impl AgentState {
+    /// The shape of the images the networks see (height, width, channels), if they see images.
+    pub fn image(&self) -> Option<[usize; 3]> {
+        let shared = self.encoder.as_ref().map(|e| &e.net);
+        shared
+            .or(self.actor.encoder.as_ref())
+            .map(|e| e.layers[0].input)
+    }
+}
+
+/// The heads' input for one observation: its features through the shared encoder, if there
+/// is one, else the observation itself.
+fn head_input<'a>(
+    state: &AgentState,
+    features: &'a mut Option<Box<FeatureScratch>>,
+    obs: &'a [f32],
+) -> &'a [f32] {
+    match (&state.encoder, features) {
+        (Some(e), Some(f)) => e
+            .net
+            .forward(&e.params, Norm::Running(&e.stats), obs, &mut f.one),
+        _ => obs,
+    }
+}
+
 /// What one update measured.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct UpdateStats {
@@ -137,7 +162,7 @@ pub struct Agent {
     ws_q: NetWorkspace<f32>,
     /// With a shared encoder: its passes' buffers and the features the heads learn on.
     features: Option<Box<FeatureScratch>>,
-    /// With an encoder per network and random shifts: the shifted minibatch.
+    /// With random shifts: the shifted minibatch.
     shifted: Option<Box<Batch>>,
 }
 
@@ -148,9 +173,6 @@ struct FeatureScratch {
     next_obs: EncoderScratch<f32>,
     /// One observation's, for acting.
     one: EncoderScratch<f32>,
-    /// The shifted images (when augmenting).
-    shifted_obs: Vec<f32>,
-    shifted_next: Vec<f32>,
     /// The minibatch as the heads see it: features in place of images.
     batch: Batch,
     /// The critics' loss's gradient at the features, summed over the critics.
@@ -160,13 +182,10 @@ struct FeatureScratch {
 
 impl FeatureScratch {
     fn new(e: &SharedEncoder, batch: usize, act_dim: usize) -> Self {
-        let images = batch * e.net.layers[0].input_len();
         FeatureScratch {
             obs: EncoderScratch::new(&e.net, batch),
             next_obs: EncoderScratch::new(&e.net, batch),
             one: EncoderScratch::new(&e.net, 1),
-            shifted_obs: vec![0.0; images],
-            shifted_next: vec![0.0; images],
             batch: Batch::new(batch, e.net.features(), act_dim),
             d_features: vec![0.0; batch * e.net.features()],
             grads: vec![0.0; e.net.n_params()],
@@ -504,10 +523,10 @@ impl Agent {
                 .encoder
                 .as_ref()
                 .map(|e| Box::new(FeatureScratch::new(e, batch, state.actor.output_dim()))),
-            shifted: match (&state.actor.encoder, state.rule.augment_shift) {
-                (Some(e), 1..) => Some(Box::new(Batch::new(
+            shifted: match (state.image(), state.rule.augment_shift) {
+                (Some(image), 1..) => Some(Box::new(Batch::new(
                     batch,
-                    e.layers[0].input_len(),
+                    image.iter().product(),
                     state.actor.output_dim(),
                 ))),
                 _ => None,
@@ -573,13 +592,7 @@ impl Agent {
     /// with batch norm on its running statistics.
     pub fn act(&mut self, obs: &[f32], action: &mut [f32]) {
         let s = &self.state;
-        let input = match (&s.encoder, &mut self.features) {
-            (Some(e), Some(f)) => {
-                e.net
-                    .forward(&e.params, Norm::Running(&e.stats), obs, &mut f.one)
-            }
-            _ => obs,
-        };
+        let input = head_input(s, &mut self.features, obs);
         let out = s.actor.forward(
             &s.actor_params,
             Norm::Running(&s.actor_stats),
@@ -595,13 +608,7 @@ impl Agent {
     /// climbs (TD3's too: its actor follows the first twin).
     pub fn q_value(&mut self, obs: &[f32], action: &[f32]) -> f32 {
         let s = &self.state;
-        let input = match (&s.encoder, &mut self.features) {
-            (Some(e), Some(f)) => {
-                e.net
-                    .forward(&e.params, Norm::Running(&e.stats), obs, &mut f.one)
-            }
-            _ => obs,
-        };
+        let input = head_input(s, &mut self.features, obs);
         let q = s.critic.forward(
             &s.critics[0].params,
             Norm::Running(&s.critic_stats[0]),
@@ -628,64 +635,51 @@ impl Agent {
         self.pool.clone()
     }
 
-    /// One update. With a shared encoder (DrQ-v2's): the images (shifted, if augmenting)
-    /// through the online encoder, Algorithm 1's inner loop on the heads with the features as
-    /// the states, then the encoder's step on the critics' gradient at the features.
+    /// One update: the images shifted first, if augmenting. With a shared encoder (DrQ-v2's):
+    /// the images through the online encoder, Algorithm 1's inner loop on the heads with the
+    /// features as the states, then the encoder's step on the critics' gradient at the
+    /// features.
     fn update_with(&mut self, batch: &Batch, parallel: bool) -> UpdateStats {
-        let Some(mut f) = self.features.take() else {
-            let Some(mut shifted) = self.shifted.take() else {
-                return self.update_heads(batch, parallel);
-            };
-            // Each network's own encoder sees the same shifted images.
+        let shifted = self.shifted.take().map(|mut out| {
             let s = &mut self.state;
-            let (pad, shape) = (
-                s.rule.augment_shift,
-                s.actor.encoder.as_ref().map(|e| e.layers[0].input),
-            );
-            let shape = shape.expect("a shifted minibatch comes with an encoder");
-            random_shift(&batch.obs, &mut shifted.obs, shape, pad, &mut s.rng);
-            random_shift(
-                &batch.next_obs,
-                &mut shifted.next_obs,
-                shape,
-                pad,
-                &mut s.rng,
-            );
-            shifted.actions.copy_from_slice(&batch.actions);
-            shifted.rewards.copy_from_slice(&batch.rewards);
-            shifted.terminated.copy_from_slice(&batch.terminated);
-            shifted.bootstrap.copy_from_slice(&batch.bootstrap);
-            let stats = self.update_heads(&shifted, parallel);
-            self.shifted = Some(shifted);
-            return stats;
+            let image = s
+                .image()
+                .expect("a shifted minibatch comes with an encoder");
+            shift_batch(batch, &mut out, image, s.rule.augment_shift, &mut s.rng);
+            out
+        });
+        let input = shifted.as_deref().unwrap_or(batch);
+        let stats = match self.features.take() {
+            Some(f) => self.update_shared(input, f, parallel),
+            None => self.update_heads(input, parallel),
         };
+        self.shifted = shifted;
+        stats
+    }
+
+    /// The update through the shared encoder `f` is the scratch of (see `update_with`).
+    fn update_shared(
+        &mut self,
+        batch: &Batch,
+        mut f: Box<FeatureScratch>,
+        parallel: bool,
+    ) -> UpdateStats {
         let s = &mut self.state;
         let e = s
             .encoder
             .as_mut()
             .expect("feature buffers come with a shared encoder");
-        let shape = e.net.layers[0].input;
-        let pad = s.rule.augment_shift;
-        if pad > 0 {
-            random_shift(&batch.obs, &mut f.shifted_obs, shape, pad, &mut s.rng);
-            random_shift(&batch.next_obs, &mut f.shifted_next, shape, pad, &mut s.rng);
-        }
-        let (obs, next_obs) = match pad {
-            0 => (&batch.obs[..], &batch.next_obs[..]),
-            _ => (&f.shifted_obs[..], &f.shifted_next[..]),
-        };
         let running = Some((&mut e.stats[..], s.rule.bn_momentum));
         let features = e
             .net
-            .forward(&e.params, Norm::Batch { running }, obs, &mut f.obs);
+            .forward(&e.params, Norm::Batch { running }, &batch.obs, &mut f.obs);
         f.batch.obs.copy_from_slice(features);
         let none = Norm::Batch { running: None };
-        let next = e.net.forward(&e.params, none, next_obs, &mut f.next_obs);
+        let next = e
+            .net
+            .forward(&e.params, none, &batch.next_obs, &mut f.next_obs);
         f.batch.next_obs.copy_from_slice(next);
-        f.batch.actions.copy_from_slice(&batch.actions);
-        f.batch.rewards.copy_from_slice(&batch.rewards);
-        f.batch.terminated.copy_from_slice(&batch.terminated);
-        f.batch.bootstrap.copy_from_slice(&batch.bootstrap);
+        f.batch.copy_transitions_from(batch);
         let stats = self.update_heads(&f.batch, parallel);
         // The critics' gradient at the features, row by row from the shards, summed over the
         // critics in order.
@@ -698,12 +692,13 @@ impl Agent {
             }
         }
         let e = self.state.encoder.as_mut().expect("checked above");
-        let obs = match pad {
-            0 => &batch.obs[..],
-            _ => &f.shifted_obs[..],
-        };
-        e.net
-            .backward(&e.params, obs, &mut f.obs, &f.d_features, &mut f.grads);
+        e.net.backward(
+            &e.params,
+            &batch.obs,
+            &mut f.obs,
+            &f.d_features,
+            &mut f.grads,
+        );
         e.opt.step_on(&mut e.params, &f.grads, parallel);
         self.features = Some(f);
         stats

@@ -19,6 +19,7 @@
 //! assert_eq!(out[15], at(3 + dy, 3 + dx));
 //! ```
 
+use crate::replay::Batch;
 use rand::Rng;
 
 /// Shifts each image of `images` (channels-last, `shape` = height, width, channels) by its
@@ -44,6 +45,20 @@ pub fn random_shift(
             (dy, dx)
         })
         .collect()
+}
+
+/// A minibatch of images shifted into `out`: its observations, then its next observations,
+/// each stack by its own draw ([`random_shift`]), and the rest copied.
+pub fn shift_batch(
+    batch: &Batch,
+    out: &mut Batch,
+    shape: [usize; 3],
+    pad: usize,
+    rng: &mut impl Rng,
+) {
+    random_shift(&batch.obs, &mut out.obs, shape, pad, rng);
+    random_shift(&batch.next_obs, &mut out.next_obs, shape, pad, rng);
+    out.copy_transitions_from(batch);
 }
 
 /// `dst(y, x) = src(clamp(y + dy), clamp(x + dx))`, each pixel's `c` values together.

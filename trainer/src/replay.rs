@@ -166,6 +166,15 @@ impl Batch {
             bootstrap: vec![1.0; size],
         }
     }
+
+    /// Copies everything but the observations from `other`, a batch of as many rows: the
+    /// actions, rewards, terminations and bootstrap discounts.
+    pub fn copy_transitions_from(&mut self, other: &Batch) {
+        self.actions.copy_from_slice(&other.actions);
+        self.rewards.copy_from_slice(&other.rewards);
+        self.terminated.copy_from_slice(&other.terminated);
+        self.bootstrap.copy_from_slice(&other.bootstrap);
+    }
 }
 
 impl ReplayBuffer {
