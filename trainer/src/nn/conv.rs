@@ -198,7 +198,7 @@ impl Conv2d {
         let (x, dy) = (&x[..batch * image], &dy[..batch * out]);
         let st = Strides::of(self);
         let corners = &scratch.corners[..];
-        let mid = patch / 2;
+        let (mid, half) = (patch / 2, batch.div_ceil(2));
         // Each half of the weights' gradient rows with a half of the images' input gradients:
         // the weights' first half, then the bias and the second half.
         let (mut first, mut second) = (None, None);
@@ -211,10 +211,10 @@ impl Conv2d {
         let (mut dx0, mut dx1) = (None, None);
         if let Some(dx) = dx {
             self.pack_transposed(&params[..patch * f], &mut scratch.packed_t);
-            let (a, b) = dx[..batch * image].split_at_mut(batch.div_ceil(2) * image);
+            let (a, b) = dx[..batch * image].split_at_mut(half * image);
             (dx0, dx1) = (Some(a), Some(b));
         }
-        let (dy0, dy1) = dy.split_at(batch.div_ceil(2) * out);
+        let (dy0, dy1) = dy.split_at(half * out);
         let packed_t = &scratch.packed_t[..];
         join(
             scratch.parallel,

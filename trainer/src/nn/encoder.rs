@@ -133,8 +133,9 @@ impl<T: Real> EncoderScratch<T> {
             outputs: sized(),
             d_outputs: sized(),
         };
-        for c in scratch.convs.iter_mut().filter(|_| !encoder.batch_norm) {
-            c.set_relu(true);
+        // Without batch norm between them, each convolution applies its ReLU itself.
+        for c in &mut scratch.convs {
+            c.set_relu(!encoder.batch_norm);
         }
         scratch
     }
