@@ -39,6 +39,18 @@ pub const MAX_SPEED: f64 = 8.0;
 pub const MAX_TORQUE: f32 = 2.0;
 /// Time step, s (Pendulum-v1 `dt`).
 pub const DT: f64 = 0.05;
+/// The largest cost of one step, the reward's magnitude at `|theta| = pi`, `|thetadot| =`
+/// [`MAX_SPEED`] and `|u| =` [`MAX_TORQUE`]: about 16.27.
+///
+/// ```
+/// use envs::{Plant, StepReward, pendulum::{MAX_SPEED, MAX_STEP_COST, MAX_TORQUE, Pendulum}};
+/// let p = Pendulum::default();
+/// let worst = [std::f64::consts::PI, -MAX_SPEED];
+/// let r = p.step_reward(&worst, &[MAX_TORQUE], &worst);
+/// assert!((r + MAX_STEP_COST).abs() < 1e-6);
+/// ```
+pub const MAX_STEP_COST: f64 =
+    PI * PI + 0.1 * MAX_SPEED * MAX_SPEED + 0.001 * (MAX_TORQUE as f64) * (MAX_TORQUE as f64);
 
 /// The pendulum's physical parameters and state.
 ///

@@ -128,7 +128,7 @@ impl ScoreTable {
         for t in reports.iter().flat_map(|r| &r.tables) {
             let (id, observation) = match t.env.parse::<EnvName>() {
                 Ok(EnvName::Native(id)) => (id, "state"),
-                Ok(EnvName::Pixels(id)) => (id, "pixels"),
+                Ok(EnvName::Pixels(task)) => (task.plant, "pixels"),
                 _ => {
                     table.unscored.push(t.env.clone());
                     continue;

@@ -20,6 +20,7 @@
 //! ```
 
 use crate::environment::EnvName;
+use crate::pixels::PixelTask;
 use envs::{EnvId, Spec};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -43,7 +44,8 @@ pub enum Preset {
     /// DDPG with DrQ-v2's changes for pixels (Yarats et al. 2021, cfgs/config.yaml and
     /// drqv2.py): one encoder shared by the actor and the twin critics and trained by the
     /// critics only, random shifts of 4 pixels, clipped double Q with clipped target noise,
-    /// exploration noise falling from 1.0 to 0.1, learning rates 1e-4, batch 256; the paper's
+    /// exploration noise falling from 1.0 to 0.1, learning rates 1e-4, batch 256, rewards
+    /// scaled into DeepMind Control's range ([`drq_reward_scale`]); the paper's
     /// encoder and 200-200 heads, so that the policy still fits a Cortex-M4F.
     Drq,
 }
@@ -86,11 +88,64 @@ pub const PAPER_CARTPOLE_REWARD_SCALE: f64 = 100.0;
 /// ```
 pub fn paper_reward_scale(env: &EnvName) -> f64 {
     match env {
-        EnvName::Native(EnvId::CartpoleSwingup) | EnvName::Pixels(EnvId::CartpoleSwingup) => {
+        EnvName::Native(EnvId::CartpoleSwingup) => PAPER_CARTPOLE_REWARD_SCALE,
+        EnvName::Pixels(task) if task.plant == EnvId::CartpoleSwingup => {
             PAPER_CARTPOLE_REWARD_SCALE
         }
         _ => 1.0,
     }
+}
+
+/// The `drq` preset's reward scale on an environment: DrQ-v2's learning rate of 1e-4 is tuned
+/// for DeepMind Control's rewards, in `[0, 1]` per step, so the pendulum's cost of up to
+/// [`envs::pendulum::MAX_STEP_COST`] per step is scaled into `[-1, 0]`; the other plants'
+/// rewards are in `[0, 1]` already (1). Unscaled, the pendulum's values reach the hundreds,
+/// which the critic's steps of 1e-4 take thousands of updates to follow, and the actor
+/// saturates at one end meanwhile (BENCHMARKS.md, "The `drq` preset"). `--reward-scale` or a
+/// file's `reward_scale` goes over it.
+///
+/// ```
+/// use trainer::config::drq_reward_scale;
+/// let pendulum = drq_reward_scale(&"pixels:pendulum".parse().unwrap());
+/// assert!((pendulum - 1.0 / envs::pendulum::MAX_STEP_COST).abs() < 1e-15);
+/// assert_eq!(drq_reward_scale(&"pixels:cartpole-swingup".parse().unwrap()), 1.0);
+/// ```
+pub fn drq_reward_scale(env: &EnvName) -> f64 {
+    match env {
+        EnvName::Native(EnvId::Pendulum) => 1.0 / envs::pendulum::MAX_STEP_COST,
+        EnvName::Pixels(task) if task.plant == EnvId::Pendulum => {
+            1.0 / envs::pendulum::MAX_STEP_COST
+        }
+        _ => 1.0,
+    }
+}
+
+/// The `drq` preset's action repeat on a plant where its name gives none: DrQ's and PlaNet's
+/// per task (Kostrikov et al. 2020, table 3; Hafner et al. 2019): 8 on cartpole swing-up, 4 on
+/// reacher; the paper's 3 elsewhere (DrQ-v2's 2 at DeepMind Control's 0.02 s pendulum step is
+/// 0.04 s an action, near one of our 0.05 s steps; 3 keeps the `pixels` preset's time base).
+///
+/// ```
+/// use trainer::config::{Config, Overrides, Preset};
+/// let flags = |env: &str| Overrides {
+///     preset: Some(Preset::Drq),
+///     env: Some(env.parse().unwrap()),
+///     ..Default::default()
+/// };
+/// let cfg = Config::resolve(None, &flags("pixels:cartpole-swingup")).unwrap();
+/// assert_eq!(cfg.env.to_string(), "pixels:cartpole-swingup@8");
+/// let cfg = Config::resolve(None, &flags("pixels:cartpole-swingup@2")).unwrap();
+/// assert_eq!(cfg.env.to_string(), "pixels:cartpole-swingup@2");
+/// ```
+pub fn drq_task(plant: EnvId) -> PixelTask {
+    let repeat = match plant {
+        EnvId::CartpoleSwingup => Some(8),
+        EnvId::Reacher => Some(4),
+        EnvId::Pendulum | EnvId::MountainCar => None,
+    };
+    repeat
+        .and_then(|r| PixelTask::with_repeat(plant, r))
+        .unwrap_or(PixelTask::paper(plant))
 }
 
 /// One-step returns: the default of configuration files from before `n_step`.
@@ -188,7 +243,9 @@ macro_rules! config_fields {
 config_fields! {
     /// Environment to train on: pendulum, mountain-car, cartpole-swingup, reacher,
     /// pixels:<one of them> (seen through its camera: the last 3 frames of 64x64 RGB, each
-    /// action held for 3 plant steps), a plant the program registered, or gym:<id> for a
+    /// action held for 3 plant steps; pixels:<plant>@<n> holds it for n, 1 to 8; the drq
+    /// preset holds it for 8 on cartpole-swingup and 4 on reacher unless @<n> says otherwise),
+    /// a plant the program registered, or gym:<id> for a
     /// Gymnasium environment (e.g. gym:HalfCheetah-v5; needs the trainer built with the gym
     /// feature).
     #[arg(value_parser = parse_env)]
@@ -197,7 +254,8 @@ config_fields! {
     /// environment, which --print-config shows), zoo (RL-Zoo's
     /// Pendulum-v1 DDPG, the default), tiny (64-64 actors for the MCU), fujimoto (the TD3
     /// paper's MuJoCo settings: its "our DDPG", and TD3 with --algo td3), pixels (the paper's
-    /// pixel networks and batch 16, on pixels:pendulum).
+    /// pixel networks and batch 16, on pixels:pendulum), drq (DDPG with DrQ-v2's changes, on
+    /// pixels:pendulum, with a reward scale per environment).
     #[arg(value_enum)]
     preset: Preset,
     /// Algorithm: ddpg, or td3 (switches on twin critics, policy delay 2 and target smoothing,
@@ -469,7 +527,7 @@ impl Config {
             },
             Preset::Pixels => Config {
                 preset,
-                env: EnvName::Pixels(EnvId::Pendulum),
+                env: EnvName::Pixels(PixelTask::paper(EnvId::Pendulum)),
                 actor_hidden: vec![200, 200],
                 critic_hidden: vec![200, 200],
                 batch_size: 16,
@@ -477,7 +535,7 @@ impl Config {
             },
             Preset::Drq => Config {
                 preset,
-                env: EnvName::Pixels(EnvId::Pendulum),
+                env: EnvName::Pixels(PixelTask::paper(EnvId::Pendulum)),
                 steps: 20_000,
                 actor_hidden: vec![200, 200],
                 critic_hidden: vec![200, 200],
@@ -590,8 +648,20 @@ impl Config {
         let mut config: Config = table
             .try_into()
             .map_err(|e: toml::de::Error| ConfigError::Toml(in_file(&e.message())))?;
-        if matches!(preset, Preset::Paper | Preset::Pixels) && !scale_given {
-            config.reward_scale = paper_reward_scale(&config.env);
+        if !scale_given {
+            match preset {
+                Preset::Paper | Preset::Pixels => {
+                    config.reward_scale = paper_reward_scale(&config.env)
+                }
+                Preset::Drq => config.reward_scale = drq_reward_scale(&config.env),
+                Preset::Zoo | Preset::Tiny | Preset::Fujimoto => {}
+            }
+        }
+        if preset == Preset::Drq
+            && let EnvName::Pixels(task) = &mut config.env
+            && task.default_repeat()
+        {
+            *task = drq_task(task.plant);
         }
         config.validate()?;
         Ok(config)

@@ -34,9 +34,85 @@ use serde::{Deserialize, Serialize};
 
 /// Frames per observation (Lillicrap et al. 2015, section 4: "the 3 most recent frames").
 pub const STACK: usize = 3;
-/// Environment steps per agent step, the action held throughout (the paper's action repeat
-/// of 3, with which 3 frames span 9 steps of the plant).
-pub const ACTION_REPEAT: usize = 3;
+/// Plant steps per agent step, the action held throughout, unless the task says otherwise
+/// (the paper's action repeat of 3, with which 3 frames span 9 steps of the plant).
+pub const PAPER_ACTION_REPEAT: u8 = 3;
+/// The largest action repeat of a pixel task (PlaNet's and DrQ's on cartpole, Hafner et al.
+/// 2019, Kostrikov et al. 2020).
+pub const MAX_ACTION_REPEAT: u8 = 8;
+
+/// A built-in plant seen through its camera, and the plant steps each action is held for:
+/// `pixels:<plant>` at the paper's repeat, `pixels:<plant>@<repeat>` at another.
+///
+/// ```
+/// use trainer::pixels::PixelTask;
+/// let task: PixelTask = "cartpole-swingup@8".parse().unwrap();
+/// assert_eq!((task.plant, task.action_repeat()), (envs::EnvId::CartpoleSwingup, 8));
+/// assert_eq!("pendulum".parse::<PixelTask>().unwrap().action_repeat(), 3);
+/// assert!("pendulum@9".parse::<PixelTask>().is_err());
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct PixelTask {
+    /// The plant behind the camera.
+    pub plant: envs::EnvId,
+    /// The repeat the name gives; `None`: [`PAPER_ACTION_REPEAT`].
+    repeat: Option<u8>,
+}
+
+impl PixelTask {
+    /// `plant` at the paper's action repeat, the name without `@`.
+    pub fn paper(plant: envs::EnvId) -> Self {
+        PixelTask {
+            plant,
+            repeat: None,
+        }
+    }
+
+    /// `plant` at `repeat` plant steps per action, if it is in `1..=MAX_ACTION_REPEAT`.
+    pub fn with_repeat(plant: envs::EnvId, repeat: u8) -> Option<Self> {
+        (1..=MAX_ACTION_REPEAT)
+            .contains(&repeat)
+            .then_some(PixelTask {
+                plant,
+                repeat: Some(repeat),
+            })
+    }
+
+    /// Plant steps per agent step.
+    pub fn action_repeat(&self) -> u8 {
+        self.repeat.unwrap_or(PAPER_ACTION_REPEAT)
+    }
+
+    /// The name gave no repeat of its own.
+    pub fn default_repeat(&self) -> bool {
+        self.repeat.is_none()
+    }
+}
+
+impl std::str::FromStr for PixelTask {
+    type Err = ();
+
+    fn from_str(s: &str) -> Result<Self, ()> {
+        match s.split_once('@') {
+            None => s.parse().map(PixelTask::paper).map_err(|_| ()),
+            Some((plant, repeat)) => {
+                let plant = plant.parse().map_err(|_| ())?;
+                let repeat = repeat.parse().map_err(|_| ())?;
+                PixelTask::with_repeat(plant, repeat).ok_or(())
+            }
+        }
+    }
+}
+
+impl std::fmt::Display for PixelTask {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.plant.name())?;
+        match self.repeat {
+            Some(r) => write!(f, "@{r}"),
+            None => Ok(()),
+        }
+    }
+}
 /// Channels of an observation: three colours per frame.
 pub const CHANNELS: usize = 3 * STACK;
 /// Values in one observation: `SIDE x SIDE x CHANNELS`, channels-last, oldest frame first.
@@ -346,13 +422,14 @@ impl FrameReplay {
 }
 
 /// A built-in plant seen through its camera, as the paper's pixel tasks: each step holds the
-/// action for [`ACTION_REPEAT`] plant steps (fewer if the episode ends) and returns their
-/// summed reward, and the observation is the stack of the frames after the last three steps.
+/// action for the task's action repeat of plant steps (fewer if the episode ends) and returns
+/// their summed reward, and the observation is the stack of the frames after the last three
+/// steps.
 ///
 /// ```
 /// use trainer::environment::TrainEnv;
-/// use trainer::pixels::{PixelEnv, STACKED_LEN};
-/// let mut env = PixelEnv::new(envs::EnvId::Pendulum);
+/// use trainer::pixels::{PixelEnv, PixelTask, STACKED_LEN};
+/// let mut env = PixelEnv::new(PixelTask::paper(envs::EnvId::Pendulum));
 /// assert_eq!(env.spec().max_episode_steps, 67); // 200 plant steps, 3 at a time
 /// let mut obs = vec![0.0; STACKED_LEN];
 /// env.reset(Some(0), &mut obs).unwrap();
@@ -361,6 +438,7 @@ impl FrameReplay {
 /// ```
 pub struct PixelEnv {
     env: envs::AnyEnv,
+    repeat: u8,
     frame: Frame,
     stack: FrameStack,
 }
@@ -369,7 +447,7 @@ pub struct PixelEnv {
 static DARK: [f32; STACKED_LEN] = [0.0; STACKED_LEN];
 static BRIGHT: [f32; STACKED_LEN] = [1.0; STACKED_LEN];
 
-const fn through_camera(plant: &'static envs::Spec, name: &'static str) -> envs::Spec {
+const fn through_camera(plant: &'static envs::Spec, name: &'static str, repeat: u32) -> envs::Spec {
     envs::Spec {
         name,
         reference: plant.reference,
@@ -381,53 +459,76 @@ const fn through_camera(plant: &'static envs::Spec, name: &'static str) -> envs:
         obs_high: &BRIGHT,
         action_low: plant.action_low,
         action_high: plant.action_high,
-        max_episode_steps: plant.max_episode_steps.div_ceil(ACTION_REPEAT as u32),
-        dt: plant.dt * ACTION_REPEAT as f64,
+        max_episode_steps: plant.max_episode_steps.div_ceil(repeat),
+        dt: plant.dt * repeat as f64,
     }
 }
 
-static SPECS: [envs::Spec; 4] = {
+/// Every plant's pixel task at `repeat`, in the order of [`envs::EnvId`]'s variants.
+const fn camera_specs(repeat: u32) -> [envs::Spec; 4] {
     use envs::{Plant, cartpole_swingup, mountain_car, pendulum, reacher};
     [
-        through_camera(pendulum::Pendulum::SPEC, "pixels:pendulum"),
-        through_camera(mountain_car::MountainCar::SPEC, "pixels:mountain-car"),
+        through_camera(pendulum::Pendulum::SPEC, "pixels:pendulum", repeat),
+        through_camera(
+            mountain_car::MountainCar::SPEC,
+            "pixels:mountain-car",
+            repeat,
+        ),
         through_camera(
             cartpole_swingup::CartpoleSwingup::SPEC,
             "pixels:cartpole-swingup",
+            repeat,
         ),
-        through_camera(reacher::Reacher::SPEC, "pixels:reacher"),
+        through_camera(reacher::Reacher::SPEC, "pixels:reacher", repeat),
     ]
-};
+}
 
-/// The pixel task of plant `id`: its spec with stacked frames for observations and the
-/// action repeat in its time base and episode length.
+/// The pixel tasks' specs by action repeat (row `r - 1` for repeat `r`).
+static SPECS: [[envs::Spec; 4]; MAX_ACTION_REPEAT as usize] = [
+    camera_specs(1),
+    camera_specs(2),
+    camera_specs(3),
+    camera_specs(4),
+    camera_specs(5),
+    camera_specs(6),
+    camera_specs(7),
+    camera_specs(8),
+];
+
+/// The spec of a pixel task: stacked frames for observations, and the action repeat in its
+/// time base and episode length.
 ///
 /// ```
-/// let spec = trainer::pixels::spec(envs::EnvId::CartpoleSwingup);
-/// assert_eq!((spec.name, spec.max_episode_steps), ("pixels:cartpole-swingup", 334));
+/// use trainer::pixels::{PixelTask, spec};
+/// let task = PixelTask::paper(envs::EnvId::CartpoleSwingup);
+/// assert_eq!((spec(task).name, spec(task).max_episode_steps), ("pixels:cartpole-swingup", 334));
+/// let task = PixelTask::with_repeat(envs::EnvId::CartpoleSwingup, 8).unwrap();
+/// assert_eq!((spec(task).max_episode_steps, spec(task).dt), (125, 0.08));
 /// ```
-pub fn spec(id: envs::EnvId) -> &'static envs::Spec {
-    // SPECS is in the order of the variants.
-    &SPECS[match id {
+pub fn spec(task: PixelTask) -> &'static envs::Spec {
+    // SPECS's rows are in the order of the variants.
+    let plant = match task.plant {
         envs::EnvId::Pendulum => 0,
         envs::EnvId::MountainCar => 1,
         envs::EnvId::CartpoleSwingup => 2,
         envs::EnvId::Reacher => 3,
-    }]
+    };
+    &SPECS[usize::from(task.action_repeat()) - 1][plant]
 }
 
 impl PixelEnv {
-    /// `id`'s plant (with the host's `sin` and `cos`, as every native training) and camera.
-    pub fn new(id: envs::EnvId) -> Self {
+    /// `task`'s plant (with the host's `sin` and `cos`, as every native training) and camera.
+    pub fn new(task: PixelTask) -> Self {
         PixelEnv {
-            env: id.make_with(envs::math::Math::Host),
+            env: task.plant.make_with(envs::math::Math::Host),
+            repeat: task.action_repeat(),
             frame: Frame::new(),
             stack: FrameStack::new(),
         }
     }
 
-    /// Continues from a [`TrainEnv::snapshot`].
-    pub fn restore(bytes: &[u8]) -> Result<Self, postcard::Error> {
+    /// Continues from a [`TrainEnv::snapshot`] of an environment of `task`.
+    pub fn restore(task: PixelTask, bytes: &[u8]) -> Result<Self, postcard::Error> {
         let (env, frames): (envs::AnyEnv, Vec<u8>) = postcard::from_bytes(bytes)?;
         if frames.len() != STACK * FRAME_BYTES {
             return Err(postcard::Error::DeserializeUnexpectedEnd);
@@ -445,6 +546,7 @@ impl PixelEnv {
         stack.refresh();
         Ok(PixelEnv {
             env,
+            repeat: task.action_repeat(),
             frame: Frame::new(),
             stack,
         })
@@ -459,7 +561,8 @@ impl PixelEnv {
 
 impl TrainEnv for PixelEnv {
     fn spec(&self) -> &'static envs::Spec {
-        spec(self.env.id())
+        let task = PixelTask::with_repeat(self.env.id(), self.repeat);
+        spec(task.expect("a pixel environment's repeat is a task's"))
     }
 
     fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]) -> Result<(), EnvFailure> {
@@ -486,7 +589,7 @@ impl TrainEnv for PixelEnv {
             terminated: false,
             truncated: false,
         };
-        for _ in 0..ACTION_REPEAT {
+        for _ in 0..self.repeat {
             let step = Env::step(&mut self.env, action, &mut state_obs[..n])?;
             total.reward += step.reward;
             (total.terminated, total.truncated) = (step.terminated, step.truncated);

@@ -241,6 +241,36 @@ fn a_preset_in_a_toml_file_is_honoured_and_a_flag_goes_over_it() {
 }
 
 #[test]
+fn the_drq_preset_scales_pendulum_rewards_and_repeats_actions_per_task() {
+    let drq_on = |env: &str, scale: Option<f64>| {
+        let flags = Overrides {
+            preset: Some(Preset::Drq),
+            env: Some(env.parse().unwrap()),
+            reward_scale: scale,
+            ..Default::default()
+        };
+        let cfg = Config::resolve(None, &flags).unwrap();
+        (cfg.reward_scale, cfg.env.to_string())
+    };
+    let (scale, env) = drq_on("pixels:pendulum", None);
+    assert_eq!(scale, 1.0 / envs::pendulum::MAX_STEP_COST);
+    assert_eq!(env, "pixels:pendulum");
+    assert_eq!(drq_on("pixels:pendulum", Some(1.0)).0, 1.0);
+    let cartpole = drq_on("pixels:cartpole-swingup", None);
+    assert_eq!(cartpole, (1.0, "pixels:cartpole-swingup@8".to_string()));
+    assert_eq!(drq_on("pixels:reacher", None).1, "pixels:reacher@4");
+    assert_eq!(drq_on("pixels:reacher@3", None).1, "pixels:reacher@3");
+    // The repeat is the task's: other presets keep the paper's.
+    let flags = Overrides {
+        preset: Some(Preset::Pixels),
+        env: Some("pixels:cartpole-swingup".parse().unwrap()),
+        ..Default::default()
+    };
+    let pixels = Config::resolve(None, &flags).unwrap();
+    assert_eq!(pixels.env.spec().unwrap().max_episode_steps, 334);
+}
+
+#[test]
 fn the_paper_preset_scales_cartpole_rewards_unless_a_file_or_flag_says_otherwise() {
     let paper_on = |env: EnvId, scale: Option<f64>| {
         let flags = Overrides {

@@ -7,7 +7,7 @@ use envs::render::{FRAME_BYTES, Frame};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::collections::HashMap;
-use trainer::pixels::{FrameReplay, FrameStack, STACKED_LEN};
+use trainer::pixels::{FrameReplay, FrameStack, PixelTask, STACKED_LEN};
 use trainer::replay::Batch;
 
 /// A frame no other frame of the test equals: its bytes spell out its number.
@@ -134,7 +134,7 @@ fn a_pixel_step_is_three_plant_steps_and_the_frame_after_them() {
     use envs::Env;
     use trainer::environment::TrainEnv;
     use trainer::pixels::PixelEnv;
-    let mut pixels = PixelEnv::new(envs::EnvId::CartpoleSwingup);
+    let mut pixels = PixelEnv::new(PixelTask::paper(envs::EnvId::CartpoleSwingup));
     let mut plant = envs::EnvId::CartpoleSwingup.make_with(envs::math::Math::Host);
     let (mut obs, mut state_obs) = (vec![0.0; STACKED_LEN], [0.0; 5]);
     pixels.reset(Some(4), &mut obs).unwrap();
@@ -164,7 +164,7 @@ fn a_pixel_step_is_three_plant_steps_and_the_frame_after_them() {
 fn pixel_episodes_end_on_the_plants_time_limit_and_resume_from_snapshots() {
     use trainer::environment::TrainEnv;
     use trainer::pixels::PixelEnv;
-    let mut env = PixelEnv::new(envs::EnvId::Pendulum);
+    let mut env = PixelEnv::new(PixelTask::paper(envs::EnvId::Pendulum));
     let mut obs = vec![0.0; STACKED_LEN];
     env.reset(Some(1), &mut obs).unwrap();
     let mut resumed = None;
@@ -173,7 +173,11 @@ fn pixel_episodes_end_on_the_plants_time_limit_and_resume_from_snapshots() {
         steps += 1;
         let step = env.step(&[0.3], &mut obs).unwrap();
         if steps == 10 {
-            resumed = Some((PixelEnv::restore(&env.snapshot()).unwrap(), obs.clone()));
+            let task = PixelTask::paper(envs::EnvId::Pendulum);
+            resumed = Some((
+                PixelEnv::restore(task, &env.snapshot()).unwrap(),
+                obs.clone(),
+            ));
         }
         if step.truncated {
             assert!(!step.terminated);
@@ -192,10 +196,61 @@ fn pixel_episodes_end_on_the_plants_time_limit_and_resume_from_snapshots() {
 }
 
 #[test]
+fn a_task_holds_each_action_for_its_repeat_until_the_time_limit() {
+    use envs::Env;
+    use trainer::environment::EnvName;
+    for repeat in [1u8, 2, 8] {
+        let name: EnvName = format!("pixels:cartpole-swingup@{repeat}").parse().unwrap();
+        assert_eq!(
+            name.to_string(),
+            format!("pixels:cartpole-swingup@{repeat}")
+        );
+        let mut pixels = name.make().unwrap();
+        let mut plant = envs::EnvId::CartpoleSwingup.make_with(envs::math::Math::Host);
+        let (mut obs, mut state_obs) = (vec![0.0; STACKED_LEN], [0.0; 5]);
+        pixels.reset(Some(2), &mut obs).unwrap();
+        Env::reset(&mut plant, Some(2), &mut state_obs).unwrap();
+        let limit = envs::EnvId::CartpoleSwingup.spec().max_episode_steps;
+        let (mut steps, mut plant_steps) = (0, 0);
+        loop {
+            let a = [if steps % 2 == 0 { 0.8f32 } else { -0.8 }];
+            let step = pixels.step(&a, &mut obs).unwrap();
+            steps += 1;
+            let mut reward = 0.0;
+            for _ in 0..repeat {
+                let s = Env::step(&mut plant, &a, &mut state_obs).unwrap();
+                reward += s.reward;
+                plant_steps += 1;
+                if s.done() {
+                    break;
+                }
+            }
+            assert_eq!(step.reward, reward, "repeat {repeat} step {steps}");
+            if step.truncated {
+                break;
+            }
+        }
+        assert_eq!(plant_steps, limit, "repeat {repeat}");
+        assert_eq!(steps, limit.div_ceil(u32::from(repeat)));
+        assert_eq!(pixels.spec().max_episode_steps, steps);
+        let restored = name.restore(&pixels.snapshot()).unwrap();
+        assert_eq!(restored.spec().dt, pixels.spec().dt);
+    }
+    for bad in [
+        "pixels:pendulum@0",
+        "pixels:pendulum@9",
+        "pixels:pendulum@",
+        "pixels:x@2",
+    ] {
+        assert!(bad.parse::<EnvName>().is_err(), "{bad}");
+    }
+}
+
+#[test]
 fn every_plant_has_its_own_pixel_spec() {
     use trainer::environment::TrainEnv;
     for id in envs::EnvId::ALL {
-        let spec = trainer::pixels::PixelEnv::new(id).spec();
+        let spec = trainer::pixels::PixelEnv::new(PixelTask::paper(id)).spec();
         assert_eq!(spec.name, format!("pixels:{}", id.name()));
         assert_eq!(spec.act_dim, id.spec().act_dim);
         assert_eq!(

@@ -20,7 +20,7 @@
 #[cfg(feature = "gym")]
 pub mod gym;
 
-use crate::pixels::{self, PixelEnv};
+use crate::pixels::{self, PixelEnv, PixelTask};
 use envs::math::Math;
 use envs::{AnyEnv, Env, EnvError, EnvId, Episode, Plant, Spec, Step};
 use serde::de::DeserializeOwned;
@@ -43,7 +43,7 @@ pub enum EnvName {
     /// One of the `envs` crate's plants.
     Native(EnvId),
     /// One of them observed as stacked camera frames ([`crate::pixels::PixelEnv`]).
-    Pixels(EnvId),
+    Pixels(PixelTask),
     /// A Gymnasium id, stepped in an embedded Python.
     Gym(String),
     /// A plant registered with [`register`] by the program running the trainer.
@@ -196,7 +196,11 @@ where
 /// cameras, then registered ones.
 pub fn known_names() -> Vec<&'static str> {
     let mut names: Vec<&'static str> = EnvId::ALL.iter().map(|id| id.name()).collect();
-    names.extend(EnvId::ALL.iter().map(|id| pixels::spec(*id).name));
+    names.extend(
+        EnvId::ALL
+            .iter()
+            .map(|id| pixels::spec(PixelTask::paper(*id)).name),
+    );
     names.extend(registry().iter().map(|r| r.spec.name));
     names
 }
@@ -208,7 +212,7 @@ impl EnvName {
             // Gymnasium's own `sin` and `cos` on this machine, so a native plant gives
             // Gymnasium's bits (`envs::math`).
             EnvName::Native(id) => Ok(Box::new(id.make_with(Math::Host))),
-            EnvName::Pixels(id) => Ok(Box::new(PixelEnv::new(*id))),
+            EnvName::Pixels(task) => Ok(Box::new(PixelEnv::new(*task))),
             EnvName::Registered(name) => Ok((lookup(name)?.make)()),
             EnvName::Gym(id) => make_gym(id),
         }
@@ -228,9 +232,9 @@ impl EnvName {
                 }
                 Ok(Box::new(env))
             }
-            EnvName::Pixels(id) => {
-                let env = PixelEnv::restore(snapshot).map_err(|e| bad(e.to_string()))?;
-                if env.spec().name != pixels::spec(*id).name {
+            EnvName::Pixels(task) => {
+                let env = PixelEnv::restore(*task, snapshot).map_err(|e| bad(e.to_string()))?;
+                if env.spec().name != pixels::spec(*task).name {
                     return Err(bad(format!("it is of {}", env.spec().name)));
                 }
                 Ok(Box::new(env))
@@ -247,7 +251,7 @@ impl EnvName {
     pub fn spec(&self) -> Result<&'static Spec, EnvFailure> {
         match self {
             EnvName::Native(id) => Ok(id.spec()),
-            EnvName::Pixels(id) => Ok(pixels::spec(*id)),
+            EnvName::Pixels(task) => Ok(pixels::spec(*task)),
             EnvName::Registered(name) => Ok(lookup(name)?.spec),
             EnvName::Gym(id) => match seen_gym_spec(id) {
                 Some(spec) => Ok(spec),
@@ -325,7 +329,7 @@ impl std::str::FromStr for EnvName {
         }
         if let Some(plant) = s.strip_prefix(PIXELS_PREFIX) {
             return plant
-                .parse::<EnvId>()
+                .parse::<PixelTask>()
                 .map(EnvName::Pixels)
                 .map_err(|_| EnvFailure::Unknown(s.to_string()));
         }
@@ -344,7 +348,7 @@ impl std::fmt::Display for EnvName {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             EnvName::Native(id) => f.write_str(id.name()),
-            EnvName::Pixels(id) => write!(f, "{PIXELS_PREFIX}{}", id.name()),
+            EnvName::Pixels(task) => write!(f, "{PIXELS_PREFIX}{task}"),
             EnvName::Gym(id) => write!(f, "{GYM_PREFIX}{id}"),
             EnvName::Registered(name) => f.write_str(name),
         }
