@@ -87,11 +87,8 @@ pub const PAPER_CARTPOLE_REWARD_SCALE: f64 = 100.0;
 /// assert_eq!(paper_reward_scale(&cartpole), PAPER_CARTPOLE_REWARD_SCALE);
 /// ```
 pub fn paper_reward_scale(env: &EnvName) -> f64 {
-    match env {
-        EnvName::Native(EnvId::CartpoleSwingup) => PAPER_CARTPOLE_REWARD_SCALE,
-        EnvName::Pixels(task) if task.plant == EnvId::CartpoleSwingup => {
-            PAPER_CARTPOLE_REWARD_SCALE
-        }
+    match env.plant() {
+        Some(EnvId::CartpoleSwingup) => PAPER_CARTPOLE_REWARD_SCALE,
         _ => 1.0,
     }
 }
@@ -111,11 +108,8 @@ pub fn paper_reward_scale(env: &EnvName) -> f64 {
 /// assert_eq!(drq_reward_scale(&"pixels:cartpole-swingup".parse().unwrap()), 1.0);
 /// ```
 pub fn drq_reward_scale(env: &EnvName) -> f64 {
-    match env {
-        EnvName::Native(EnvId::Pendulum) => 1.0 / envs::pendulum::MAX_STEP_COST,
-        EnvName::Pixels(task) if task.plant == EnvId::Pendulum => {
-            1.0 / envs::pendulum::MAX_STEP_COST
-        }
+    match env.plant() {
+        Some(EnvId::Pendulum) => 1.0 / envs::pendulum::MAX_STEP_COST,
         _ => 1.0,
     }
 }

@@ -438,7 +438,7 @@ impl FrameReplay {
 /// ```
 pub struct PixelEnv {
     env: envs::AnyEnv,
-    repeat: u8,
+    task: PixelTask,
     frame: Frame,
     stack: FrameStack,
 }
@@ -521,7 +521,7 @@ impl PixelEnv {
     pub fn new(task: PixelTask) -> Self {
         PixelEnv {
             env: task.plant.make_with(envs::math::Math::Host),
-            repeat: task.action_repeat(),
+            task,
             frame: Frame::new(),
             stack: FrameStack::new(),
         }
@@ -546,10 +546,15 @@ impl PixelEnv {
         stack.refresh();
         Ok(PixelEnv {
             env,
-            repeat: task.action_repeat(),
+            task,
             frame: Frame::new(),
             stack,
         })
+    }
+
+    /// The plant behind the camera (after [`PixelEnv::restore`]: the snapshot's).
+    pub fn plant(&self) -> envs::EnvId {
+        self.env.id()
     }
 
     fn observe_reset(&mut self, obs: &mut [f32]) {
@@ -561,8 +566,7 @@ impl PixelEnv {
 
 impl TrainEnv for PixelEnv {
     fn spec(&self) -> &'static envs::Spec {
-        let task = PixelTask::with_repeat(self.env.id(), self.repeat);
-        spec(task.expect("a pixel environment's repeat is a task's"))
+        spec(self.task)
     }
 
     fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]) -> Result<(), EnvFailure> {
@@ -589,7 +593,7 @@ impl TrainEnv for PixelEnv {
             terminated: false,
             truncated: false,
         };
-        for _ in 0..self.repeat {
+        for _ in 0..self.task.action_repeat() {
             let step = Env::step(&mut self.env, action, &mut state_obs[..n])?;
             total.reward += step.reward;
             (total.terminated, total.truncated) = (step.terminated, step.truncated);

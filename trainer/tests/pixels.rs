@@ -235,6 +235,13 @@ fn a_task_holds_each_action_for_its_repeat_until_the_time_limit() {
         assert_eq!(pixels.spec().max_episode_steps, steps);
         let restored = name.restore(&pixels.snapshot()).unwrap();
         assert_eq!(restored.spec().dt, pixels.spec().dt);
+        let pendulum: EnvName = "pixels:pendulum".parse().unwrap();
+        let err = pendulum
+            .restore(&pixels.snapshot())
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(err.contains("pixels:cartpole-swingup"), "{err}");
     }
     for bad in [
         "pixels:pendulum@0",

@@ -234,8 +234,9 @@ impl EnvName {
             }
             EnvName::Pixels(task) => {
                 let env = PixelEnv::restore(*task, snapshot).map_err(|e| bad(e.to_string()))?;
-                if env.spec().name != pixels::spec(*task).name {
-                    return Err(bad(format!("it is of {}", env.spec().name)));
+                if env.plant() != task.plant {
+                    let plant = env.plant().name();
+                    return Err(bad(format!("it is of {PIXELS_PREFIX}{plant}")));
                 }
                 Ok(Box::new(env))
             }
@@ -257,6 +258,23 @@ impl EnvName {
                 Some(spec) => Ok(spec),
                 None => Ok(self.make()?.spec()),
             },
+        }
+    }
+
+    /// The built-in plant trained on, from its state or through its camera.
+    ///
+    /// ```
+    /// use trainer::environment::EnvName;
+    /// let plant = |name: &str| name.parse::<EnvName>().unwrap().plant();
+    /// assert_eq!(plant("pixels:reacher@4"), Some(envs::EnvId::Reacher));
+    /// assert_eq!(plant("reacher"), Some(envs::EnvId::Reacher));
+    /// assert_eq!(plant("gym:Pendulum-v1"), None);
+    /// ```
+    pub fn plant(&self) -> Option<EnvId> {
+        match self {
+            EnvName::Native(id) => Some(*id),
+            EnvName::Pixels(task) => Some(task.plant),
+            EnvName::Registered(_) | EnvName::Gym(_) => None,
         }
     }
 
