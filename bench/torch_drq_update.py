@@ -3,8 +3,9 @@
 
 The same networks as the trainer's `drq` preset: one encoder of three 3x3 stride-2
 convolutions of 32 filters (64 -> 31 -> 15 -> 7) with ReLU, shared by the actor and two
-critics; the actor's head 1568 -> 200 -> 200 -> 1 with ReLU and tanh; each critic's head
-1568 -> 200, the action joining at the second layer of 200, then 1. The same update as
+critics; in front of each head DrQ-v2's trunk, 1568 -> 50 with layer norm and tanh; the
+actor's head then 50 -> 200 -> 200 -> 1 with ReLU and tanh; each critic's the action joining
+the trunk's 50 features, -> 200 -> 200 -> 1. The same update as
 DrQ-v2's (Yarats et al. 2021, drqv2.py): both image batches shifted by DrQ-v2's
 RandomShiftsAug (pad 4, replicate), the next observation's features from the online encoder
 without gradient, the target action from the target actor with clipped noise (0.2, clip 0.3),
@@ -27,6 +28,7 @@ FRAMES = 9  # 3 stacked RGB frames
 SIDE = 64
 HIDDEN = 200
 FEATURES = 32 * 7 * 7
+TRUNK = 50
 BATCH = 256
 ACT = 1
 PAD = 4
@@ -62,9 +64,14 @@ def encoder():
     return nn.Sequential(*layers, nn.Flatten())
 
 
+def trunk():
+    return nn.Sequential(nn.Linear(FEATURES, TRUNK), nn.LayerNorm(TRUNK), nn.Tanh())
+
+
 def actor_head():
     return nn.Sequential(
-        nn.Linear(FEATURES, HIDDEN), nn.ReLU(),
+        trunk(),
+        nn.Linear(TRUNK, HIDDEN), nn.ReLU(),
         nn.Linear(HIDDEN, HIDDEN), nn.ReLU(),
         nn.Linear(HIDDEN, ACT), nn.Tanh(),
     )
@@ -73,9 +80,11 @@ def actor_head():
 class CriticHead(nn.Module):
     def __init__(self):
         super().__init__()
-        self.front = nn.Sequential(nn.Linear(FEATURES, HIDDEN), nn.ReLU())
+        self.front = trunk()
         self.back = nn.Sequential(
-            nn.Linear(HIDDEN + ACT, HIDDEN), nn.ReLU(), nn.Linear(HIDDEN, 1)
+            nn.Linear(TRUNK + ACT, HIDDEN), nn.ReLU(),
+            nn.Linear(HIDDEN, HIDDEN), nn.ReLU(),
+            nn.Linear(HIDDEN, 1),
         )
 
     def forward(self, f, a):

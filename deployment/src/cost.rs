@@ -15,7 +15,7 @@
 //! assert!(!m.tick(ops, true, "dc-motor").io_measured);
 //! ```
 
-use policy_core::format::Header;
+use policy_core::format::{Activation, Header};
 use serde::{Deserialize, Serialize};
 
 use crate::MAX_PLANT_NAME;
@@ -50,7 +50,8 @@ pub struct OpCount {
     pub layers: u64,
     /// Observation components quantised.
     pub inputs: u64,
-    /// tanh evaluations (one per action component).
+    /// tanh evaluations: one per action component and per output of a layer-normalised
+    /// layer (`Activation::LayerNormTanh`).
     pub tanh: u64,
 }
 
@@ -62,7 +63,13 @@ impl OpCount {
             outputs: header.layers.iter().map(|l| u64::from(l.outputs)).sum(),
             layers: header.layers.len() as u64,
             inputs: u64::from(header.obs_dim),
-            tanh: u64::from(header.act_dim),
+            tanh: u64::from(header.act_dim)
+                + header
+                    .layers
+                    .iter()
+                    .filter(|l| l.activation == Activation::LayerNormTanh)
+                    .map(|l| u64::from(l.outputs))
+                    .sum::<u64>(),
         }
     }
 }

@@ -13,13 +13,17 @@
 //! of four bytes from the file's start ([`WEIGHTS_ALIGN`]), so that a file at an aligned
 //! address has aligned weights (the DSP kernel's loads need it), and each layer's are
 //! [`layout::weights_len`](crate::layout::weights_len) bytes in the kernel's packed layout
-//! ([`crate::layout`]); a convolution's are those of a layer whose inputs are one patch
+//! ([`crate::layout`]), followed, on a [`Activation::LayerNormTanh`] layer, by its layer
+//! norm's scales and then shifts, one little-endian f32 per output ([`layer_block_len`]); a
+//! convolution's are those of a layer whose inputs are one patch
 //! ([`ConvShape::patch_len`]) and whose outputs are its filters. The payload's arrays are byte slices (little-endian i32 biases and
 //! multipliers, little-endian f32 scales) borrowed from the file itself, as the weights are, so
 //! a policy in flash is used in place: loading copies nothing into RAM.
 //!
-//! Versions 1 to 3 (1 and 2: row-major weights inside the payload, TFLite's requantisation;
-//! 3: no convolutions in the header) are refused with
+//! Version 5 adds [`Activation::LayerNormTanh`] layers; a file without one is written as
+//! version 4, byte for byte what earlier exports wrote, and both are read. Versions 1 to 3
+//! (1 and 2: row-major weights inside the payload, TFLite's requantisation; 3: no
+//! convolutions in the header) are refused with
 //! [`LoadError::UnsupportedVersion`](crate::LoadError::UnsupportedVersion): export them again.
 //!
 //! ```
@@ -41,8 +45,16 @@ use serde::{Deserialize, Serialize};
 
 /// The first four bytes of every policy file.
 pub const MAGIC: [u8; 4] = *b"DPOL";
-/// The format version this crate reads and writes.
-pub const VERSION: u16 = 4;
+/// The newest format version, which files with an [`Activation::LayerNormTanh`] layer carry.
+pub const VERSION: u16 = 5;
+/// The version of files without one (they need nothing of version 5); read as well.
+pub const VERSION_WITHOUT_LAYER_NORM: u16 = 4;
+/// Layer norm's variance floor, in the trainer and here alike (PyTorch's `nn.LayerNorm`
+/// default).
+pub const LAYER_NORM_EPS: f32 = 1e-5;
+/// Quantisation scale of a [`Activation::LayerNormTanh`] layer's int8 output, whose zero
+/// point is 0: tanh's range `[-1, 1]` onto `[-127, 127]`, whatever the inputs.
+pub const LAYER_NORM_TANH_SCALE: f32 = 1.0 / 127.0;
 /// The weights start at a multiple of this many bytes from the file's start.
 pub const WEIGHTS_ALIGN: usize = 4;
 /// Bytes of the trailing CRC-32.
@@ -92,6 +104,37 @@ pub enum Activation {
     Tanh,
     /// No nonlinearity.
     Identity,
+    /// Hidden layers only: layer norm over the layer's outputs (each sample's mean and
+    /// variance, then a scale and a shift per output, [`LAYER_NORM_EPS`]), then tanh, as in
+    /// DrQ-v2's trunk. The int8 path dequantises the accumulators as an output layer's, and
+    /// the output is `round(tanh(.) / LAYER_NORM_TANH_SCALE)` at zero point 0.
+    LayerNormTanh,
+}
+
+/// Bytes of one layer's block in the weights section: its packed weights, and on an
+/// [`Activation::LayerNormTanh`] layer the layer norm's f32 scales and shifts after them.
+///
+/// ```
+/// use policy_core::format::{Activation, LayerShape, layer_block_len};
+/// use policy_core::layout::weights_len;
+/// let relu = LayerShape { inputs: 1568, outputs: 50, activation: Activation::Relu };
+/// assert_eq!(layer_block_len(&relu), weights_len(1568, 50));
+/// let trunk = LayerShape { activation: Activation::LayerNormTanh, ..relu };
+/// assert_eq!(layer_block_len(&trunk), weights_len(1568, 50) + 2 * 4 * 50);
+/// ```
+pub fn layer_block_len(l: &LayerShape) -> usize {
+    let (inputs, outputs) = (usize::from(l.inputs), usize::from(l.outputs));
+    let norm = if l.activation == Activation::LayerNormTanh {
+        8 * outputs
+    } else {
+        0
+    };
+    // Saturating: on a 32-bit core a file's u16 widths could overflow, and a saturated
+    // length never passes the loader's checks.
+    let padded = crate::layout::padded;
+    padded(inputs)
+        .saturating_mul(padded(outputs))
+        .saturating_add(norm)
 }
 
 /// One layer's shape.
@@ -274,8 +317,10 @@ pub struct Input<'a> {
 /// ```
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct LayerData<'a> {
-    /// int8 weights in the packed layout ([`crate::layout`]), zero point 0, padding zero. In
-    /// the file they follow the payload (see the module's layout), not inside it.
+    /// int8 weights in the packed layout ([`crate::layout`]), zero point 0, padding zero; on
+    /// an [`Activation::LayerNormTanh`] layer the layer norm's f32 scales, then its shifts,
+    /// follow them ([`layer_block_len`]). In the file they follow the payload (see the
+    /// module's layout), not inside it.
     #[serde(skip)]
     pub weights: &'a [u8],
     /// i32 per padded output (padding zero): the bias in accumulator units minus
@@ -283,15 +328,17 @@ pub struct LayerData<'a> {
     #[serde(borrow)]
     pub bias: &'a [u8],
     /// Hidden layers: i32 multiplier `m` per padded output (padding zero), the real
-    /// multiplier being `m / 2^shift` ([`crate::quant`]); empty on the output layer.
+    /// multiplier being `m / 2^shift` ([`crate::quant`]); empty on the output layer and on
+    /// [`Activation::LayerNormTanh`] layers.
     #[serde(borrow)]
     pub multiplier: &'a [u8],
     /// Hidden layers: the layer's power of two, in [`crate::quant::SHIFTS`] (0 on the output
-    /// layer).
+    /// layer and on [`Activation::LayerNormTanh`] layers).
     pub shift: u8,
     /// Hidden layers: the zero point of the layer's int8 output.
     pub output_zero_point: i8,
-    /// Output layer: f32 per output, `real = accumulator * dequant` (empty on hidden layers).
+    /// Output layer and [`Activation::LayerNormTanh`] layers: f32 per output,
+    /// `real = accumulator * dequant` (empty on other hidden layers).
     #[serde(borrow)]
     pub dequant: &'a [u8],
     /// f32 weights for the reference path (empty without them), row-major, unpadded.
@@ -403,8 +450,9 @@ pub enum EncodeError {
     BufferTooSmall,
     /// The payload is larger than 4 GiB.
     TooLarge,
-    /// A layer's or convolution's weights are not [`crate::layout::weights_len`] bytes for
-    /// its shape (or the header and payload have different numbers of them).
+    /// A convolution's weights are not [`crate::layout::weights_len`] bytes for its shape, or
+    /// a layer's not [`layer_block_len`] (or the header and payload have different numbers
+    /// of them).
     Layout,
 }
 
@@ -485,7 +533,8 @@ pub fn seal(out: &mut [u8], end: usize) -> Option<usize> {
 pub struct Sections {
     /// The postcard-encoded payload.
     pub payload: core::ops::Range<usize>,
-    /// Every layer's packed weights, one after another; the CRC follows.
+    /// Every convolution's packed weights, then every layer's block ([`layer_block_len`]),
+    /// one after another; the CRC follows.
     pub weights: core::ops::Range<usize>,
 }
 
@@ -495,9 +544,13 @@ pub fn sections(header: &Header, payload_start: usize) -> Option<Sections> {
     let payload_end = payload_start.checked_add(usize::try_from(header.payload_len).ok()?)?;
     let weights_start = payload_end.checked_next_multiple_of(WEIGHTS_ALIGN)?;
     let mut len = 0usize;
-    for (inputs, outputs) in weight_shapes(header) {
-        let inputs = crate::layout::padded(inputs);
-        len = len.checked_add(inputs.checked_mul(crate::layout::padded(outputs))?)?;
+    for c in &header.convs {
+        let inputs = crate::layout::padded(c.patch_len());
+        let outputs = crate::layout::padded(usize::from(c.filters));
+        len = len.checked_add(inputs.checked_mul(outputs)?)?;
+    }
+    for l in &header.layers {
+        len = len.checked_add(layer_block_len(l))?;
     }
     Some(Sections {
         payload: payload_start..payload_end,
@@ -506,7 +559,8 @@ pub fn sections(header: &Header, payload_start: usize) -> Option<Sections> {
 }
 
 /// The (inputs, outputs) of every block of packed weights, in the file's order: each
-/// convolution's (a patch in, its filters out), then each layer's.
+/// convolution's (a patch in, its filters out), then each layer's (whose block may hold its
+/// layer norm after the weights: [`layer_block_len`]).
 ///
 /// ```
 /// # let bytes = policy_core::testing::tiny_policy_bytes();
@@ -558,16 +612,20 @@ pub fn encode_with_convs(
     convs: &[ConvData<'_>],
     out: &mut [u8],
 ) -> Result<usize, EncodeError> {
+    let conv_blocks = weight_shapes(header)
+        .zip(convs)
+        .all(|((inputs, outputs), c)| {
+            c.weights.len() == crate::layout::weights_len(inputs, outputs)
+        });
+    let layer_blocks = header
+        .layers
+        .iter()
+        .zip(&payload.layers)
+        .all(|(shape, l)| l.weights.len() == layer_block_len(shape));
     let shapes_fit = header.layers.len() == payload.layers.len()
         && header.convs.len() == convs.len()
-        && weight_shapes(header)
-            .zip(
-                convs
-                    .iter()
-                    .map(|c| c.weights)
-                    .chain(payload.layers.iter().map(|l| l.weights)),
-            )
-            .all(|((inputs, outputs), w)| w.len() == crate::layout::weights_len(inputs, outputs));
+        && conv_blocks
+        && layer_blocks;
     if !shapes_fit {
         return Err(EncodeError::Layout);
     }
@@ -596,8 +654,17 @@ pub fn encode_with_convs(
     if out.len() < sections.weights.end + CRC_LEN {
         return Err(EncodeError::BufferTooSmall);
     }
+    let layer_norm = header
+        .layers
+        .iter()
+        .any(|l| l.activation == Activation::LayerNormTanh);
+    let version = if layer_norm {
+        VERSION
+    } else {
+        VERSION_WITHOUT_LAYER_NORM
+    };
     out[..4].copy_from_slice(&MAGIC);
-    out[4..6].copy_from_slice(&VERSION.to_le_bytes());
+    out[4..6].copy_from_slice(&version.to_le_bytes());
     out[6..start].copy_from_slice(head);
     out.copy_within(reserve..reserve + payload_len, start);
     out[sections.payload.end..sections.weights.start].fill(0);

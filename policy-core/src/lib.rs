@@ -16,7 +16,9 @@
 //! which on cores with the Arm DSP extension is an SXTB16/SMLAD loop and elsewhere portable
 //! Rust, the same integers either way; the last layer is dequantised and
 //! goes through `libm`'s `tanhf`, whose IEEE single-precision arithmetic gives the same bits
-//! on every target.
+//! on every target. So does a trunk's layer norm and tanh
+//! ([`format::Activation::LayerNormTanh`]): its accumulators dequantised, normalised in f32
+//! in a fixed order with `libm`'s `sqrtf`, then int8 again.
 //!
 //! ```
 //! use policy_core::{Policy, Scratch};

@@ -11,8 +11,9 @@
 //! ```
 
 use crate::format::{
-    Activation, CRC_LEN, ConvShape, Header, IMAGE_INPUT_SCALE, IMAGE_INPUT_ZERO_POINT, LayerData,
-    LayerShape, MAGIC, Payload, VERSION, sections, unseal, weight_shapes,
+    Activation, CRC_LEN, ConvShape, Header, IMAGE_INPUT_SCALE, IMAGE_INPUT_ZERO_POINT,
+    LAYER_NORM_EPS, LAYER_NORM_TANH_SCALE, LayerData, LayerShape, MAGIC, Payload, VERSION,
+    VERSION_WITHOUT_LAYER_NORM, layer_block_len, sections, unseal, weight_shapes,
 };
 use crate::kernel::{self, Requant};
 use crate::layout::{self, padded};
@@ -69,6 +70,9 @@ pub enum LoadError {
     Images,
     /// The policy observes states (no convolutions): load it as a [`Policy`].
     NoImages,
+    /// The policy has a layer norm ([`Activation::LayerNormTanh`]) and this build of
+    /// policy-core was made without its `layer-norm` feature.
+    LayerNormNotBuilt,
     /// An image policy needs more of a [`PixelScratch`](crate::PixelScratch) buffer than this
     /// build's capacity.
     ScratchTooSmall {
@@ -113,6 +117,9 @@ impl core::fmt::Display for LoadError {
             LoadError::NoImages => {
                 f.write_str("policy observes states, not images: load it as a Policy")
             }
+            LoadError::LayerNormNotBuilt => f.write_str(
+                "policy has a layer norm: build policy-core with its layer-norm feature",
+            ),
             LoadError::ScratchTooSmall {
                 buffer,
                 needs,
@@ -335,7 +342,7 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
         }
         let (version, rest) = rest.split_at_checked(2).ok_or(LoadError::Truncated)?;
         let version = u16::from_le_bytes([version[0], version[1]]);
-        if version != VERSION {
+        if version != VERSION && version != VERSION_WITHOUT_LAYER_NORM {
             return Err(LoadError::UnsupportedVersion(version));
         }
         // The header is decoded before the CRC is checked only to find where the file ends;
@@ -388,11 +395,18 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
         (conv_weights, weights) = weights
             .split_at_checked(conv_len)
             .ok_or(LoadError::Truncated)?;
-        let shapes = weight_shapes(&header).skip(header.convs.len());
-        for (l, (inputs, outputs)) in payload.layers.iter_mut().zip(shapes) {
-            let len = layout::weights_len(inputs, outputs);
+        for (l, shape) in payload.layers.iter_mut().zip(&header.layers) {
+            let len = layer_block_len(shape);
             (l.weights, weights) = weights.split_at_checked(len).ok_or(LoadError::Truncated)?;
         }
+        let layer_norm = header
+            .layers
+            .iter()
+            .any(|l| l.activation == Activation::LayerNormTanh);
+        require(
+            layer_norm == (version == VERSION),
+            "the version is not the one its layers need",
+        )?;
         Self::check_payload(&header, &payload)?;
         Ok(Policy {
             header,
@@ -453,14 +467,19 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
             .split_last()
             .ok_or(LoadError::Inconsistent("no layers"))?;
         require(
-            hidden
-                .iter()
-                .all(|l| l.activation == Activation::Relu || l.activation == Activation::Identity),
+            hidden.iter().all(|l| l.activation != Activation::Tanh),
             "tanh on a hidden layer",
         )?;
+        if !cfg!(feature = "layer-norm")
+            && hidden
+                .iter()
+                .any(|l| l.activation == Activation::LayerNormTanh)
+        {
+            return Err(LoadError::LayerNormNotBuilt);
+        }
         require(
-            last.activation != Activation::Relu,
-            "ReLU on the output layer",
+            last.activation == Activation::Tanh || last.activation == Activation::Identity,
+            "ReLU or layer norm on the output layer",
         )
     }
 
@@ -567,11 +586,26 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
         let last = h.layers.len() - 1;
         for (i, (shape, data)) in h.layers.iter().zip(&p.layers).enumerate() {
             let (inputs, outputs) = (usize::from(shape.inputs), usize::from(shape.outputs));
-            Self::check_layer(inputs, outputs, data, i == last, h.has_f32)?;
+            let (weights, norm) = split_block(shape, data.weights);
+            if let Some((gamma, beta)) = norm {
+                require(
+                    f32s(gamma).chain(f32s(beta)).all(f32::is_finite),
+                    "non-finite layer norm",
+                )?;
+                require(
+                    data.output_zero_point == 0,
+                    "a zero point on a layer norm's output",
+                )?;
+            }
+            let data = LayerData { weights, ..*data };
+            let dequantised = i == last || norm.is_some();
+            Self::check_layer(inputs, outputs, &data, dequantised, h.has_f32)?;
         }
         Ok(())
     }
 
+    /// `d`'s arrays fit a layer of `inputs` and `out` whose accumulators are dequantised in
+    /// float (`is_output`: the output layer's, a layer norm's) or requantised in integers.
     pub(crate) fn check_layer(
         inputs: usize,
         out: usize,
@@ -770,7 +804,28 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
             let n_out = usize::from(shape.outputs);
             let input = x.get(..padded(usize::from(shape.inputs))).unwrap_or(&[]);
             let acc = acc.get_mut(..n_out).unwrap_or(&mut []);
-            kernel::accumulate(d.weights, d.bias, input, acc);
+            let (weights, norm) = split_block(shape, d.weights);
+            kernel::accumulate(weights, d.bias, input, acc);
+            if let Some((gamma, beta)) = norm {
+                // The accumulators in real units, normalised, through tanh, at the fixed
+                // output scale; the layer's inputs are spent, its outputs go over them.
+                let real = || acc.iter().zip(f32s(d.dequant)).map(|(a, s)| *a as f32 * s);
+                let (real_x, pad) = x.split_at_mut(n_out.min(WIDTH));
+                let (mean, inv_std) = moments(real);
+                for (((q, y), g), b) in real_x
+                    .iter_mut()
+                    .zip(real())
+                    .zip(f32s(gamma))
+                    .zip(f32s(beta))
+                {
+                    let h = crate::tanh(g * ((y - mean) * inv_std) + b);
+                    *q = i16::from(saturate_round_i8(h / LAYER_NORM_TANH_SCALE));
+                }
+                pad.get_mut(..padded(n_out) - n_out)
+                    .unwrap_or(&mut [])
+                    .fill(0);
+                continue;
+            }
             if i + 1 == n_layers {
                 // Dequantise the accumulators straight into the action.
                 let p = &self.payload;
@@ -839,17 +894,56 @@ impl<'a, const LAYERS: usize, const WIDTH: usize> Policy<'a, LAYERS, WIDTH> {
                 self.write_action(rows.map(value), shape.activation, action);
                 return Ok(());
             }
-            for (o, v) in y.iter_mut().take(n_out).zip(rows.map(value)) {
+            let y_out = y.get_mut(..n_out).unwrap_or(&mut []);
+            for (o, v) in y_out.iter_mut().zip(rows.map(value)) {
                 *o = if shape.activation == Activation::Relu {
                     v.max(0.0)
                 } else {
                     v
                 };
             }
+            if let (_, Some((gamma, beta))) = split_block(shape, d.weights) {
+                let (mean, inv_std) = moments(|| y_out.iter().copied());
+                for ((o, g), b) in y_out.iter_mut().zip(f32s(gamma)).zip(f32s(beta)) {
+                    *o = crate::tanh(g * ((*o - mean) * inv_std) + b);
+                }
+            }
             core::mem::swap(&mut x, &mut y);
         }
         Ok(())
     }
+}
+
+/// A layer norm's f32 scales and shifts, as the file holds them.
+type LayerNormBytes<'a> = (&'a [u8], &'a [u8]);
+
+/// A layer's block in the weights section split into its packed weights and, on an
+/// [`Activation::LayerNormTanh`] layer, its layer norm's scales and shifts (the loader has
+/// checked the block's length).
+pub(crate) fn split_block<'a>(
+    shape: &LayerShape,
+    block: &'a [u8],
+) -> (&'a [u8], Option<LayerNormBytes<'a>>) {
+    // Without the feature the loader refuses such layers, and every layer norm path
+    // compiles away.
+    if !cfg!(feature = "layer-norm") || shape.activation != Activation::LayerNormTanh {
+        return (block, None);
+    }
+    let n = 4 * usize::from(shape.outputs);
+    let at = block.len().saturating_sub(2 * n);
+    let (weights, norm) = block.split_at(at);
+    let (gamma, beta) = norm.split_at(norm.len().min(n));
+    (weights, Some((gamma, beta)))
+}
+
+/// The mean of `values` and the inverse of their standard deviation (the biased variance,
+/// floored by [`LAYER_NORM_EPS`]), summed in order so that every target gets the same bits.
+fn moments<I: Iterator<Item = f32>>(values: impl Fn() -> I) -> (f32, f32) {
+    let (sum, n) = values().fold((0.0f32, 0u32), |(s, n), v| (s + v, n + 1));
+    let n = n.max(1) as f32;
+    let mean = sum / n;
+    let var = values().fold(0.0f32, |s, v| s + (v - mean) * (v - mean)) / n;
+    (mean, 1.0 / libm::sqrtf(var + LAYER_NORM_EPS))
 }
 
 /// The output activation's value `y` mapped onto the action bounds `[lo, hi]`.

@@ -81,7 +81,8 @@ fn update_step(c: &mut Criterion) {
 /// The pixel presets' updates, one action (pendulum): `pixels` (actor and critic each behind
 /// their own encoder of three 3x3 stride-2 convolutions of 32 filters, batch norm throughout,
 /// 200-200 heads, batch 16) and `drq` (one encoder of the same convolutions shared by the actor
-/// and two critics, random shifts of 4 pixels, 200-200 heads, batch 256).
+/// and two critics, random shifts of 4 pixels, DrQ-v2's 50-wide trunk in front of 200-200
+/// heads, batch 256).
 fn pixel_update_step(c: &mut Criterion) {
     let _ftz = trainer::nn::flush_denormals();
     let mut group = c.benchmark_group("ddpg_update");

@@ -446,14 +446,16 @@ impl Agent {
             _ => None,
         };
         let encoder = encoder.filter(|_| shared.is_none());
+        let trunk = (cfg.trunk > 0).then_some(cfg.trunk);
         let actor = Network {
             encoder: encoder.clone(),
-            head: Mlp::actor(head_in, &cfg.actor_hidden, act_dim, cfg.batch_norm),
+            head: Mlp::actor(head_in, trunk, &cfg.actor_hidden, act_dim, cfg.batch_norm),
         };
         let critic = Network {
             head: Mlp::critic(
                 head_in,
                 act_dim,
+                trunk,
                 &cfg.critic_hidden,
                 cfg.critic_action_layer,
                 cfg.batch_norm,

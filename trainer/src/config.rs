@@ -271,6 +271,12 @@ config_fields! {
     /// Hidden layer the action enters the critic at: 1 (the second, as in the paper) or 0
     /// (with the state).
     critic_action_layer: usize,
+    /// DrQ-v2's trunk (Yarats et al. 2021, drqv2.py): this many features (Linear, layer norm,
+    /// tanh) as the first layer of the actor and of each critic, in front of their hidden
+    /// layers, so that the heads read bounded, normalised features whatever the encoder's
+    /// scale (0: none, as in the paper; DrQ-v2 uses 50).
+    #[serde(default)]
+    trunk: usize,
     /// Batch norm on the state input, the actor's layers and the critic's layers before the
     /// action (true/false).
     batch_norm: bool,
@@ -434,6 +440,7 @@ impl Config {
             actor_hidden: vec![400, 300],
             critic_hidden: vec![400, 300],
             critic_action_layer: 1,
+            trunk: 0,
             batch_norm: false,
             output_init: OutputInit::Paper,
             bn_momentum: 0.1,
@@ -533,8 +540,11 @@ impl Config {
                 steps: 20_000,
                 actor_hidden: vec![200, 200],
                 critic_hidden: vec![200, 200],
-                // DrQ-v2 has no batch norm (its trunk has layer norm, which we do not have).
+                // DrQ-v2's heads: the trunk's layer norm in place of batch norm, and the action
+                // entering with the trunk's features.
                 batch_norm: false,
+                trunk: crate::nn::DRQ_TRUNK,
+                critic_action_layer: 0,
                 output_init: OutputInit::FanIn,
                 shared_encoder: true,
                 augment_shift: DRQ_SHIFT,
@@ -787,6 +797,17 @@ impl Config {
         {
             self.check_replay_memory(spec)?;
         }
+        if self.trunk > MAX_HIDDEN_WIDTH {
+            return bad(
+                "trunk",
+                format!(
+                    "must be 0 (none) to {MAX_HIDDEN_WIDTH} features, got {}",
+                    self.trunk
+                ),
+            );
+        }
+        // The trunk is one more hidden layer of each network.
+        let max_layers = MAX_HIDDEN_LAYERS - usize::from(self.trunk > 0);
         for (field, hidden, min_layers) in [
             ("actor_hidden", &self.actor_hidden, 1),
             (
@@ -796,11 +817,16 @@ impl Config {
             ),
         ] {
             let widths_ok = hidden.iter().all(|w| (1..=MAX_HIDDEN_WIDTH).contains(w));
-            if !(min_layers..=MAX_HIDDEN_LAYERS).contains(&hidden.len()) || !widths_ok {
+            if !(min_layers..=max_layers).contains(&hidden.len()) || !widths_ok {
+                let trunk = if self.trunk > 0 {
+                    " after the trunk"
+                } else {
+                    ""
+                };
                 return bad(
                     field,
                     format!(
-                        "needs {min_layers} to {MAX_HIDDEN_LAYERS} layers of width 1 to {MAX_HIDDEN_WIDTH}, got {hidden:?}"
+                        "needs {min_layers} to {max_layers} layers{trunk} of width 1 to {MAX_HIDDEN_WIDTH}, got {hidden:?}"
                     ),
                 );
             }

@@ -176,6 +176,30 @@ fn bad_values_are_refused_naming_the_field() {
         })
         .contains("`actor_hidden`")
     );
+    assert!(
+        refused(Overrides {
+            trunk: Some(100_000),
+            ..Default::default()
+        })
+        .contains("`trunk`")
+    );
+    // The trunk is a layer too: seven hidden layers fit a policy file's eight without it,
+    // not with it.
+    let seven = Some(vec![16; 7]);
+    let with_trunk = refused(Overrides {
+        trunk: Some(16),
+        actor_hidden: seven.clone(),
+        ..Default::default()
+    });
+    assert!(with_trunk.contains("`actor_hidden`") && with_trunk.contains("after the trunk"));
+    let cfg = Config::resolve(
+        None,
+        &Overrides {
+            actor_hidden: seven,
+            ..Default::default()
+        },
+    );
+    assert!(cfg.is_ok());
     let msg = refused(Overrides {
         batch_size: Some(5_000),
         buffer_size: Some(1_000),

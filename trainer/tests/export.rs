@@ -47,17 +47,21 @@ fn export(run: &Path, name: &str) -> (TempPath, trainer::export::ParityReport) {
 
 #[test]
 fn folding_is_exact_and_int8_stays_close() {
-    for (name, bn, norm) in [
-        ("plain", false, false),
-        ("bn", true, false),
-        ("norm", false, true),
-        ("both", true, true),
+    // DrQ-v2's trunk (layer norm and tanh) is not folded: it goes into the file as it is.
+    for (name, bn, norm, trunk) in [
+        ("plain", false, false, 0),
+        ("bn", true, false, 0),
+        ("norm", false, true, 0),
+        ("both", true, true, 0),
+        ("trunk", false, true, 16),
+        ("trunk-bn", true, false, 16),
     ] {
         let run = trained(
             name,
             Overrides {
                 batch_norm: Some(bn),
                 obs_norm: Some(norm),
+                trunk: Some(trunk),
                 seed: Some(1),
                 ..Default::default()
             },
@@ -87,7 +91,18 @@ fn folding_is_exact_and_int8_stays_close() {
         let p = HostPolicy::load(&bytes).unwrap();
         assert_eq!(p.env(), "pendulum");
         assert_eq!(r.file_bytes, bytes.len());
-        assert_eq!(r.macs, 3 * 64 + 64 * 64 + 64);
+        let first = if trunk > 0 {
+            3 * trunk + trunk * 64
+        } else {
+            3 * 64
+        };
+        assert_eq!(r.macs, first + 64 * 64 + 64);
+        let trunks = p
+            .header()
+            .layers
+            .iter()
+            .filter(|l| l.activation == policy_core::format::Activation::LayerNormTanh);
+        assert_eq!(trunks.count(), usize::from(trunk > 0), "{name}");
     }
 }
 

@@ -169,39 +169,76 @@ fn check(mlp: &Mlp, batch_stats: bool, seed: u64) {
 
 #[test]
 fn actor_without_batch_norm() {
-    check(&Mlp::actor(3, &[6, 5], 2, false), true, 1);
+    check(&Mlp::actor(3, None, &[6, 5], 2, false), true, 1);
 }
 
 #[test]
 fn actor_with_batch_norm_batch_statistics() {
-    check(&Mlp::actor(3, &[6, 5], 2, true), true, 2);
+    check(&Mlp::actor(3, None, &[6, 5], 2, true), true, 2);
 }
 
 #[test]
 fn actor_with_batch_norm_running_statistics() {
-    check(&Mlp::actor(3, &[6, 5], 2, true), false, 3);
+    check(&Mlp::actor(3, None, &[6, 5], 2, true), false, 3);
 }
 
 #[test]
 fn critic_action_input_path_without_batch_norm() {
-    check(&Mlp::critic(3, 2, &[6, 5], 1, false), true, 4);
+    check(&Mlp::critic(3, 2, None, &[6, 5], 1, false), true, 4);
 }
 
 #[test]
 fn critic_with_batch_norm_and_action_input() {
-    check(&Mlp::critic(3, 2, &[6, 5], 1, true), true, 5);
-    check(&Mlp::critic(4, 1, &[7, 6, 5], 1, true), true, 6);
+    check(&Mlp::critic(3, 2, None, &[6, 5], 1, true), true, 5);
+    check(&Mlp::critic(4, 1, None, &[7, 6, 5], 1, true), true, 6);
 }
 
 #[test]
 fn critic_with_the_action_at_its_input() {
-    check(&Mlp::critic(3, 2, &[6, 5], 0, false), true, 8);
-    check(&Mlp::critic(3, 2, &[6, 5], 0, true), true, 9);
+    check(&Mlp::critic(3, 2, None, &[6, 5], 0, false), true, 8);
+    check(&Mlp::critic(3, 2, None, &[6, 5], 0, true), true, 9);
+}
+
+#[test]
+fn heads_behind_drq_trunk() {
+    // Layer norm's gamma and beta, its per-row statistics, and the tanh after it.
+    check(&Mlp::actor(3, Some(4), &[6, 5], 2, false), true, 21);
+    check(&Mlp::critic(3, 2, Some(4), &[6, 5], 0, false), true, 22);
+    // The trunk in front of batch-normalised hidden layers, on both statistics.
+    check(&Mlp::actor(3, Some(4), &[6, 5], 2, true), true, 23);
+    check(&Mlp::critic(3, 2, Some(4), &[6, 5], 1, true), false, 24);
+}
+
+#[test]
+fn the_trunks_features_do_not_grow_with_its_input() {
+    // Without a bias, layer norm makes the trunk blind to its input's scale (once the
+    // variance is well above its floor, LN_EPS): what lets the
+    // heads read an encoder whose features grow as the critic trains it.
+    let mlp = Mlp::actor(5, Some(4), &[3], 1, false);
+    let mut rng = ChaCha8Rng::seed_from_u64(25);
+    let mut params: Vec<f64> = mlp.init_params(&mut rng, None);
+    let (_, b) = mlp.linear_offsets(0);
+    params[b..b + 4].fill(0.0);
+    let x: Vec<f64> = (0..BATCH * 5).map(|_| rng.random_range(0.0..1.0)).collect();
+    let run = |params: &[f64], scale: f64| {
+        let mut ws = Workspace::new(&mlp, BATCH);
+        let scaled: Vec<f64> = x.iter().map(|v| v * scale).collect();
+        mlp.forward(params, Norm::Running(&[]), &scaled, None, &mut ws)
+            .to_vec()
+    };
+    let (small, large) = (run(&params, 100.0), run(&params, 10_000.0));
+    for (s, l) in small.iter().zip(&large) {
+        assert!((s - l).abs() < 1e-6, "{s} against {l}");
+    }
+    // And with a bias the same inputs do move it: the check above can fail.
+    params[b] = 0.5;
+    let (small, large) = (run(&params, 100.0), run(&params, 10_000.0));
+    assert!(small.iter().zip(&large).any(|(s, l)| (s - l).abs() > 1e-3));
 }
 
 #[test]
 fn critic_with_running_statistics() {
-    check(&Mlp::critic(3, 2, &[6, 5], 1, true), false, 7);
+    check(&Mlp::critic(3, 2, None, &[6, 5], 1, true), false, 7);
 }
 
 /// A chain of convolutions with tanh between them, and its loss `sum(c * output)`.
@@ -491,10 +528,29 @@ fn one_thread_and_two_give_the_same_bits() {
 /// at its second layer) behind an encoder, with batch norm on batch statistics if asked, its
 /// parameter gradients (the encoder's from the head's input gradient) and the action's.
 fn check_pixel_network(encoder: Encoder, probes: usize, seed: u64) {
+    check_pixel_network_head(encoder, None, 1, probes, seed);
+}
+
+/// [`check_pixel_network`] with a trunk of `trunk` features and the action entering at
+/// hidden layer `action_layer`.
+fn check_pixel_network_head(
+    encoder: Encoder,
+    trunk: Option<usize>,
+    action_layer: usize,
+    probes: usize,
+    seed: u64,
+) {
     let batch = 3;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let batch_norm = encoder.batch_norm;
-    let head = Mlp::critic(encoder.features(), 2, &[6, 5], 1, batch_norm);
+    let head = Mlp::critic(
+        encoder.features(),
+        2,
+        trunk,
+        &[6, 5],
+        action_layer,
+        batch_norm,
+    );
     let net = Network {
         encoder: Some(encoder),
         head,
@@ -596,6 +652,14 @@ fn the_encoder_learns_from_the_heads_input_gradient() {
             seed,
         );
     }
+    // The `drq` preset's head: the trunk in front of the critic, no batch norm.
+    check_pixel_network_head(
+        Encoder::new([12, 12, 3], &[4, 5], 3, 2, false).unwrap(),
+        Some(4),
+        0,
+        200,
+        16,
+    );
     // The `pixels` preset's networks, batch norm in the encoder and the head.
     check_pixel_network(Encoder::paper([64, 64, 9], true).unwrap(), 60, 14);
 }

@@ -61,15 +61,16 @@ fn metrics_without_wall_clock(dir: &Path) -> String {
 
 #[test]
 fn a_pixel_run_trains_and_resumes_after_kill_9_exactly() {
-    trains_exports_and_resumes_after_kill_9(PIXELS, "batch_size = 16");
+    trains_exports_and_resumes_after_kill_9(PIXELS, &["batch_size = 16"], 3);
 }
 
 #[test]
 fn a_drq_run_trains_and_resumes_after_kill_9_exactly() {
-    trains_exports_and_resumes_after_kill_9(DRQ, "shared_encoder = true");
+    // Its actor has the trunk in front of the paper's three layers.
+    trains_exports_and_resumes_after_kill_9(DRQ, &["shared_encoder = true", "trunk = 50"], 4);
 }
 
-fn trains_exports_and_resumes_after_kill_9(preset: &[&str], in_config: &str) {
+fn trains_exports_and_resumes_after_kill_9(preset: &[&str], in_config: &[&str], layers: usize) {
     let whole = TempPath::new(&format!("{}-whole", preset[1]));
     let out = trainer(&train_args(&whole, preset));
     assert!(
@@ -92,8 +93,10 @@ fn trains_exports_and_resumes_after_kill_9(preset: &[&str], in_config: &str) {
     let last: Vec<&str> = episodes.last().unwrap().split(',').collect();
     assert!(last[6].parse::<f64>().unwrap().is_finite(), "{metrics}");
     let config = std::fs::read_to_string(whole.join("config.toml")).unwrap();
-    assert!(config.contains("env = \"pixels:pendulum\"") && config.contains(in_config));
-    exports_to_an_int8_camera_policy(&whole);
+    for line in in_config.iter().chain(&["env = \"pixels:pendulum\""]) {
+        assert!(config.lines().any(|l| l == *line), "{line} not in {config}");
+    }
+    exports_to_an_int8_camera_policy(&whole, layers);
 
     let killed = TempPath::new(&format!("{}-killed", preset[1]));
     let mut child = Command::new(env!("CARGO_BIN_EXE_trainer"))
@@ -154,10 +157,11 @@ fn observation_normalisation_is_refused_on_pixels() {
     );
 }
 
-/// `trainer export` of the short run: a policy file with the three convolutions, whose int8
-/// path follows the float actor (batch norms folded per filter, calibrated on pixel rollouts,
-/// quantised per filter) and whose golden images replay bit for bit.
-fn exports_to_an_int8_camera_policy(run: &Path) {
+/// `trainer export` of the short run: a policy file with the three convolutions and `layers`
+/// layers, whose int8 path follows the float actor (batch norms folded per filter, calibrated
+/// on pixel rollouts, quantised per filter; a trunk's layer norm as it is) and whose golden
+/// images replay bit for bit.
+fn exports_to_an_int8_camera_policy(run: &Path, layers: usize) {
     let policy = run.join("camera.policy");
     let export = trainer(&[
         "export".into(),
@@ -181,7 +185,7 @@ fn exports_to_an_int8_camera_policy(run: &Path) {
     assert!(loaded.sees_images() && !h.has_f32);
     assert_eq!(
         (h.convs.len(), h.layers.len(), h.obs_dim),
-        (3, 3, 64 * 64 * 9)
+        (3, layers, 64 * 64 * 9)
     );
     let report: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(run.join("camera.policy.parity.json")).unwrap(),
@@ -189,7 +193,7 @@ fn exports_to_an_int8_camera_policy(run: &Path) {
     .unwrap();
     assert_eq!(
         report["scratch"],
-        "PixelPolicy<3, 1568, 37952, 288> with PixelScratch<1568, 37952, 288>"
+        format!("PixelPolicy<{layers}, 1568, 37952, 288> with PixelScratch<1568, 37952, 288>")
     );
     assert!(report["f32_path"].is_null());
     // Pendulum's torque spans 4 N m; the int8 actor's actions on the run's own frames stay

@@ -1,16 +1,18 @@
 //! Stage 1, **fold**: batch norm (eval statistics) into the linear layer or convolution
 //! before it (per output, per filter), the actor's input batch norm into its first layer,
 //! and observation normalisation into the input transform, leaving plain float
-//! convolutions (if the actor sees pixels) and a plain float MLP.
+//! convolutions (if the actor sees pixels) and a plain float MLP. Layer norm (a trunk's)
+//! depends on each sample and stays as it is, with its scales and shifts.
 
 use crate::agent::AgentState;
 use crate::nn::conv::{Conv2d, ConvScratch};
 use crate::nn::encoder::Encoder;
-use crate::nn::{BN_EPS, Mlp};
+use crate::nn::{BN_EPS, LN_EPS, Mlp};
 use crate::obs_norm::{CLIP, EPSILON, RunningMeanStd};
 use policy_core::format::Activation;
 
-/// A plain float layer: `y = act(x W + b)`, `W` stored output-major (`out x in`).
+/// A plain float layer: `y = act(x W + b)`, `W` stored output-major (`out x in`); on an
+/// [`Activation::LayerNormTanh`] layer, `y = tanh(gamma LN(x W + b) + beta)`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FloatLayer {
     /// Input width.
@@ -21,8 +23,48 @@ pub struct FloatLayer {
     pub weights: Vec<f64>,
     /// Biases.
     pub bias: Vec<f64>,
-    /// Hidden layers use ReLU, the last tanh.
+    /// Hidden layers use ReLU (or a trunk's layer norm and tanh), the last tanh.
     pub activation: Activation,
+    /// The layer norm's scales and shifts (`gamma`, `beta`) on an
+    /// [`Activation::LayerNormTanh`] layer.
+    pub layer_norm: Option<(Vec<f64>, Vec<f64>)>,
+}
+
+impl FloatLayer {
+    /// The pre-activation `z = W x + b` of input `x`, with `weights` in place of the layer's
+    /// own if given (the quantised ones).
+    pub fn pre_activation(&self, x: &[f64], weights: Option<&[f64]>) -> Vec<f64> {
+        let w = weights.unwrap_or(&self.weights);
+        (0..self.outputs)
+            .map(|j| {
+                self.bias[j]
+                    + w[j * self.inputs..(j + 1) * self.inputs]
+                        .iter()
+                        .zip(x)
+                        .map(|(w, x)| w * x)
+                        .sum::<f64>()
+            })
+            .collect()
+    }
+
+    /// The activation of pre-activation `z`: ReLU, tanh, or layer norm then tanh.
+    pub fn activate(&self, z: &[f64]) -> Vec<f64> {
+        match (self.activation, &self.layer_norm) {
+            (Activation::Relu, _) => z.iter().map(|v| v.max(0.0)).collect(),
+            (Activation::Tanh, _) => z.iter().map(|v| v.tanh()).collect(),
+            (Activation::LayerNormTanh, Some((gamma, beta))) => {
+                let n = z.len() as f64;
+                let mean = z.iter().sum::<f64>() / n;
+                let var = z.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n;
+                let inv_std = 1.0 / (var + LN_EPS).sqrt();
+                z.iter()
+                    .zip(gamma.iter().zip(beta))
+                    .map(|(v, (g, b))| (g * (v - mean) * inv_std + b).tanh())
+                    .collect()
+            }
+            (Activation::LayerNormTanh, None) | (Activation::Identity, _) => z.to_vec(),
+        }
+    }
 }
 
 /// A convolution with its batch norm folded in, ReLU after it: `layer` holds one row of
@@ -158,16 +200,21 @@ impl FoldedActor {
                     bias[j] = a[j] * bias[j] + c[j];
                 }
             }
+            let layer_norm = mlp
+                .layer_norm_offsets(i)
+                .map(|(g, b)| (p[g..g + n_out].to_vec(), p[b..b + n_out].to_vec()));
+            let activation = match (&layer_norm, i + 1 == n) {
+                (_, true) => Activation::Tanh,
+                (Some(_), false) => Activation::LayerNormTanh,
+                (None, false) => Activation::Relu,
+            };
             layers.push(FloatLayer {
                 inputs: n_in,
                 outputs: n_out,
                 weights,
                 bias,
-                activation: if i + 1 == n {
-                    Activation::Tanh
-                } else {
-                    Activation::Relu
-                },
+                activation,
+                layer_norm,
             });
         }
         FoldedActor {
@@ -230,21 +277,8 @@ impl FoldedActor {
         let mut x = x.to_vec();
         let mut out = Vec::with_capacity(self.layers.len());
         for l in &self.layers {
-            let y: Vec<f64> = (0..l.outputs)
-                .map(|j| {
-                    let z = l.bias[j]
-                        + (0..l.inputs)
-                            .map(|k| l.weights[j * l.inputs + k] * x[k])
-                            .sum::<f64>();
-                    match l.activation {
-                        Activation::Relu => z.max(0.0),
-                        Activation::Tanh => z.tanh(),
-                        Activation::Identity => z,
-                    }
-                })
-                .collect();
-            out.push(y.clone());
-            x = y;
+            x = l.activate(&l.pre_activation(&x, None));
+            out.push(x.clone());
         }
         out
     }
@@ -284,6 +318,7 @@ fn fold_encoder(e: &Encoder, p: &[f64], s: &[f64]) -> Vec<FoldedConv> {
                 weights,
                 bias,
                 activation: Activation::Relu,
+                layer_norm: None,
             },
         });
     }

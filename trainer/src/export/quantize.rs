@@ -6,7 +6,7 @@
 use super::{FloatLayer, FoldedActor, FoldedConv};
 use policy_core::format::{
     self, Activation, ConvData, ConvShape, Header, IMAGE_INPUT_SCALE, IMAGE_INPUT_ZERO_POINT,
-    Input, LayerData, LayerShape, Payload,
+    Input, LAYER_NORM_TANH_SCALE, LayerData, LayerShape, Payload,
 };
 use policy_core::layout;
 use policy_core::quant;
@@ -83,27 +83,21 @@ fn bias_corrections(
     let mut corrections = Vec::with_capacity(layers.len());
     for (i, l) in layers.iter().enumerate() {
         let q_weights = dequantized(l);
-        let pre = |w: &[f64], x: &[f64], j: usize| -> f64 {
-            l.bias[j]
-                + (0..l.inputs)
-                    .map(|k| w[j * l.inputs + k] * x[k])
-                    .sum::<f64>()
-        };
         let output = l.activation == Activation::Tanh;
         let mut error = vec![0.0f64; l.outputs];
         let mut count = vec![0usize; l.outputs];
         let mut next = Vec::with_capacity(quant_x.len());
         for (xf, xq) in float_x.iter_mut().zip(&quant_x) {
             let xq: Vec<f64> = xq.iter().map(|v| fake_quant(*v, quant[i])).collect();
-            let zf: Vec<f64> = (0..l.outputs).map(|j| pre(&l.weights, xf, j)).collect();
-            let zq: Vec<f64> = (0..l.outputs).map(|j| pre(&q_weights, &xq, j)).collect();
+            let zf = l.pre_activation(xf, None);
+            let zq = l.pre_activation(&xq, Some(&q_weights));
             for (((e, n), f), q) in error.iter_mut().zip(&mut count).zip(&zf).zip(&zq) {
                 if !output || f.abs() < TANH_SATURATED {
                     *e += q - f;
                     *n += 1;
                 }
             }
-            *xf = zf.iter().map(|z| z.max(0.0)).collect();
+            *xf = l.activate(&zf);
             next.push(zq);
         }
         for (e, n) in error.iter_mut().zip(&count) {
@@ -112,10 +106,8 @@ fn bias_corrections(
         quant_x = next
             .into_iter()
             .map(|zq| {
-                zq.iter()
-                    .zip(&error)
-                    .map(|(z, e)| (z - e).max(0.0))
-                    .collect()
+                let corrected: Vec<f64> = zq.iter().zip(&error).map(|(z, e)| z - e).collect();
+                l.activate(&corrected)
             })
             .collect();
         corrections.push(error);
@@ -137,7 +129,8 @@ fn dequantized(l: &FloatLayer) -> Vec<f64> {
 /// One layer's (or convolution's) int8 arrays: weights per row at their own scale, packed;
 /// biases in accumulator units with `correction` removed and the input zero point folded in;
 /// for a hidden layer (`output` its quantisation) a multiplier per row over the layer's
-/// power of two, for the output layer the dequantisation scales.
+/// power of two, for the output layer and a layer norm's (`output` None) the
+/// dequantisation scales, and after a layer norm's weights its scales and shifts.
 fn quantize_layer(
     l: &FloatLayer,
     (s_in, z_in): (f64, i8),
@@ -180,6 +173,9 @@ fn quantize_layer(
     let mut packed = vec![0u8; layout::weights_len(l.inputs, l.outputs)];
     layout::pack(&weights, l.inputs, &mut packed)
         .expect("the buffer has the packed length of the layer");
+    if let Some((gamma, beta)) = &l.layer_norm {
+        packed.extend(le_f32(gamma.iter().chain(beta).copied()));
+    }
     let f32s = |v: &[f64]| {
         if with_f32 {
             le_f32(v.iter().copied())
@@ -309,8 +305,12 @@ pub fn quantize(
             hi[i + 1] = a.iter().copied().fold(hi[i + 1], f64::max);
         }
     }
+    // A layer norm's tanh output has the format's fixed quantisation.
     let quant: Vec<(f64, i8)> = std::iter::once(q_in)
-        .chain((1..n).map(|i| asymmetric(lo[i], hi[i])))
+        .chain((1..n).map(|i| match actor.layers[i - 1].activation {
+            Activation::LayerNormTanh => (f64::from(LAYER_NORM_TANH_SCALE), 0),
+            _ => asymmetric(lo[i], hi[i]),
+        }))
         .collect();
     let corrections = bias_corrections(&actor.layers, &quant, float_x, quant_x);
     let owned: Vec<LayerBytes> = actor
@@ -318,7 +318,10 @@ pub fn quantize(
         .iter()
         .enumerate()
         .map(|(i, l)| {
-            let output = quant.get(i + 1).copied();
+            let output = match l.activation {
+                Activation::LayerNormTanh => None,
+                _ => quant.get(i + 1).copied(),
+            };
             quantize_layer(l, quant[i], output, &corrections[i], with_f32)
         })
         .collect();

@@ -1,6 +1,7 @@
 //! Multilayer perceptrons with explicit forward and backward passes: Linear layers, optional
-//! batch norm (train mode with batch statistics, eval mode with running statistics), ReLU /
-//! tanh / identity, and an optional extra input entering at one layer (the critic's action).
+//! batch norm (train mode with batch statistics, eval mode with running statistics) or layer
+//! norm (DrQ-v2's trunk), ReLU / tanh / identity, and an optional extra input entering at one
+//! layer (the critic's action).
 //!
 //! Parameters, gradients and running statistics are flat vectors (one per network), so Adam,
 //! Polyak averaging and checkpoints are single loops over slices; every activation buffer is
@@ -9,7 +10,7 @@
 //! ```
 //! use trainer::nn::{Mlp, Norm, Workspace};
 //! use rand::SeedableRng;
-//! let critic = Mlp::critic(3, 1, &[8, 8], 1, true);
+//! let critic = Mlp::critic(3, 1, None, &[8, 8], 1, true);
 //! let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
 //! let params: Vec<f32> = critic.init_params(&mut rng, Some(trainer::nn::FINAL_LAYER_INIT));
 //! let mut ws = Workspace::new(&critic, 4);
@@ -20,6 +21,7 @@
 
 use super::batch_norm::{BnBuffers, batch_norm_backward, batch_norm_forward, norm_stats};
 use super::gemm::{Op, Real, matmul};
+use super::layer_norm::{LnBuffers, layer_norm_backward, layer_norm_forward};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -53,10 +55,13 @@ pub struct LayerSpec {
     pub outputs: usize,
     /// Batch norm between the Linear map and the activation.
     pub batch_norm: bool,
+    /// Layer norm between the Linear map and the activation (never with batch norm).
+    #[serde(default)]
+    pub layer_norm: bool,
     /// The nonlinearity.
     pub activation: Activation,
     // Offsets into the flat parameter vector: weights (main_in + extra_in) x outputs,
-    // row-major, main rows first; bias; then gamma and beta if batch_norm.
+    // row-major, main rows first; bias; then gamma and beta if batch_norm or layer_norm.
     w: usize,
     b: usize,
     gamma: usize,
@@ -68,7 +73,7 @@ pub struct LayerSpec {
 /// An MLP's architecture and the layout of its flat parameter and statistics vectors.
 ///
 /// ```
-/// let actor = trainer::nn::Mlp::actor(3, &[400, 300], 1, false);
+/// let actor = trainer::nn::Mlp::actor(3, None, &[400, 300], 1, false);
 /// assert_eq!(actor.n_params(), (3 * 400 + 400) + (400 * 300 + 300) + (300 + 1));
 /// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -125,6 +130,7 @@ pub enum Norm<'a, T> {
 #[derive(Clone, Debug)]
 struct LayerBuffers<T> {
     bn: Option<BnBuffers<T>>,
+    ln: Option<LnBuffers<T>>,
     h: Vec<T>,
     dh: Vec<T>,
 }
@@ -132,7 +138,7 @@ struct LayerBuffers<T> {
 /// Activation buffers for one MLP at one batch size, allocated once.
 ///
 /// ```
-/// let mlp = trainer::nn::Mlp::actor(3, &[16], 1, true);
+/// let mlp = trainer::nn::Mlp::actor(3, None, &[16], 1, true);
 /// let ws = trainer::nn::Workspace::<f32>::new(&mlp, 32);
 /// assert_eq!(ws.batch(), 32);
 /// ```
@@ -164,6 +170,7 @@ impl<T: Real> Workspace<T> {
                 .iter()
                 .map(|l| LayerBuffers {
                     bn: l.batch_norm.then(|| BnBuffers::new(batch, l.outputs)),
+                    ln: l.layer_norm.then(|| LnBuffers::new(batch, l.outputs)),
                     h: vec![T::zero(); batch * l.outputs],
                     dh: vec![T::zero(); batch * l.outputs],
                 })
@@ -187,11 +194,23 @@ impl<T: Real> Workspace<T> {
     }
 }
 
+/// What normalises a layer's Linear output before its activation.
+#[derive(Clone, Copy, PartialEq)]
+enum Normalisation {
+    None,
+    Batch,
+    Layer,
+}
+
+/// Width of the trunk's output in front of each head, when it has one: DrQ-v2's
+/// `feature_dim` (Yarats et al. 2021, cfgs/config.yaml).
+pub const DRQ_TRUNK: usize = 50;
+
 impl Mlp {
     /// Builds an MLP from layer widths. `extra` is `(layer index, width)` of an extra input.
     fn build(
         input_dim: usize,
-        widths: &[(usize, bool, Activation)],
+        widths: &[(usize, Normalisation, Activation)],
         input_batch_norm: bool,
         extra: Option<(usize, usize)>,
     ) -> Self {
@@ -210,27 +229,32 @@ impl Mlp {
         });
         let mut main_in = input_dim;
         let mut layers = Vec::with_capacity(widths.len());
-        for (i, &(outputs, batch_norm, activation)) in widths.iter().enumerate() {
+        for (i, &(outputs, norm, activation)) in widths.iter().enumerate() {
             let extra_in = match extra {
                 Some((at, width)) if at == i => width,
                 _ => 0,
             };
             let w = take(&mut n_params, (main_in + extra_in) * outputs);
             let b = take(&mut n_params, outputs);
-            let (gamma, beta, stats) = if batch_norm {
-                (
+            let (gamma, beta, stats) = match norm {
+                Normalisation::Batch => (
                     take(&mut n_params, outputs),
                     take(&mut n_params, outputs),
                     take(&mut n_stats, 2 * outputs),
-                )
-            } else {
-                (0, 0, 0)
+                ),
+                Normalisation::Layer => (
+                    take(&mut n_params, outputs),
+                    take(&mut n_params, outputs),
+                    0,
+                ),
+                Normalisation::None => (0, 0, 0),
             };
             layers.push(LayerSpec {
                 main_in,
                 extra_in,
                 outputs,
-                batch_norm,
+                batch_norm: norm == Normalisation::Batch,
+                layer_norm: norm == Normalisation::Layer,
                 activation,
                 w,
                 b,
@@ -250,34 +274,58 @@ impl Mlp {
         }
     }
 
-    /// The paper's actor: (batch norm on the state,) hidden ReLU layers (each with batch
-    /// norm), and a tanh output of `act_dim`.
+    /// DrQ-v2's trunk (Yarats et al. 2021, drqv2.py: Linear, LayerNorm, Tanh), `width` wide,
+    /// as the first layer of a head, or nothing.
+    fn trunk(width: Option<usize>) -> Vec<(usize, Normalisation, Activation)> {
+        width
+            .map(|w| (w, Normalisation::Layer, Activation::Tanh))
+            .into_iter()
+            .collect()
+    }
+
+    /// The paper's actor: (batch norm on the state,) (a trunk of `trunk` features: Linear,
+    /// layer norm and tanh, as DrQ-v2's,) hidden ReLU layers (each with batch norm), and a
+    /// tanh output of `act_dim`.
     ///
     /// ```
-    /// let a = trainer::nn::Mlp::actor(17, &[400, 300], 6, true);
+    /// let a = trainer::nn::Mlp::actor(17, None, &[400, 300], 6, true);
     /// assert_eq!(a.layers.len(), 3);
+    /// let pixels = trainer::nn::Mlp::actor(1568, Some(50), &[200, 200], 1, false);
+    /// assert!(pixels.layers[0].layer_norm && pixels.layers[1].main_in == 50);
     /// ```
-    pub fn actor(obs_dim: usize, hidden: &[usize], act_dim: usize, batch_norm: bool) -> Self {
-        let mut widths: Vec<_> = hidden
-            .iter()
-            .map(|&h| (h, batch_norm, Activation::Relu))
-            .collect();
-        widths.push((act_dim, false, Activation::Tanh));
+    pub fn actor(
+        obs_dim: usize,
+        trunk: Option<usize>,
+        hidden: &[usize],
+        act_dim: usize,
+        batch_norm: bool,
+    ) -> Self {
+        let bn = if batch_norm {
+            Normalisation::Batch
+        } else {
+            Normalisation::None
+        };
+        let mut widths = Self::trunk(trunk);
+        widths.extend(hidden.iter().map(|&h| (h, bn, Activation::Relu)));
+        widths.push((act_dim, Normalisation::None, Activation::Tanh));
         Self::build(obs_dim, &widths, batch_norm, None)
     }
 
-    /// The paper's critic: (batch norm on the state,) hidden ReLU layers, the action entering
-    /// at hidden layer `action_layer` (1 in the paper: the second; 0: with the state, as
-    /// RLtools and CleanRL do), batch norm on the layers before the action, and a linear
-    /// scalar output.
+    /// The paper's critic: (batch norm on the state,) (a trunk as the actor's,) hidden ReLU
+    /// layers, the action entering at hidden layer `action_layer` (1 in the paper: the
+    /// second; 0: with the state or the trunk's features, as RLtools, CleanRL and DrQ-v2 do),
+    /// batch norm on the layers before the action, and a linear scalar output.
     ///
     /// ```
-    /// let q = trainer::nn::Mlp::critic(17, 6, &[400, 300], 1, true);
+    /// let q = trainer::nn::Mlp::critic(17, 6, None, &[400, 300], 1, true);
     /// assert_eq!(q.layers[1].extra_in, 6);
+    /// let pixels = trainer::nn::Mlp::critic(1568, 1, Some(50), &[200, 200], 0, false);
+    /// assert_eq!((pixels.layers[1].main_in, pixels.layers[1].extra_in), (50, 1));
     /// ```
     pub fn critic(
         obs_dim: usize,
         act_dim: usize,
+        trunk: Option<usize>,
         hidden: &[usize],
         action_layer: usize,
         batch_norm: bool,
@@ -286,13 +334,19 @@ impl Mlp {
             action_layer < hidden.len(),
             "the action enters at a hidden layer"
         );
-        let mut widths: Vec<_> = hidden
-            .iter()
-            .enumerate()
-            .map(|(i, &h)| (h, batch_norm && i < action_layer, Activation::Relu))
-            .collect();
-        widths.push((1, false, Activation::Identity));
-        Self::build(obs_dim, &widths, batch_norm, Some((action_layer, act_dim)))
+        let mut widths = Self::trunk(trunk);
+        let first_hidden = widths.len();
+        widths.extend(hidden.iter().enumerate().map(|(i, &h)| {
+            let bn = if batch_norm && i < action_layer {
+                Normalisation::Batch
+            } else {
+                Normalisation::None
+            };
+            (h, bn, Activation::Relu)
+        }));
+        widths.push((1, Normalisation::None, Activation::Identity));
+        let extra = (first_hidden + action_layer, act_dim);
+        Self::build(obs_dim, &widths, batch_norm, Some(extra))
     }
 
     /// Where each batch norm's gamma, beta and running statistics live in the flat vectors.
@@ -305,6 +359,13 @@ impl Mlp {
                 .map(|l| l.batch_norm.then_some((l.gamma, l.beta, l.stats)))
                 .collect(),
         }
+    }
+
+    /// Offsets of layer `i`'s layer norm scales and shifts in the parameter vector, if it
+    /// has a layer norm.
+    pub fn layer_norm_offsets(&self, i: usize) -> Option<(usize, usize)> {
+        let l = &self.layers[i];
+        l.layer_norm.then_some((l.gamma, l.beta))
     }
 
     /// Offsets of layer `i`'s weights (`inputs x outputs`, row-major, main rows first) and
@@ -363,7 +424,7 @@ impl Mlp {
             for v in &mut p[l.b..l.b + l.outputs] {
                 *v = T::of(rng.random_range(-r..r));
             }
-            if l.batch_norm {
+            if l.batch_norm || l.layer_norm {
                 p[l.gamma..l.gamma + l.outputs].fill(T::one());
             }
         }
@@ -462,6 +523,14 @@ impl Mlp {
                     batch,
                 );
             }
+            if let Some(ln) = buf.ln.as_mut() {
+                layer_norm_forward(
+                    &mut buf.h,
+                    ln,
+                    &params[l.gamma..l.gamma + l.outputs],
+                    &params[l.beta..l.beta + l.outputs],
+                );
+            }
             match l.activation {
                 Activation::Relu => buf.h.iter_mut().for_each(|v| *v = v.max(T::zero())),
                 Activation::Tanh => buf.h.iter_mut().for_each(|v| *v = v.tanh()),
@@ -530,6 +599,18 @@ impl Mlp {
                     db,
                     batch,
                     ws.batch_stats,
+                );
+            }
+            if let Some(ln) = buf.ln.as_ref() {
+                let grads = grads.as_deref_mut().map(|g| {
+                    let (a, b) = g.split_at_mut(l.beta);
+                    (&mut a[l.gamma..l.gamma + l.outputs], &mut b[..l.outputs])
+                });
+                layer_norm_backward(
+                    &mut buf.dh,
+                    ln,
+                    &params[l.gamma..l.gamma + l.outputs],
+                    grads,
                 );
             }
             let dz: &[T] = &buf.dh;

@@ -9,7 +9,7 @@
 //! use trainer::nn::{Mlp, Network, NetWorkspace, Norm};
 //! use rand::SeedableRng;
 //! let encoder = Encoder::new([12, 12, 3], &[4, 8], 3, 2, true).unwrap();
-//! let head = Mlp::actor(encoder.features(), &[16], 1, true);
+//! let head = Mlp::actor(encoder.features(), None, &[16], 1, true);
 //! let actor = Network { encoder: Some(encoder), head };
 //! let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
 //! let params: Vec<f32> = actor.init_params(&mut rng, Some(3e-4));
