@@ -259,11 +259,12 @@ pub struct TrainState {
     pub stopped_early: bool,
 }
 
+/// Version 6: layer norm in the networks' layers (DrQ-v2's trunk).
 /// Version 5: the shared encoder of DrQ-v2 and the random shift in the agent's state.
 /// Version 4: networks with encoders and a replay [`Memory`] of frames, for pixels.
 /// Version 3: the environment as its [`TrainEnv::snapshot`] (version 2 added a CRC-32
 /// trailer over the postcard bytes).
-const CHECKPOINT_VERSION: u32 = 5;
+const CHECKPOINT_VERSION: u32 = 6;
 /// The largest checkpoint read: the replay buffer's limit and room for the largest networks.
 const MAX_CHECKPOINT_BYTES: u64 = crate::config::MAX_REPLAY_BYTES + (8 << 30);
 
@@ -910,14 +911,14 @@ pub fn load_checkpoint(dir: &Path) -> Result<TrainState, TrainError> {
         Err(e) => return Err(bad(e.to_string())),
     };
     let body = unsealed_body(&bytes).map_err(|e| bad(e.into()))?;
-    let state: TrainState = postcard::from_bytes(body).map_err(|e| bad(e.to_string()))?;
-    if state.version != CHECKPOINT_VERSION {
+    // The version first: another version's layout would not decode, or decode as nonsense.
+    let (version, _): (u32, _) = postcard::take_from_bytes(body).map_err(|e| bad(e.to_string()))?;
+    if version != CHECKPOINT_VERSION {
         return Err(bad(format!(
-            "version {} (this trainer reads {CHECKPOINT_VERSION})",
-            state.version
+            "version {version} (this trainer reads {CHECKPOINT_VERSION}); train the run again"
         )));
     }
-    Ok(state)
+    postcard::from_bytes(body).map_err(|e| bad(e.to_string()))
 }
 
 /// `value` as postcard bytes with policy-core's CRC-32 trailer: how the trainer's own state

@@ -429,6 +429,17 @@ fn a_corrupted_checkpoint_is_refused_and_so_is_a_run_folder_that_is_a_file() {
         &["export", "--run", d, "--out", "/tmp/never.policy"],
         "CRC mismatch",
     );
+    // An older trainer's checkpoint, its CRC intact, is refused by its version (the first
+    // byte: postcard's varint of it) before its layout is read.
+    bytes[mid] ^= 0x01;
+    bytes[0] -= 1;
+    let end = bytes.len() - policy_core::format::CRC_LEN;
+    policy_core::format::seal(&mut bytes, end).unwrap();
+    std::fs::write(&ckpt, &bytes).unwrap();
+    refused(
+        &["train", "--resume", d],
+        "version 5 (this trainer reads 6)",
+    );
     let file = dir.join("config.toml");
     let f = file.to_str().unwrap();
     refused(&["train", "--resume", f], "not a run folder");
