@@ -10,16 +10,16 @@
 use std::path::PathBuf;
 
 /// What the `pixels` binary embeds (with the `pixels` feature): an image policy and its
-/// golden images, by default the repository's `pixels` pendulum fixtures.
+/// golden images, by default the repository's `drq` pendulum fixtures.
 const PIXEL_FILES: [(&str, &str, &str); 2] = [
     (
         "FIRMWARE_PIXEL_POLICY",
-        "../tests/fixtures/policies/pendulum-pixels-int8.policy",
+        "../tests/fixtures/policies/pendulum-drq-int8.policy",
         "pixel-policy.bin",
     ),
     (
         "FIRMWARE_PIXEL_GOLDEN",
-        "../tests/fixtures/policies/pendulum-pixels-int8.policy.golden",
+        "../tests/fixtures/policies/pendulum-drq-int8.policy.golden",
         "pixel-golden.bin",
     ),
 ];

@@ -10,13 +10,13 @@
 //! - `cartpole-td3-tiny-int8.policy`: `trainer train --env cartpole-swingup --preset tiny
 //!   --algo td3 --steps 30000 --seed 0`, exported `--int8-only` (return 252.8; the PIL test
 //!   needs a cartpole policy, not a good one);
-//! - `pendulum-pixels-int8.policy` and its `.golden` (8 images) and `.parity.json`: seed 1
-//!   of `trainer sweep --spec bench/sweeps/pixels-pendulum.toml` (`--preset pixels`, 20k
-//!   agent steps), exported with `--golden 8 --episodes 50`;
+//! - `pendulum-drq-int8.policy` and its `.golden` (8 images) and `.parity.json`: `trainer
+//!   train --preset drq --steps 20000 --eval-episodes 5 --threads 1 --seed 1`, exported with
+//!   `--golden 8` (policy file format 5: its trunk has a layer norm);
 //! - `pendulum.config`: `firmware-sim bundle --scenario pendulum`.
 //!
-//! The policies were exported at policy file format 4 (2026-12-18), from runs of the trainer
-//! of that day by the commands above (its weights differ from the format-3 fixtures').
+//! The state policies were exported at policy file format 4 (2026-12-18), the camera policy at
+//! format 5 (2026-12-21), from runs of the trainer of those days by the commands above.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

@@ -622,16 +622,17 @@ macro_rules! camera_on_target {
     )*};
 }
 
-// The M0's 256 KiB and the M55's 512 KiB hold the 380 KB policy but not its golden images too.
+// The M0's 16 KiB of RAM cannot hold the policy's 47,920-byte scratch.
 camera_on_target! {
     pixels_cortex_m3_mps2_an385: "mps2-an385",
     pixels_cortex_m4f_netduinoplus2: "netduinoplus2",
     pixels_cortex_m7_mps2_an500: "mps2-an500",
     pixels_cortex_m33_mps2_an505: "mps2-an505",
+    pixels_cortex_m55_mps3_an547: "mps3-an547",
 }
 
 /// The firmware's capacities (`firmware/src/bin/pixels.rs`), which its export named.
-type Camera<'a> = PixelPolicy<'a, 3, 1568, { 31 * 31 * 32 + 15 * 15 * 32 }, 288>;
+type Camera<'a> = PixelPolicy<'a, 4, 1568, { 31 * 31 * 32 + 15 * 15 * 32 }, 288>;
 
 fn camera_policy_bit_exact_and_within_budget(machine: &str) {
     e2e_tests::require_qemu();
@@ -643,12 +644,12 @@ fn camera_policy_bit_exact_and_within_budget(machine: &str) {
     let (code, stdout) = run_qemu(spec, &elf);
     assert_eq!(code, Some(0), "pixels firmware exited {code:?}:\n{stdout}");
 
-    let policy_bytes = fixture("pendulum-pixels-int8.policy");
-    let golden_bytes = fixture("pendulum-pixels-int8.policy.golden");
+    let policy_bytes = fixture("pendulum-drq-int8.policy");
+    let golden_bytes = fixture("pendulum-drq-int8.policy.golden");
     let parity: serde_json::Value =
-        serde_json::from_slice(&fixture("pendulum-pixels-int8.policy.parity.json")).unwrap();
+        serde_json::from_slice(&fixture("pendulum-drq-int8.policy.parity.json")).unwrap();
     assert_eq!(
-        parity["scratch"], "PixelPolicy<3, 1568, 37952, 288> with PixelScratch<1568, 37952, 288>",
+        parity["scratch"], "PixelPolicy<4, 1568, 37952, 288> with PixelScratch<1568, 37952, 288>",
         "the firmware's capacities are not the ones the export reports"
     );
     let policy = Camera::load(&policy_bytes).unwrap();

@@ -1,6 +1,6 @@
 //! A camera-fed policy on the MCU: boots the embedded image policy (`FIRMWARE_PIXEL_POLICY`,
-//! by default the `pixels` preset's pendulum actor, 64x64x9 frames, three convolutions and
-//! 1568-200-200-1), replays every golden image (`FIRMWARE_PIXEL_GOLDEN`) through
+//! by default the `drq` preset's pendulum actor: 64x64x9 frames, three convolutions, then
+//! 1568-50 with layer norm and tanh, 50-200-200-1), replays every golden image (`FIRMWARE_PIXEL_GOLDEN`) through
 //! policy-core's int8 path, compares the action's bits with the host's and times each
 //! inference in SysTick ticks (its wraps counted: an inference is millions of instructions).
 //! The scratch is a static of the sizes the policy's export reports
@@ -30,8 +30,9 @@ static POLICY: &Aligned<[u8]> = &Aligned(*include_bytes!(concat!(
 /// The golden images are read in place, from flash.
 static GOLDEN: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/pixel-golden.bin"));
 
-/// Capacities: the `pixels` preset's actor exactly (its export's parity report names them).
-const LAYERS: usize = 3;
+/// Capacities: the `drq` preset's actor exactly (its export's parity report names them); the
+/// `pixels` preset's actor, one dense layer fewer, fits them too.
+const LAYERS: usize = 4;
 const WIDTH: usize = 1568;
 const MAPS: usize = 31 * 31 * 32 + 15 * 15 * 32;
 const PATCH: usize = 3 * 3 * 32;
