@@ -202,16 +202,20 @@ enum Command {
     /// Runs that differ only in seed and budget (steps, stop threshold, checkpoints) are one
     /// group, reported with the mean and standard deviation across its seeds and labelled by
     /// preset, algorithm and the settings that depart from them. Final is a run's last
-    /// evaluation, best its highest. Only the run folders are read. Examples:
+    /// evaluation, best its highest. Steps are plant steps: a run on pixels counts its agent
+    /// steps times its action repeat, so runs of one plant from its state and from its pixels
+    /// compare on one axis (their labels then start with the environment). Only the run
+    /// folders are read. Examples:
     ///
     ///   trainer compare runs/cheetah-td3-* runs/cheetah-ddpg-* --plot cheetah.png
     ///   trainer compare runs/cp-* --up-to 500000 --json
+    ///   trainer compare runs/pendulum-drq-* runs/pendulum-paper-* --up-to 60000 --plot pendulum.png
     #[command(verbatim_doc_comment)]
     Compare {
         /// Run folders.
         #[arg(required = true)]
         runs: Vec<PathBuf>,
-        /// Count only evaluations at or before this step, to compare runs at one budget.
+        /// Count only evaluations at or before this plant step, to compare runs at one budget.
         #[arg(long)]
         up_to: Option<u64>,
         /// Draw each group's curve (mean over seeds, band: their range) into this PNG.
@@ -659,7 +663,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
                     .collect();
                 let title = format!("{}: evaluation returns", comparison.env);
                 artifacts::replace_with(png, |tmp| {
-                    plot::compare_curves(tmp, &title, compare::CURVE_BAND, &curves)
+                    plot::compare_curves(tmp, &title, ("plant steps", compare::CURVE_BAND), &curves)
                         .map_err(std::io::Error::other)
                 })
                 .map_err(|source| TrainError::Io {
@@ -675,7 +679,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 return Ok(());
             }
             let budget = up_to.map_or("all evaluations".to_string(), |s| {
-                format!("evaluations up to step {s}")
+                format!("evaluations up to plant step {s}")
             });
             artifacts::outln!("{} ({budget})", comparison.env);
             for g in &comparison.groups {

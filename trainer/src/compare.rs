@@ -1,5 +1,9 @@
 //! `trainer compare`: runs on one environment side by side, as a results table reports them.
 //!
+//! Runs on one built-in plant compare whether they see its state or its camera: their steps
+//! are plant steps (a pixel run's agent steps times its action repeat), so the paper's claim
+//! that pixel policies learn as fast as state ones is one plot, and `up_to` one budget.
+//!
 //! Runs whose settings differ only in their seed and budget (`seed`, `steps`,
 //! `stop_reward_threshold`, `checkpoint_freq`) form one group, labelled by its preset, its
 //! algorithm and the settings where it departs from them (what its command line gave). A
@@ -66,8 +70,10 @@ pub enum CompareError {
     /// A run has no evaluation (at or before the `up_to` step, if one was given).
     #[error("{0}: no evaluation in metrics.csv{1}")]
     NoEvaluations(PathBuf, String),
-    /// The runs are on different environments.
-    #[error("{0} is on {1}, {2} on {3}: compare runs on one environment")]
+    /// The runs are on different environments (other than one plant's state and pixels).
+    #[error(
+        "{0} is on {1}, {2} on {3}: compare runs on one environment (or one plant, from its state and its pixels)"
+    )]
     MixedEnvironments(PathBuf, String, PathBuf, String),
 }
 
@@ -142,7 +148,7 @@ pub struct Group {
 /// step (here their mean and range; `trainer report`'s are the IQM and its interval).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct CurvePoint {
-    /// Environment steps.
+    /// Plant steps (environment steps, for a run that is not on pixels).
     pub step: u64,
     /// The line: the mean over the runs of their mean evaluation return.
     pub centre: f64,
@@ -196,7 +202,8 @@ impl Group {
 /// Runs grouped by their settings, on one environment.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Comparison {
-    /// The environment's name.
+    /// The environment's name, or the plant's when its runs see it from its state and its
+    /// pixels.
     pub env: String,
     /// The last step whose evaluations count (`None`: all of them).
     pub up_to: Option<u64>,
@@ -232,15 +239,22 @@ impl Comparison {
         Comparison { env, up_to, groups }
     }
 
-    /// Reads the run folders and groups them.
+    /// Reads the run folders and groups them. Evaluation steps become plant steps; when the
+    /// runs are on one plant from its state and its pixels, each group's label starts with its
+    /// environment's name.
     pub fn read(dirs: &[PathBuf], up_to: Option<u64>) -> Result<Comparison, CompareError> {
         let mut keyed: Vec<(String, String, Vec<RunResult>)> = Vec::new();
-        let mut first: Option<(PathBuf, String)> = None;
+        let mut envs: Vec<String> = Vec::new();
+        let mut first: Option<(PathBuf, String, String)> = None;
         for dir in dirs {
             let config = read_config(dir)?;
             let env = config.env.to_string();
+            let task = config
+                .env
+                .plant()
+                .map_or(env.clone(), |p| p.name().to_string());
             match &first {
-                Some((other, other_env)) if *other_env != env => {
+                Some((other, other_env, other_task)) if *other_task != task => {
                     return Err(CompareError::MixedEnvironments(
                         other.clone(),
                         other_env.clone(),
@@ -249,21 +263,45 @@ impl Comparison {
                     ));
                 }
                 Some(_) => {}
-                None => first = Some((dir.clone(), env)),
+                None => first = Some((dir.clone(), env.clone(), task)),
             }
-            let evals = read_evaluations(&dir.join("metrics.csv"))?;
+            let repeat = u64::from(config.env.action_repeat());
+            let evals = read_evaluations(&dir.join("metrics.csv"))?
+                .into_iter()
+                .map(|e| EvalPoint {
+                    step: e.step.saturating_mul(repeat),
+                    ..e
+                })
+                .collect();
             let run = RunResult::new(dir.clone(), config.seed, evals, up_to).ok_or_else(|| {
-                let when = up_to.map(|s| format!(" at or before step {s}"));
+                let when = up_to.map(|s| format!(" at or before plant step {s}"));
                 CompareError::NoEvaluations(dir.clone(), when.unwrap_or_default())
             })?;
             let key = settings(&config).to_string();
             match keyed.iter_mut().find(|(k, _, _)| *k == key) {
                 Some((_, _, runs)) => runs.push(run),
-                None => keyed.push((key, label(&config), vec![run])),
+                None => {
+                    keyed.push((key, label(&config), vec![run]));
+                    envs.push(env.clone());
+                }
             }
         }
-        let env = first.map(|(_, env)| env).unwrap_or_default();
-        let groups = keyed.into_iter().map(|(_, l, runs)| (l, runs)).collect();
+        let mixed = envs.iter().any(|e| *e != envs[0]);
+        let env = match first {
+            Some((_, env, task)) => {
+                if mixed {
+                    task
+                } else {
+                    env
+                }
+            }
+            None => String::new(),
+        };
+        let groups = keyed
+            .into_iter()
+            .zip(envs)
+            .map(|((_, l, runs), e)| (if mixed { format!("{e} {l}") } else { l }, runs))
+            .collect();
         Ok(Comparison::from_runs(groups, env, up_to))
     }
 }

@@ -29,6 +29,9 @@ pub struct EpisodePoint {
     pub ret: f64,
 }
 
+/// The step axis of a run's own curves: its agent steps.
+pub const ENVIRONMENT_STEPS: &str = "environment steps";
+
 /// An environment-step axis label: `250k` rather than `250000.0`.
 fn steps_label(steps: &f64) -> String {
     match *steps {
@@ -58,12 +61,12 @@ fn legend<'a, 'b: 'a>(
 }
 
 /// The frame of both step-axis plots: a 900 x 500 PNG at `path` with steps `0..max_step`
-/// across and the returns in `lo..hi` (widened by [`axis_range`]) up, the series that `draw`
+/// across (counted as `x_desc` says) and the returns in `lo..hi` (widened by [`axis_range`]) up, the series that `draw`
 /// adds, and their legend in the lower right.
 fn steps_chart(
     path: &Path,
     title: &str,
-    y_desc: &str,
+    (x_desc, y_desc): (&str, &str),
     max_step: f64,
     (lo, hi): (f64, f64),
     draw: impl FnOnce(&mut StepsChart<'_, '_>) -> Result<(), String>,
@@ -81,7 +84,7 @@ fn steps_chart(
         .map_err(|e| e.to_string())?;
     chart
         .configure_mesh()
-        .x_desc("environment steps")
+        .x_desc(x_desc)
         .x_label_formatter(&steps_label)
         .y_desc(y_desc)
         .label_style(("sans-serif", 14))
@@ -139,42 +142,49 @@ pub fn learning_curve(
         .chain(episodes.iter().map(|e| e.ret))
         .filter(finite)
         .fold(f64::NEG_INFINITY, f64::max);
-    steps_chart(path, title, "episode return", max_step, (lo, hi), |chart| {
-        let grey = RGBColor(120, 120, 120);
-        chart
-            .draw_series(
-                episodes
-                    .iter()
-                    .map(|e| Circle::new((e.step as f64, e.ret), 2, grey.mix(0.5).filled())),
-            )
-            .map_err(|e| e.to_string())?
-            .label("training episodes (with exploration noise)")
-            .legend(move |(x, y)| Circle::new((x + 10, y), 3, grey.filled()));
-        let band: Vec<(f64, f64)> = points
-            .iter()
-            .map(|p| (p.step as f64, p.mean + p.std))
-            .chain(points.iter().rev().map(|p| (p.step as f64, p.mean - p.std)))
-            .collect();
-        chart
-            .draw_series(std::iter::once(Polygon::new(band, BLUE.mix(0.15))))
-            .map_err(|e| e.to_string())?;
-        chart
-            .draw_series(LineSeries::new(
-                points.iter().map(|p| (p.step as f64, p.mean)),
-                BLUE.stroke_width(2),
-            ))
-            .map_err(|e| e.to_string())?
-            .label("evaluation: mean ± std, deterministic policy")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
-        chart
-            .draw_series(
-                points
-                    .iter()
-                    .map(|p| Circle::new((p.step as f64, p.mean), 3, BLUE.filled())),
-            )
-            .map_err(|e| e.to_string())?;
-        Ok(())
-    })
+    steps_chart(
+        path,
+        title,
+        (ENVIRONMENT_STEPS, "episode return"),
+        max_step,
+        (lo, hi),
+        |chart| {
+            let grey = RGBColor(120, 120, 120);
+            chart
+                .draw_series(
+                    episodes
+                        .iter()
+                        .map(|e| Circle::new((e.step as f64, e.ret), 2, grey.mix(0.5).filled())),
+                )
+                .map_err(|e| e.to_string())?
+                .label("training episodes (with exploration noise)")
+                .legend(move |(x, y)| Circle::new((x + 10, y), 3, grey.filled()));
+            let band: Vec<(f64, f64)> = points
+                .iter()
+                .map(|p| (p.step as f64, p.mean + p.std))
+                .chain(points.iter().rev().map(|p| (p.step as f64, p.mean - p.std)))
+                .collect();
+            chart
+                .draw_series(std::iter::once(Polygon::new(band, BLUE.mix(0.15))))
+                .map_err(|e| e.to_string())?;
+            chart
+                .draw_series(LineSeries::new(
+                    points.iter().map(|p| (p.step as f64, p.mean)),
+                    BLUE.stroke_width(2),
+                ))
+                .map_err(|e| e.to_string())?
+                .label("evaluation: mean ± std, deterministic policy")
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+            chart
+                .draw_series(
+                    points
+                        .iter()
+                        .map(|p| Circle::new((p.step as f64, p.mean), 3, BLUE.filled())),
+                )
+                .map_err(|e| e.to_string())?;
+            Ok(())
+        },
+    )
 }
 
 /// Draws the critic's estimates against the observed discounted returns to `path` (PNG,
@@ -248,7 +258,7 @@ pub fn q_vs_return(
 
 /// Draws groups of runs' evaluation curves to `path` (PNG, 900 x 500): `trainer compare`'s
 /// and `trainer report`'s plots. Each group is a line through its points' centres, with
-/// their bands; `y_desc` says what they are.
+/// their bands; `x_desc` says what the steps count and `y_desc` what the values are.
 ///
 /// ```
 /// use trainer::compare::CurvePoint;
@@ -257,13 +267,13 @@ pub fn q_vs_return(
 /// let path = dir.path().join("curves.png");
 /// let p = |step, centre| CurvePoint { step, centre, low: centre - 5.0, high: centre + 5.0, runs: 3 };
 /// let groups = [("paper ddpg", vec![p(5_000, 100.0), p(10_000, 300.0)])];
-/// compare_curves(&path, "cartpole-swingup", "evaluation return", &groups).unwrap();
+/// compare_curves(&path, "cartpole-swingup", ("plant steps", "evaluation return"), &groups).unwrap();
 /// assert!(std::fs::metadata(&path).unwrap().len() > 1000);
 /// ```
 pub fn compare_curves(
     path: &Path,
     title: &str,
-    y_desc: &str,
+    (x_desc, y_desc): (&str, &str),
     groups: &[(&str, Vec<crate::compare::CurvePoint>)],
 ) -> Result<(), String> {
     let points = || groups.iter().flat_map(|(_, curve)| curve.iter());
@@ -274,7 +284,7 @@ pub fn compare_curves(
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
             (lo.min(v), hi.max(v))
         });
-    steps_chart(path, title, y_desc, max_step, (lo, hi), |chart| {
+    steps_chart(path, title, (x_desc, y_desc), max_step, (lo, hi), |chart| {
         for (i, (label, curve)) in groups.iter().enumerate() {
             let colour = Palette99::pick(i).to_rgba();
             let band: Vec<(f64, f64)> = curve

@@ -392,8 +392,13 @@ impl Report {
             let path = out.join(format!("{stem}-curves.png"));
             let title = format!("{}: evaluation returns", table.env);
             artifacts::replace_with(&path, |tmp| {
-                crate::plot::compare_curves(tmp, &title, CURVE_BAND, &curves)
-                    .map_err(std::io::Error::other)
+                crate::plot::compare_curves(
+                    tmp,
+                    &title,
+                    (crate::plot::ENVIRONMENT_STEPS, CURVE_BAND),
+                    &curves,
+                )
+                .map_err(std::io::Error::other)
             })
             .map_err(io(&path))?;
             written.push(path);

@@ -677,6 +677,39 @@ fn compare_groups_runs_by_settings_and_reports_final_and_best_from_their_metrics
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(err.contains("pendulum") && err.contains("reacher"), "{err}");
+    // The same plant through its camera compares, in plant steps (4 per agent step here).
+    let camera = root.join("camera");
+    std::fs::create_dir(&camera).unwrap();
+    let config = std::fs::read_to_string(dirs[0].join("config.toml")).unwrap();
+    let config = config.replace("env = \"pendulum\"", "env = \"pixels:pendulum@4\"");
+    std::fs::write(camera.join("config.toml"), config).unwrap();
+    std::fs::copy(dirs[0].join("metrics.csv"), camera.join("metrics.csv")).unwrap();
+    let out = trainer(&["compare", "--json", &path(&dirs[0]), &path(&camera)]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let c: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(c["env"], "pendulum");
+    let (state, pixels) = (&c["groups"][0], &c["groups"][1]);
+    assert!(
+        state["label"]
+            .as_str()
+            .unwrap()
+            .starts_with("pendulum tiny"),
+        "{state}"
+    );
+    assert!(
+        pixels["label"]
+            .as_str()
+            .unwrap()
+            .starts_with("pixels:pendulum@4 tiny"),
+        "{pixels}"
+    );
+    let last = |g: &serde_json::Value| g["runs"][0]["final_eval"]["step"].as_u64().unwrap();
+    assert_eq!(last(pixels), 4 * last(state));
+    assert_eq!(pixels["final_mean"], state["final_mean"]);
     let out = trainer(&["compare", &path(&root.join("missing"))]);
     assert_eq!(out.status.code(), Some(2));
     assert_eq!(String::from_utf8_lossy(&out.stderr).lines().count(), 1);

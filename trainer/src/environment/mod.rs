@@ -278,6 +278,20 @@ impl EnvName {
         }
     }
 
+    /// Plant steps per agent step: a pixel task's action repeat, 1 for anything else.
+    ///
+    /// ```
+    /// use trainer::environment::EnvName;
+    /// let repeat = |name: &str| name.parse::<EnvName>().unwrap().action_repeat();
+    /// assert_eq!((repeat("pixels:reacher@4"), repeat("pixels:pendulum"), repeat("reacher")), (4, 3, 1));
+    /// ```
+    pub fn action_repeat(&self) -> u8 {
+        match self {
+            EnvName::Pixels(task) => task.action_repeat(),
+            _ => 1,
+        }
+    }
+
     /// The shape (height, width, channels) of an observation that is an image stack.
     ///
     /// ```
