@@ -55,6 +55,18 @@ pub const ELBOW_LIMIT: f64 = 3.0;
 pub const SUBSTEP: f64 = 0.01;
 /// Radius of the disc that targets are drawn from, m.
 pub const TARGET_RADIUS: f64 = 0.2;
+/// The largest cost of one step with the action in its bounds: the fingertip at its farthest
+/// from a target (`LINK + TIP + TARGET_RADIUS`, 0.41 m) and both actions at `+-1`: 2.41.
+///
+/// ```
+/// use envs::{Plant, reacher::{MAX_STEP_COST, Reacher}};
+/// let mut arm = Reacher::default();
+/// // Stretched out along +x, the target at the far side of its disc.
+/// arm.set_state(&[0.0, 0.0, 0.0, 0.0, -0.2, 0.0]);
+/// let (reward, _) = arm.advance(&[1.0, -1.0]);
+/// assert!(reward >= -MAX_STEP_COST && reward < -0.99 * MAX_STEP_COST);
+/// ```
+pub const MAX_STEP_COST: f64 = LINK + TIP + TARGET_RADIUS + 2.0;
 // The rejection sampler accepts with probability pi/4; 64 draws all fail with probability
 // below 1e-42, and a bounded loop keeps the plant free of unbounded work.
 const MAX_TARGET_DRAWS: usize = 64;

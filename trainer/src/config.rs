@@ -7,6 +7,8 @@
 //! | `zoo` | RL-Zoo `Pendulum-v1` DDPG | 400-300 | 256 | Gaussian 0.1 | 1e-3 / 1e-3 | 0.005 | 0.98 |
 //! | `tiny` | MCU-sized actors (RLtools' Pendulum setting; action at the critic's input) | 64-64 | 100 | Gaussian 0.1 | 1e-3 / 1e-3 | 0.005 | 0.99 |
 //! | `fujimoto` | Fujimoto et al. 2018 (TD3), section 6.1: "our DDPG", and with `--algo td3` TD3 itself; 10k random start steps, action at the critic's input, PyTorch's fan-in output initialisation | 400-300 | 100 | Gaussian 0.1 | 1e-3 / 1e-3 | 0.005 | 0.99 |
+//! | `pixels` | Lillicrap et al. 2015, section 7: the `paper` preset on 3 stacked 64x64 frames, action repeat 3 | three 3x3 convolutions of 32 filters per network, then 200-200, batch norm | 16 | OU 0.15 / 0.2 | 1e-4 / 1e-3, L2 1e-2 | 0.001 | 0.99 |
+//! | `drq` | Yarats et al. 2021 (DrQ-v2), cfgs/config.yaml and drqv2.py: shared encoder, shifts of 4 pixels, 3-step returns, twin critics, action repeat per task ([`drq_task`]), rewards in `[0, 1]` ([`drq_reward_scale`]) | the same convolutions, shared, a 50-wide layer-norm trunk, then 200-200 | 256 | Gaussian 1.0 to 0.1 | 1e-4 / 1e-4 | 0.01 | 0.99 |
 //!
 //! Each field is declared once, in [`config_fields!`]'s list: the same doc comment is its TOML
 //! documentation and its `--help` line, and the macro makes both [`Config`] (every field)
@@ -95,21 +97,26 @@ pub fn paper_reward_scale(env: &EnvName) -> f64 {
 
 /// The `drq` preset's reward scale on an environment: DrQ-v2's learning rate of 1e-4 is tuned
 /// for DeepMind Control's rewards, in `[0, 1]` per step, so the pendulum's cost of up to
-/// [`envs::pendulum::MAX_STEP_COST`] per step is scaled into `[-1, 0]`; the other plants'
-/// rewards are in `[0, 1]` already (1). Unscaled, the pendulum's values reach the hundreds,
-/// which the critic's steps of 1e-4 take thousands of updates to follow, and the actor
-/// saturates at one end meanwhile (BENCHMARKS.md, "The `drq` preset"). `--reward-scale` or a
-/// file's `reward_scale` goes over it.
+/// [`envs::pendulum::MAX_STEP_COST`] per step and the reacher's of up to
+/// [`envs::reacher::MAX_STEP_COST`] are scaled into `[-1, 0]`; cartpole's rewards are DMC's
+/// already, and mountain car keeps its own (1). Unscaled, the pendulum's values reach the
+/// hundreds, which the critic's steps of 1e-4 take thousands of updates to follow, and the
+/// actor saturates at one end meanwhile; the reacher's actor saturates at both actions' bounds
+/// (BENCHMARKS.md, "The `drq` preset"). `--reward-scale` or a file's `reward_scale` goes over
+/// it.
 ///
 /// ```
 /// use trainer::config::drq_reward_scale;
 /// let pendulum = drq_reward_scale(&"pixels:pendulum".parse().unwrap());
 /// assert!((pendulum - 1.0 / envs::pendulum::MAX_STEP_COST).abs() < 1e-15);
+/// let reacher = drq_reward_scale(&"pixels:reacher".parse().unwrap());
+/// assert!((reacher - 1.0 / 2.41).abs() < 1e-15);
 /// assert_eq!(drq_reward_scale(&"pixels:cartpole-swingup".parse().unwrap()), 1.0);
 /// ```
 pub fn drq_reward_scale(env: &EnvName) -> f64 {
     match env.plant() {
         Some(EnvId::Pendulum) => 1.0 / envs::pendulum::MAX_STEP_COST,
+        Some(EnvId::Reacher) => 1.0 / envs::reacher::MAX_STEP_COST,
         _ => 1.0,
     }
 }

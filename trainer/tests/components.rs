@@ -265,7 +265,7 @@ fn a_preset_in_a_toml_file_is_honoured_and_a_flag_goes_over_it() {
 }
 
 #[test]
-fn the_drq_preset_scales_pendulum_rewards_and_repeats_actions_per_task() {
+fn the_drq_preset_scales_pendulum_and_reacher_rewards_and_repeats_actions_per_task() {
     let drq_on = |env: &str, scale: Option<f64>| {
         let flags = Overrides {
             preset: Some(Preset::Drq),
@@ -282,7 +282,15 @@ fn the_drq_preset_scales_pendulum_rewards_and_repeats_actions_per_task() {
     assert_eq!(drq_on("pixels:pendulum", Some(1.0)).0, 1.0);
     let cartpole = drq_on("pixels:cartpole-swingup", None);
     assert_eq!(cartpole, (1.0, "pixels:cartpole-swingup@8".to_string()));
-    assert_eq!(drq_on("pixels:reacher", None).1, "pixels:reacher@4");
+    let reacher = drq_on("pixels:reacher", None);
+    assert_eq!(
+        reacher,
+        (
+            1.0 / envs::reacher::MAX_STEP_COST,
+            "pixels:reacher@4".to_string()
+        )
+    );
+    assert_eq!(drq_on("pixels:mountain-car", None).0, 1.0);
     assert_eq!(drq_on("pixels:reacher@3", None).1, "pixels:reacher@3");
     // The repeat is the task's: other presets keep the paper's.
     let flags = Overrides {
