@@ -663,8 +663,13 @@ fn run(cli: Cli) -> Result<(), Failure> {
                     .collect();
                 let title = format!("{}: evaluation returns", comparison.env);
                 artifacts::replace_with(png, |tmp| {
-                    plot::compare_curves(tmp, &title, ("plant steps", compare::CURVE_BAND), &curves)
-                        .map_err(std::io::Error::other)
+                    plot::compare_curves(
+                        tmp,
+                        &title,
+                        (compare::CURVE_STEPS, compare::CURVE_BAND),
+                        &curves,
+                    )
+                    .map_err(std::io::Error::other)
                 })
                 .map_err(|source| TrainError::Io {
                     path: png.clone(),

@@ -42,6 +42,9 @@ pub const MAX_METRICS_BYTES: u64 = 1 << 30;
 /// What the curves of [`Group::curve`] show, as their plot's axis says.
 pub const CURVE_BAND: &str = "evaluation return (mean over seeds; band: their range)";
 
+/// What the steps of [`Group::curve`] count, as their plot's axis says.
+pub const CURVE_STEPS: &str = "plant steps";
+
 /// The fields that do not split runs into groups: a seed and a budget are not settings.
 const NOT_SETTINGS: [&str; 4] = ["seed", "steps", "stop_reward_threshold", "checkpoint_freq"];
 
@@ -243,8 +246,8 @@ impl Comparison {
     /// runs are on one plant from its state and its pixels, each group's label starts with its
     /// environment's name.
     pub fn read(dirs: &[PathBuf], up_to: Option<u64>) -> Result<Comparison, CompareError> {
-        let mut keyed: Vec<(String, String, Vec<RunResult>)> = Vec::new();
-        let mut envs: Vec<String> = Vec::new();
+        // (settings, environment, label, runs) of each group, in the order of its first run.
+        let mut keyed: Vec<(String, String, String, Vec<RunResult>)> = Vec::new();
         let mut first: Option<(PathBuf, String, String)> = None;
         for dir in dirs {
             let config = read_config(dir)?;
@@ -278,29 +281,16 @@ impl Comparison {
                 CompareError::NoEvaluations(dir.clone(), when.unwrap_or_default())
             })?;
             let key = settings(&config).to_string();
-            match keyed.iter_mut().find(|(k, _, _)| *k == key) {
-                Some((_, _, runs)) => runs.push(run),
-                None => {
-                    keyed.push((key, label(&config), vec![run]));
-                    envs.push(env.clone());
-                }
+            match keyed.iter_mut().find(|(k, ..)| *k == key) {
+                Some((.., runs)) => runs.push(run),
+                None => keyed.push((key, env, label(&config), vec![run])),
             }
         }
-        let mixed = envs.iter().any(|e| *e != envs[0]);
-        let env = match first {
-            Some((_, env, task)) => {
-                if mixed {
-                    task
-                } else {
-                    env
-                }
-            }
-            None => String::new(),
-        };
+        let mixed = keyed.iter().any(|(_, e, ..)| *e != keyed[0].1);
+        let env = first.map_or_else(String::new, |(_, env, task)| if mixed { task } else { env });
         let groups = keyed
             .into_iter()
-            .zip(envs)
-            .map(|((_, l, runs), e)| (if mixed { format!("{e} {l}") } else { l }, runs))
+            .map(|(_, e, l, runs)| (if mixed { format!("{e} {l}") } else { l }, runs))
             .collect();
         Ok(Comparison::from_runs(groups, env, up_to))
     }

@@ -61,8 +61,8 @@ fn legend<'a, 'b: 'a>(
 }
 
 /// The frame of both step-axis plots: a 900 x 500 PNG at `path` with steps `0..max_step`
-/// across (counted as `x_desc` says) and the returns in `lo..hi` (widened by [`axis_range`]) up, the series that `draw`
-/// adds, and their legend in the lower right.
+/// across (counted as `x_desc` says) and the returns in `lo..hi` (widened by
+/// [`axis_range`]) up, the series that `draw` adds, and their legend in the lower right.
 fn steps_chart(
     path: &Path,
     title: &str,

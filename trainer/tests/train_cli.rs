@@ -667,23 +667,23 @@ fn compare_groups_runs_by_settings_and_reports_final_and_best_from_their_metrics
     let out = trainer(&at);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("no evaluation"));
-    let other = root.join("other");
-    std::fs::create_dir(&other).unwrap();
-    let config = std::fs::read_to_string(dirs[0].join("config.toml")).unwrap();
-    let config = config.replace("env = \"pendulum\"", "env = \"reacher\"");
-    std::fs::write(other.join("config.toml"), config).unwrap();
-    std::fs::copy(dirs[0].join("metrics.csv"), other.join("metrics.csv")).unwrap();
+    // Seed 0's run folder again, its config naming another environment.
+    let twin_on = |name: &str, env: &str| {
+        let twin = root.join(name);
+        std::fs::create_dir(&twin).unwrap();
+        let config = std::fs::read_to_string(dirs[0].join("config.toml")).unwrap();
+        let config = config.replace("env = \"pendulum\"", &format!("env = \"{env}\""));
+        std::fs::write(twin.join("config.toml"), config).unwrap();
+        std::fs::copy(dirs[0].join("metrics.csv"), twin.join("metrics.csv")).unwrap();
+        twin
+    };
+    let other = twin_on("other", "reacher");
     let out = trainer(&["compare", &path(&dirs[0]), &path(&other)]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(err.contains("pendulum") && err.contains("reacher"), "{err}");
     // The same plant through its camera compares, in plant steps (4 per agent step here).
-    let camera = root.join("camera");
-    std::fs::create_dir(&camera).unwrap();
-    let config = std::fs::read_to_string(dirs[0].join("config.toml")).unwrap();
-    let config = config.replace("env = \"pendulum\"", "env = \"pixels:pendulum@4\"");
-    std::fs::write(camera.join("config.toml"), config).unwrap();
-    std::fs::copy(dirs[0].join("metrics.csv"), camera.join("metrics.csv")).unwrap();
+    let camera = twin_on("camera", "pixels:pendulum@4");
     let out = trainer(&["compare", "--json", &path(&dirs[0]), &path(&camera)]);
     assert!(
         out.status.success(),

@@ -1,8 +1,9 @@
 //! A camera-fed policy on the MCU: boots the embedded image policy (`FIRMWARE_PIXEL_POLICY`,
 //! by default the `drq` preset's pendulum actor: 64x64x9 frames, three convolutions, then
-//! 1568-50 with layer norm and tanh, 50-200-200-1), replays every golden image (`FIRMWARE_PIXEL_GOLDEN`) through
-//! policy-core's int8 path, compares the action's bits with the host's and times each
-//! inference in SysTick ticks (its wraps counted: an inference is millions of instructions).
+//! 1568-50 with layer norm and tanh, 50-200-200-1), replays every golden image
+//! (`FIRMWARE_PIXEL_GOLDEN`) through policy-core's int8 path, compares the action's bits with
+//! the host's and times each inference in SysTick ticks (its wraps counted: an inference is
+//! millions of instructions).
 //! The scratch is a static of the sizes the policy's export reports
 //! (`PixelScratch<1568, 37952, 288>`), so its RAM is known before flashing.
 //!
