@@ -53,4 +53,14 @@ pub mod mcu {
     pub const WIDTH: usize = 64;
     /// Command history: the most sensor latency, in ticks, plus one.
     pub const QUEUE: usize = 16;
+
+    /// Layers of a camera policy: the `drq` preset's actor exactly (1568-50 trunk, 50-200,
+    /// 200-200, 200-1); the `pixels` preset's, one layer fewer, fits too.
+    pub const PIXEL_LAYERS: usize = 4;
+    /// Widest layer of a camera policy: the 7x7x32 features of the paper's encoder.
+    pub const PIXEL_WIDTH: usize = 7 * 7 * 32;
+    /// Feature-map bytes of a camera policy: the encoder's 31x31x32 and 15x15x32 maps.
+    pub const PIXEL_MAPS: usize = 31 * 31 * 32 + 15 * 15 * 32;
+    /// Patch values of a camera policy's widest convolution: 3x3 over 32 channels.
+    pub const PIXEL_PATCH: usize = 3 * 3 * 32;
 }

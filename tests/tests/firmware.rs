@@ -19,6 +19,7 @@ use std::time::{Duration, Instant};
 use controller::{Controller, mcu};
 use deployment::Arithmetic;
 use deployment::cost::{OpCount, PerPlant, TimingModel};
+use deployment::mcu::{PIXEL_LAYERS, PIXEL_MAPS, PIXEL_PATCH, PIXEL_WIDTH};
 use e2e_tests::{build_firmware, firmware_dir, fixture, target};
 use envs::{Env, Episode, pendulum::Pendulum};
 use firmware_sim::targets::TargetSpec;
@@ -631,8 +632,8 @@ camera_on_target! {
     pixels_cortex_m55_mps3_an547: "mps3-an547",
 }
 
-/// The firmware's capacities (`firmware/src/bin/pixels.rs`), which its export named.
-type Camera<'a> = PixelPolicy<'a, 4, 1568, { 31 * 31 * 32 + 15 * 15 * 32 }, 288>;
+/// The firmware's capacities (`deployment::mcu`), which its export named.
+type Camera<'a> = PixelPolicy<'a, PIXEL_LAYERS, PIXEL_WIDTH, PIXEL_MAPS, PIXEL_PATCH>;
 
 fn camera_policy_bit_exact_and_within_budget(machine: &str) {
     e2e_tests::require_qemu();

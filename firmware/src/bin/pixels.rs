@@ -33,10 +33,9 @@ static GOLDEN: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/pixel-golden.bi
 
 /// Capacities: the `drq` preset's actor exactly (its export's parity report names them); the
 /// `pixels` preset's actor, one dense layer fewer, fits them too.
-const LAYERS: usize = 4;
-const WIDTH: usize = 1568;
-const MAPS: usize = 31 * 31 * 32 + 15 * 15 * 32;
-const PATCH: usize = 3 * 3 * 32;
+use deployment::mcu::{
+    PIXEL_LAYERS as LAYERS, PIXEL_MAPS as MAPS, PIXEL_PATCH as PATCH, PIXEL_WIDTH as WIDTH,
+};
 /// The widest action the check reads.
 const MAX_ACT: usize = 4;
 
