@@ -9,6 +9,7 @@
 //!   An existing path that is not a regular file (a device, a pipe, a folder) is never
 //!   replaced; [`check_output`] also refuses an existing file a command would replace
 //!   unless it was asked to (`--force`).
+//! - [`c_array`]: a file's bytes as a C header and source, for C builds to embed.
 //! - [`register_font`]: the embedded DejaVu Sans for PNG plots, so no system fonts are needed.
 //! - [`exit`]: 0 ok, 1 the work ran and a check failed, 2 bad input or I/O.
 //! - [`stdout`] and [`outln!`]: results on standard output; a reader that goes away (`| head`)
@@ -25,6 +26,8 @@
 //! ```
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
+
+pub mod c_array;
 
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};

@@ -42,37 +42,44 @@ fn host_staticlib() -> PathBuf {
         .expect("cargo reports the staticlib")
 }
 
+/// Compiles `sources` with the host staticlib, ASan and UBSan, into `exe`.
+fn compile(sources: &[PathBuf], include: &[&Path], exe: &Path) {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut gcc = Command::new("gcc");
+    gcc.args([
+        "-std=c11",
+        "-O1",
+        "-g",
+        "-Wall",
+        "-Wextra",
+        "-Werror",
+        "-fsanitize=address,undefined",
+        "-fno-sanitize-recover=all",
+        "-fno-omit-frame-pointer",
+    ]);
+    for i in std::iter::once(&dir.join("include").as_path()).chain(include) {
+        gcc.arg("-I").arg(i);
+    }
+    let out = gcc
+        .args(sources)
+        .arg(host_staticlib())
+        .args(["-lpthread", "-ldl", "-lm", "-o"])
+        .arg(exe)
+        .output()
+        .expect("gcc not found: install it (apt-get install -y gcc, as .ci/run does)");
+    assert!(
+        out.status.success(),
+        "gcc failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 #[test]
 fn c_program_replays_golden_vectors_and_every_hostile_call_is_an_error_code() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR"));
     let fixtures = dir.join("../tests/fixtures/policies");
-    let lib = host_staticlib();
     let exe = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("c_host_test");
-    let gcc = Command::new("gcc")
-        .args([
-            "-std=c11",
-            "-O1",
-            "-g",
-            "-Wall",
-            "-Wextra",
-            "-Werror",
-            "-fsanitize=address,undefined",
-            "-fno-sanitize-recover=all",
-            "-fno-omit-frame-pointer",
-        ])
-        .arg("-I")
-        .arg(dir.join("include"))
-        .arg(dir.join("tests/c/host_test.c"))
-        .arg(&lib)
-        .args(["-lpthread", "-ldl", "-lm", "-o"])
-        .arg(&exe)
-        .output()
-        .expect("gcc not found: install it (apt-get install -y gcc, as .ci/run does)");
-    assert!(
-        gcc.status.success(),
-        "gcc failed:\n{}",
-        String::from_utf8_lossy(&gcc.stderr)
-    );
+    compile(&[dir.join("tests/c/host_test.c")], &[], &exe);
     let run = Command::new(&exe)
         .arg(fixtures.join("pendulum-td3-tiny.policy"))
         .arg(fixtures.join("pendulum-td3-tiny.policy.golden"))
@@ -97,6 +104,37 @@ fn c_program_replays_golden_vectors_and_every_hostile_call_is_an_error_code() {
     ] {
         assert!(stdout.contains(line), "missing `{line}` in:\n{stdout}");
     }
+}
+
+#[test]
+fn a_policy_and_a_config_compiled_in_as_c_arrays_boot_the_control_task() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let fixtures = dir.join("../tests/fixtures/policies");
+    let tmp = tempfile::tempdir().expect("a temporary folder");
+    let mut sources = vec![dir.join("tests/c/embedded_test.c")];
+    for (fixture, name) in [
+        ("pendulum-td3-tiny.policy", "pendulum.policy"),
+        ("pendulum.config", "pendulum.config"),
+    ] {
+        let bytes = std::fs::read(fixtures.join(fixture)).expect("the fixture");
+        let out = tmp.path().join(name);
+        for (path, text) in artifacts::c_array::render(&out, &bytes, "c_host.rs") {
+            std::fs::write(&path, text).expect("write the C array");
+            if path.extension().is_some_and(|e| e == "c") {
+                sources.push(path);
+            }
+        }
+    }
+    let exe = tmp.path().join("embedded_test");
+    compile(&sources, &[tmp.path()], &exe);
+    let run = Command::new(&exe).output().expect("run the C test");
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        run.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    assert!(stdout.contains("embedded: booted from"), "{stdout}");
 }
 
 #[test]

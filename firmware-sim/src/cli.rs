@@ -139,6 +139,8 @@ enum Command {
     ///
     ///   firmware-sim bundle --scenario pendulum --out pendulum.config
     ///
+    ///   firmware-sim bundle --scenario pendulum --out pendulum.config --c-array   # + .h and .c
+    ///
     ///   FIRMWARE_CONFIG=$PWD/pendulum.config cargo run --release   # in firmware/
     Bundle {
         /// Built-in scenario or a TOML file.
@@ -150,7 +152,11 @@ enum Command {
         /// The file to write (atomically).
         #[arg(long)]
         out: PathBuf,
-        /// Replace OUT if it exists.
+        /// Also write OUT.h and OUT.c: the config as an aligned `const uint8_t` array that a
+        /// C build compiles in (its name is OUT's file name with `_` for other characters).
+        #[arg(long)]
+        c_array: bool,
+        /// Replace OUT (and OUT.h, OUT.c) if they exist.
         #[arg(long)]
         force: bool,
     },
@@ -281,14 +287,26 @@ fn execute<M: Model>(cli: Cli) -> Result<u8, String> {
             scenario,
             no_filter,
             out,
+            c_array,
             force,
         } => {
-            artifacts::check_output(&out, force).map_err(|e| e.to_string())?;
+            let c_files = artifacts::c_array::paths(&out);
+            let outputs = std::iter::once(&out).chain(c_files.iter().filter(|_| c_array));
+            for p in outputs {
+                artifacts::check_output(p, force).map_err(|e| e.to_string())?;
+            }
             let scenario = Scenario::load(&scenario)
                 .and_then(Scenario::resolve_for::<M>)
                 .map_err(|e| e.to_string())?;
             let bytes = scenario.deployment_bytes(!no_filter);
             artifacts::write_atomic(&out, &bytes).map_err(|e| format!("{}: {e}", out.display()))?;
+            if c_array {
+                for (path, text) in artifacts::c_array::render(&out, &bytes, "firmware-sim bundle")
+                {
+                    artifacts::write_atomic(&path, text.as_bytes())
+                        .map_err(|e| format!("{}: {e}", path.display()))?;
+                }
+            }
             artifacts::outln!("{}: {} bytes", out.display(), bytes.len());
             return Ok(exit::OK);
         }

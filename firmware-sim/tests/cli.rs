@@ -488,3 +488,33 @@ fn a_baseline_fails_the_run_when_a_figure_grows_beyond_the_tolerance() {
         "{err}"
     );
 }
+
+#[test]
+fn bundle_writes_the_config_as_a_c_array_beside_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("pendulum.config");
+    let o = firmware_sim(&[
+        "bundle",
+        "--scenario",
+        "pendulum",
+        "--out",
+        out.to_str().unwrap(),
+        "--c-array",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let config = std::fs::read(&out).unwrap();
+    let [h, c] = artifacts::c_array::paths(&out);
+    let header = std::fs::read_to_string(&h).unwrap();
+    let source = std::fs::read_to_string(&c).unwrap();
+    assert!(
+        header.contains(&format!("#define PENDULUM_CONFIG_LEN {}u", config.len()))
+            && header.contains("extern const uint8_t pendulum_config[PENDULUM_CONFIG_LEN];"),
+        "{header}"
+    );
+    let listed: Vec<u8> = source
+        .split(|ch: char| !ch.is_ascii_alphanumeric())
+        .filter_map(|t| t.strip_prefix("0x"))
+        .map(|t| u8::from_str_radix(t, 16).unwrap())
+        .collect();
+    assert_eq!(listed, config, "the array holds the config's bytes");
+}

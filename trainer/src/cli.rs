@@ -174,6 +174,7 @@ enum Command {
     ///
     ///   trainer export --run runs/pendulum --out pendulum.policy
     ///   trainer export --run runs/pixels-pendulum --out camera.policy --golden 8 --episodes 50
+    ///   trainer export --run runs/pendulum --out pendulum.policy --c-array   # + .h and .c
     #[command(verbatim_doc_comment)]
     Export {
         /// The run folder.
@@ -192,7 +193,11 @@ enum Command {
         /// preset), at most the run's held-out states.
         #[arg(long, default_value_t = 64)]
         golden: usize,
-        /// Replace OUT, OUT.golden and OUT.parity.json if they exist.
+        /// Also write OUT.h and OUT.c: the policy as an aligned `const uint8_t` array that a
+        /// C build compiles in (its name is OUT's file name with `_` for other characters).
+        #[arg(long)]
+        c_array: bool,
+        /// Replace OUT, OUT.golden, OUT.parity.json (and OUT.h, OUT.c) if they exist.
         #[arg(long)]
         force: bool,
     },
@@ -512,6 +517,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             int8_only,
             episodes,
             golden,
+            c_array,
             force,
         } => {
             let options = ExportOptions {
@@ -521,7 +527,20 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 force,
                 ..ExportOptions::default()
             };
+            let c_paths = artifacts::c_array::paths(&out);
+            if c_array {
+                for p in &c_paths {
+                    artifacts::check_output(p, force).map_err(|e| bad(e.to_string()))?;
+                }
+            }
             let r = export_run(&run, &out, &options)?;
+            if c_array {
+                let bytes = artifacts::read_bounded(&out, MAX_POLICY_BYTES)?;
+                for (path, text) in artifacts::c_array::render(&out, &bytes, "trainer export") {
+                    artifacts::write_atomic(&path, text.as_bytes())
+                        .map_err(|source| TrainError::Io { path, source })?;
+                }
+            }
             for w in &r.warnings {
                 eprintln!("trainer: warning: {w}");
             }

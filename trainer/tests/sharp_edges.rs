@@ -648,3 +648,47 @@ mod random_specs {
         }
     }
 }
+
+#[test]
+fn export_writes_the_policy_as_a_c_array_and_replaces_no_header_it_was_not_told_to() {
+    let f = fixture();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run.policy");
+    let [h, c] = artifacts::c_array::paths(&out);
+    std::fs::write(&h, b"mine").unwrap();
+    let args = [
+        "export",
+        "--run",
+        s(&f.run),
+        "--out",
+        s(&out),
+        "--episodes",
+        "1",
+        "--c-array",
+    ];
+    refused(&args, "exists; pass --force to replace it");
+    assert!(
+        !out.exists() && !c.exists(),
+        "nothing written when one output is refused"
+    );
+    assert_eq!(std::fs::read(&h).unwrap(), b"mine");
+    let done = trainer(&[&args[..], &["--force"]].concat());
+    assert!(
+        done.status.success(),
+        "{}",
+        String::from_utf8_lossy(&done.stderr)
+    );
+    let policy = std::fs::read(&out).unwrap();
+    let header = std::fs::read_to_string(&h).unwrap();
+    let source = std::fs::read_to_string(&c).unwrap();
+    assert!(
+        header.contains(&format!("#define RUN_POLICY_LEN {}u", policy.len())),
+        "{header}"
+    );
+    let listed: Vec<u8> = source
+        .split(|ch: char| !ch.is_ascii_alphanumeric())
+        .filter_map(|t| t.strip_prefix("0x"))
+        .map(|t| u8::from_str_radix(t, 16).unwrap())
+        .collect();
+    assert_eq!(listed, policy, "the array holds the file's bytes");
+}
