@@ -115,6 +115,17 @@
 #define DDPG_TICK_INFEASIBLE (1 << 7)
 
 /**
+ * The longest tick frame either way, bytes, its delimiter included: a C firmware's receive
+ * buffer for ticks.
+ */
+#define DDPG_LINK_MAX_TICK_FRAME 128
+
+/**
+ * The most sensor channels a tick's sample carries.
+ */
+#define DDPG_LINK_MAX_SAMPLE 6
+
+/**
  * What a call did: `DDPG_OK`, or why it refused. Codes are stable: new ones are only added.
  */
 typedef enum {
@@ -142,6 +153,10 @@ typedef enum {
    * A length is too large for memory.
    */
   DDPG_ERR_LENGTH = 5,
+  /**
+   * The output buffer cannot hold what is to be written.
+   */
+  DDPG_ERR_BUFFER_TOO_SMALL = 6,
   /**
    * Not a policy file (bad magic).
    */
@@ -226,7 +241,47 @@ typedef enum {
    * No golden record of that index, or a buffer of the wrong length for it.
    */
   DDPG_ERR_GOLDEN_RANGE = 51,
+  /**
+   * A link frame from the host did not decode (bad COBS or postcard).
+   */
+  DDPG_ERR_LINK_MALFORMED = 60,
 } ddpg_error;
+
+/**
+ * Which frame the host sent.
+ */
+typedef enum {
+  /**
+   * Boot the control task from `policy` and `config`.
+   */
+  DDPG_HOST_BOOT = 0,
+  /**
+   * A new episode.
+   */
+  DDPG_HOST_RESET = 1,
+  /**
+   * One tick, with `sample` (or none, when `has_sample` is 0).
+   */
+  DDPG_HOST_TICK = 2,
+} ddpg_host_kind;
+
+/**
+ * Why a frame from the host was refused, for [`ddpg_link_bad_frame`].
+ */
+typedef enum {
+  /**
+   * It did not decode.
+   */
+  DDPG_LINK_MALFORMED = 0,
+  /**
+   * It was longer than the receive buffer.
+   */
+  DDPG_LINK_TOO_LONG = 1,
+  /**
+   * It came out of order (a tick before boot, a second boot).
+   */
+  DDPG_LINK_OUT_OF_ORDER = 2,
+} ddpg_link_refusal;
 
 /**
  * One tick of the control task ([`ddpg_controller_tick`]).
@@ -253,6 +308,44 @@ typedef struct {
    */
   uint16_t status;
 } ddpg_tick;
+
+/**
+ * A decoded host frame ([`ddpg_link_decode`]).
+ */
+typedef struct {
+  /**
+   * Which frame.
+   */
+  ddpg_host_kind kind;
+  /**
+   * Boot: the policy file's bytes, in place in the decoded buffer.
+   */
+  const uint8_t *policy;
+  /**
+   * Boot: the policy file's length.
+   */
+  size_t policy_len;
+  /**
+   * Boot: the deployment config's bytes, in place in the decoded buffer (after the policy).
+   */
+  const uint8_t *config;
+  /**
+   * Boot: the deployment config's length.
+   */
+  size_t config_len;
+  /**
+   * Tick: 1 if a sample arrived, 0 if none did.
+   */
+  uint8_t has_sample;
+  /**
+   * Tick: the sample's channels in state order (NaN: a missing channel).
+   */
+  double sample[DDPG_LINK_MAX_SAMPLE];
+  /**
+   * Tick: how many of `sample` are set.
+   */
+  size_t sample_len;
+} ddpg_host_frame;
 
 #ifdef __cplusplus
 extern "C" {
@@ -436,6 +529,69 @@ ddpg_error ddpg_golden_image(const uint8_t *golden,
  * a NUL-terminated string in static memory.
  */
 const char *ddpg_error_message(int error);
+
+/**
+ * Decodes one frame from the host (COBS, with or without its zero delimiter) in place in
+ * `frame` into `out`. A boot frame's `policy` and `config` then point into `frame`.
+ *
+ * # Safety
+ * `frame` points at `len` writable bytes that outlive the use of `out`'s pointers, `out` at
+ * a writable [`ddpg_host_frame`] (or either is null).
+ */
+ddpg_error ddpg_link_decode(uint8_t *frame, size_t len, ddpg_host_frame *out);
+
+/**
+ * The target's first frame: it listens, and its SysTick calibration (`instructions` of a
+ * counted loop took `ticks`).
+ *
+ * # Safety
+ * `out` points at `cap` writable bytes and `written` at a writable `size_t` (or are null).
+ */
+ddpg_error ddpg_link_ready(uint32_t instructions,
+                           uint32_t ticks,
+                           uint8_t *out,
+                           size_t cap,
+                           size_t *written);
+
+/**
+ * The boot's outcome: `error` is what [`ddpg_controller_boot`](crate::ddpg_controller_boot)
+ * returned (its message goes to the host when it is not `DDPG_OK`).
+ *
+ * # Safety
+ * As for [`ddpg_link_ready`].
+ */
+ddpg_error ddpg_link_booted(int error, uint8_t *out, size_t cap, size_t *written);
+
+/**
+ * The answer to a reset.
+ *
+ * # Safety
+ * As for [`ddpg_link_ready`].
+ */
+ddpg_error ddpg_link_reset(uint8_t *out, size_t cap, size_t *written);
+
+/**
+ * The answer to a tick: what [`ddpg_controller_tick`](crate::ddpg_controller_tick) wrote,
+ * and the SysTick ticks the call took.
+ *
+ * # Safety
+ * `tick` points at a readable [`ddpg_tick`] (or is null); the rest as for
+ * [`ddpg_link_ready`].
+ */
+ddpg_error ddpg_link_tick(const ddpg_tick *tick,
+                          uint32_t ticks,
+                          uint8_t *out,
+                          size_t cap,
+                          size_t *written);
+
+/**
+ * The answer to a frame that was refused, and why.
+ *
+ * # Safety
+ * As for [`ddpg_link_ready`]; `why` is one of [`ddpg_link_refusal`]'s values (another is
+ * answered as malformed).
+ */
+ddpg_error ddpg_link_bad_frame(int why, uint8_t *out, size_t cap, size_t *written);
 
 #ifdef __cplusplus
 }  // extern "C"

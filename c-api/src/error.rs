@@ -28,6 +28,8 @@ pub enum ddpg_error {
     DDPG_ERR_NOT_LOADED = 4,
     /// A length is too large for memory.
     DDPG_ERR_LENGTH = 5,
+    /// The output buffer cannot hold what is to be written.
+    DDPG_ERR_BUFFER_TOO_SMALL = 6,
     /// Not a policy file (bad magic).
     DDPG_ERR_BAD_MAGIC = 10,
     /// A policy format version this build does not read.
@@ -70,6 +72,8 @@ pub enum ddpg_error {
     DDPG_ERR_GOLDEN = 50,
     /// No golden record of that index, or a buffer of the wrong length for it.
     DDPG_ERR_GOLDEN_RANGE = 51,
+    /// A link frame from the host did not decode (bad COBS or postcard).
+    DDPG_ERR_LINK_MALFORMED = 60,
 }
 
 /// The one-line message of the code `error` (a [`ddpg_error`]; any other value has one too):
@@ -87,6 +91,7 @@ pub extern "C" fn ddpg_error_message(error: c_int) -> *const c_char {
         DDPG_ERR_STORAGE_TOO_SMALL => c"the storage is smaller than its DDPG_*_SIZE",
         DDPG_ERR_NOT_LOADED => c"the storage holds no loaded object of this kind",
         DDPG_ERR_LENGTH => c"a length is too large for memory",
+        DDPG_ERR_BUFFER_TOO_SMALL => c"the output buffer is too small",
         DDPG_ERR_BAD_MAGIC => c"not a policy file (bad magic)",
         DDPG_ERR_UNSUPPORTED_VERSION => c"unsupported policy format version",
         DDPG_ERR_TRUNCATED => c"policy file is truncated",
@@ -108,13 +113,14 @@ pub extern "C" fn ddpg_error_message(error: c_int) -> *const c_char {
         DDPG_ERR_FILTER => c"the safety filter could not be built",
         DDPG_ERR_GOLDEN => c"not a golden-vector file, or a corrupted one",
         DDPG_ERR_GOLDEN_RANGE => c"golden record index or buffer length out of range",
+        DDPG_ERR_LINK_MALFORMED => c"link frame is malformed (bad COBS or postcard)",
     };
     m.as_ptr()
 }
 
 impl ddpg_error {
     /// Every code, for reading one back from an integer without trusting it.
-    const ALL: [ddpg_error; 27] = {
+    const ALL: [ddpg_error; 29] = {
         use ddpg_error::*;
         [
             DDPG_OK,
@@ -123,6 +129,7 @@ impl ddpg_error {
             DDPG_ERR_STORAGE_TOO_SMALL,
             DDPG_ERR_NOT_LOADED,
             DDPG_ERR_LENGTH,
+            DDPG_ERR_BUFFER_TOO_SMALL,
             DDPG_ERR_BAD_MAGIC,
             DDPG_ERR_UNSUPPORTED_VERSION,
             DDPG_ERR_TRUNCATED,
@@ -144,6 +151,7 @@ impl ddpg_error {
             DDPG_ERR_FILTER,
             DDPG_ERR_GOLDEN,
             DDPG_ERR_GOLDEN_RANGE,
+            DDPG_ERR_LINK_MALFORMED,
         ]
     };
 }

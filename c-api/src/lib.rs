@@ -53,9 +53,11 @@
 extern crate std;
 
 mod error;
+mod link;
 mod slot;
 
 pub use error::{ddpg_error, ddpg_error_message};
+pub use link::*;
 
 use controller::{BootError, Controller};
 use core::ffi::c_void;
