@@ -36,26 +36,6 @@
 
 #if defined(DDPG_POINTER_WIDTH_32)
 /**
- * Bytes of storage for a camera policy ([`ddpg_pixel_policy_load`]) on a 32-bit target:
- * mostly its feature maps (`deployment::mcu`'s capacities: the `drq` preset's actor).
- */
-#define DDPG_PIXEL_POLICY_SIZE 48672
-#endif
-
-#if defined(DDPG_POINTER_WIDTH_64)
-/**
- * Bytes of storage for a camera policy ([`ddpg_pixel_policy_load`]) on a 64-bit target.
- */
-#define DDPG_PIXEL_POLICY_SIZE 49264
-#endif
-
-/**
- * Alignment of a camera policy's storage, bytes.
- */
-#define DDPG_PIXEL_POLICY_ALIGN 16
-
-#if defined(DDPG_POINTER_WIDTH_32)
-/**
  * Bytes of storage for the control task ([`ddpg_controller_boot`]) on a 32-bit target.
  */
 #define DDPG_CONTROLLER_SIZE 2624
@@ -113,6 +93,28 @@
  * The hard filter problem was infeasible; the slack was used.
  */
 #define DDPG_TICK_INFEASIBLE (1 << 7)
+
+#if (defined(DDPG_CAMERA) && defined(DDPG_POINTER_WIDTH_32))
+/**
+ * Bytes of storage for a camera policy ([`ddpg_pixel_policy_load`]) on a 32-bit target:
+ * mostly its feature maps (`deployment::mcu`'s capacities: the `drq` preset's actor).
+ */
+#define DDPG_PIXEL_POLICY_SIZE 48672
+#endif
+
+#if (defined(DDPG_CAMERA) && defined(DDPG_POINTER_WIDTH_64))
+/**
+ * Bytes of storage for a camera policy ([`ddpg_pixel_policy_load`]) on a 64-bit target.
+ */
+#define DDPG_PIXEL_POLICY_SIZE 49264
+#endif
+
+#if defined(DDPG_CAMERA)
+/**
+ * Alignment of a camera policy's storage, bytes.
+ */
+#define DDPG_PIXEL_POLICY_ALIGN 16
+#endif
 
 /**
  * The longest tick frame either way, bytes, its delimiter included: a C firmware's receive
@@ -400,41 +402,6 @@ ddpg_error ddpg_policy_act(void *storage,
                            size_t action_len);
 
 /**
- * Loads a camera policy into `storage` (`DDPG_PIXEL_POLICY_SIZE` bytes aligned to
- * `DDPG_PIXEL_POLICY_ALIGN`: its feature maps are there too) after checking it completely.
- *
- * # Safety
- * As for [`ddpg_policy_load`].
- */
-ddpg_error ddpg_pixel_policy_load(void *storage,
-                                  size_t storage_len,
-                                  const uint8_t *policy,
-                                  size_t policy_len);
-
-/**
- * The image size in bytes (`height * width * channels`, channels last) and the action size
- * of the camera policy in `storage`.
- *
- * # Safety
- * As for [`ddpg_policy_dims`], with storage from [`ddpg_pixel_policy_load`].
- */
-ddpg_error ddpg_pixel_policy_dims(void *storage, size_t *image_len, size_t *act_dim);
-
-/**
- * One action of the camera policy in `storage` from one image (`image_len` bytes as
- * [`ddpg_pixel_policy_dims`] gives them), bit-identical to the host's and every core's.
- *
- * # Safety
- * As for [`ddpg_policy_act`], with storage from [`ddpg_pixel_policy_load`] and `image`
- * pointing at `image_len` readable bytes.
- */
-ddpg_error ddpg_pixel_policy_act(void *storage,
-                                 const uint8_t *image,
-                                 size_t image_len,
-                                 float *action,
-                                 size_t action_len);
-
-/**
  * Boots the control task into `storage` (`DDPG_CONTROLLER_SIZE` bytes aligned to
  * `DDPG_CONTROLLER_ALIGN`) from a policy file and a deployment config (`firmware-sim
  * bundle` writes both), checking each completely and that they belong together, then resets
@@ -523,6 +490,47 @@ ddpg_error ddpg_golden_image(const uint8_t *golden,
                              const uint8_t **image,
                              uint32_t *action_bits,
                              size_t act_len);
+
+#if defined(DDPG_CAMERA)
+/**
+ * Loads a camera policy into `storage` (`DDPG_PIXEL_POLICY_SIZE` bytes aligned to
+ * `DDPG_PIXEL_POLICY_ALIGN`: its feature maps are there too) after checking it completely.
+ *
+ * # Safety
+ * As for [`ddpg_policy_load`].
+ */
+ddpg_error ddpg_pixel_policy_load(void *storage,
+                                  size_t storage_len,
+                                  const uint8_t *policy,
+                                  size_t policy_len);
+#endif
+
+#if defined(DDPG_CAMERA)
+/**
+ * The image size in bytes (`height * width * channels`, channels last) and the action size
+ * of the camera policy in `storage`.
+ *
+ * # Safety
+ * As for [`ddpg_policy_dims`], with storage from [`ddpg_pixel_policy_load`].
+ */
+ddpg_error ddpg_pixel_policy_dims(void *storage, size_t *image_len, size_t *act_dim);
+#endif
+
+#if defined(DDPG_CAMERA)
+/**
+ * One action of the camera policy in `storage` from one image (`image_len` bytes as
+ * [`ddpg_pixel_policy_dims`] gives them), bit-identical to the host's and every core's.
+ *
+ * # Safety
+ * As for [`ddpg_policy_act`], with storage from [`ddpg_pixel_policy_load`] and `image`
+ * pointing at `image_len` readable bytes.
+ */
+ddpg_error ddpg_pixel_policy_act(void *storage,
+                                 const uint8_t *image,
+                                 size_t image_len,
+                                 float *action,
+                                 size_t action_len);
+#endif
 
 /**
  * The one-line message of the code `error` (a [`ddpg_error`]; any other value has one too):

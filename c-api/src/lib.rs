@@ -52,10 +52,14 @@
 #[cfg(not(target_os = "none"))]
 extern crate std;
 
+#[cfg(feature = "camera")]
+mod camera;
 mod error;
 mod link;
 mod slot;
 
+#[cfg(feature = "camera")]
+pub use camera::*;
 pub use error::{ddpg_error, ddpg_error_message};
 pub use link::*;
 
@@ -63,22 +67,13 @@ use controller::{BootError, Controller};
 use core::ffi::c_void;
 use deployment::mcu;
 use policy_core::golden::{GoldenError, GoldenVectors};
-use policy_core::{PixelPolicy, PixelScratch, Policy, Scratch};
+use policy_core::{Policy, Scratch};
 use slot::{Slot, bytes, bytes_mut, slot_at, write_slot};
 
 type StatePolicy = (
     Policy<'static, { mcu::LAYERS }, { mcu::WIDTH }>,
     Scratch<{ mcu::WIDTH }>,
 );
-type CameraScratch = PixelScratch<{ mcu::PIXEL_WIDTH }, { mcu::PIXEL_MAPS }, { mcu::PIXEL_PATCH }>;
-type Camera = PixelPolicy<
-    'static,
-    { mcu::PIXEL_LAYERS },
-    { mcu::PIXEL_WIDTH },
-    { mcu::PIXEL_MAPS },
-    { mcu::PIXEL_PATCH },
->;
-type CameraPolicy = (Camera, CameraScratch);
 type ControlTask = Option<Controller<'static, { mcu::LAYERS }, { mcu::WIDTH }, { mcu::QUEUE }>>;
 
 /// Bytes of storage for a state policy ([`ddpg_policy_load`]) on a 32-bit target.
@@ -89,16 +84,6 @@ pub const DDPG_POLICY_SIZE: usize = 1024;
 pub const DDPG_POLICY_SIZE: usize = 1536;
 /// Alignment of a state policy's storage, bytes.
 pub const DDPG_POLICY_ALIGN: usize = 16;
-
-/// Bytes of storage for a camera policy ([`ddpg_pixel_policy_load`]) on a 32-bit target:
-/// mostly its feature maps (`deployment::mcu`'s capacities: the `drq` preset's actor).
-#[cfg(target_pointer_width = "32")]
-pub const DDPG_PIXEL_POLICY_SIZE: usize = 48672;
-/// Bytes of storage for a camera policy ([`ddpg_pixel_policy_load`]) on a 64-bit target.
-#[cfg(target_pointer_width = "64")]
-pub const DDPG_PIXEL_POLICY_SIZE: usize = 49264;
-/// Alignment of a camera policy's storage, bytes.
-pub const DDPG_PIXEL_POLICY_ALIGN: usize = 16;
 
 /// Bytes of storage for the control task ([`ddpg_controller_boot`]) on a 32-bit target.
 #[cfg(target_pointer_width = "32")]
@@ -113,8 +98,6 @@ pub const DDPG_CONTROLLER_ALIGN: usize = 16;
 const _: () = {
     assert!(DDPG_POLICY_SIZE == core::mem::size_of::<Slot<StatePolicy>>());
     assert!(DDPG_POLICY_ALIGN == core::mem::align_of::<Slot<StatePolicy>>());
-    assert!(DDPG_PIXEL_POLICY_SIZE == core::mem::size_of::<Slot<CameraPolicy>>());
-    assert!(DDPG_PIXEL_POLICY_ALIGN == core::mem::align_of::<Slot<CameraPolicy>>());
     assert!(DDPG_CONTROLLER_SIZE == core::mem::size_of::<Slot<ControlTask>>());
     assert!(DDPG_CONTROLLER_ALIGN == core::mem::align_of::<Slot<ControlTask>>());
 };
@@ -180,7 +163,8 @@ pub unsafe extern "C" fn ddpg_policy_check(policy: *const u8, policy_len: usize)
     };
     match Policy::<{ mcu::LAYERS }, { mcu::WIDTH }>::load(policy) {
         Ok(_) => ddpg_error::DDPG_OK,
-        Err(policy_core::LoadError::Images) => match Camera::load(policy) {
+        #[cfg(feature = "camera")]
+        Err(policy_core::LoadError::Images) => match camera::Camera::load(policy) {
             Ok(_) => ddpg_error::DDPG_OK,
             Err(e) => e.into(),
         },
@@ -260,83 +244,6 @@ pub unsafe extern "C" fn ddpg_policy_act(
             let obs = bytes(obs, obs_len)?;
             let action = bytes_mut(action, action_len)?;
             Ok(policy.act(obs, scratch, action)?)
-        };
-        run().err().unwrap_or(ddpg_error::DDPG_OK)
-    }
-}
-
-/// Loads a camera policy into `storage` (`DDPG_PIXEL_POLICY_SIZE` bytes aligned to
-/// `DDPG_PIXEL_POLICY_ALIGN`: its feature maps are there too) after checking it completely.
-///
-/// # Safety
-/// As for [`ddpg_policy_load`].
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn ddpg_pixel_policy_load(
-    storage: *mut c_void,
-    storage_len: usize,
-    policy: *const u8,
-    policy_len: usize,
-) -> ddpg_error {
-    // SAFETY: the caller's contract; the scratch is written in place, never on the stack
-    // (48 KB).
-    unsafe {
-        write_slot::<CameraPolicy>(storage, storage_len, |slot| {
-            let policy = bytes(policy, policy_len)?;
-            let loaded = Camera::load(policy)?;
-            let p = slot.as_mut_ptr();
-            core::ptr::addr_of_mut!((*p).0).write(loaded);
-            slot::zero(core::ptr::addr_of_mut!((*p).1));
-            Ok(())
-        })
-    }
-}
-
-/// The image size in bytes (`height * width * channels`, channels last) and the action size
-/// of the camera policy in `storage`.
-///
-/// # Safety
-/// As for [`ddpg_policy_dims`], with storage from [`ddpg_pixel_policy_load`].
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn ddpg_pixel_policy_dims(
-    storage: *mut c_void,
-    image_len: *mut usize,
-    act_dim: *mut usize,
-) -> ddpg_error {
-    // SAFETY: the caller's contract.
-    unsafe {
-        let (policy, _) = match slot_at::<CameraPolicy>(storage) {
-            Ok(s) => s,
-            Err(e) => return e,
-        };
-        let h = policy.header();
-        slot::write_dims(image_len, act_dim, h.obs_dim.into(), h.act_dim.into())
-    }
-}
-
-/// One action of the camera policy in `storage` from one image (`image_len` bytes as
-/// [`ddpg_pixel_policy_dims`] gives them), bit-identical to the host's and every core's.
-///
-/// # Safety
-/// As for [`ddpg_policy_act`], with storage from [`ddpg_pixel_policy_load`] and `image`
-/// pointing at `image_len` readable bytes.
-#[unsafe(no_mangle)]
-pub unsafe extern "C" fn ddpg_pixel_policy_act(
-    storage: *mut c_void,
-    image: *const u8,
-    image_len: usize,
-    action: *mut f32,
-    action_len: usize,
-) -> ddpg_error {
-    // SAFETY: the caller's contract.
-    unsafe {
-        let (policy, scratch) = match slot_at::<CameraPolicy>(storage) {
-            Ok(s) => s,
-            Err(e) => return e,
-        };
-        let mut run = || -> Result<(), ddpg_error> {
-            let image = bytes(image, image_len)?;
-            let action = bytes_mut(action, action_len)?;
-            Ok(policy.act(image, scratch, action)?)
         };
         run().err().unwrap_or(ddpg_error::DDPG_OK)
     }

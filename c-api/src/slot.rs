@@ -29,7 +29,8 @@ impl Kind for crate::StatePolicy {
     const TAG: u32 = u32::from_le_bytes(*b"DPst");
 }
 
-impl Kind for crate::CameraPolicy {
+#[cfg(feature = "camera")]
+impl Kind for crate::camera::CameraPolicy {
     const TAG: u32 = u32::from_le_bytes(*b"DPpx");
 }
 
@@ -151,7 +152,8 @@ pub(crate) unsafe fn write_dims(a: *mut usize, b: *mut usize, x: usize, y: usize
 ///
 /// # Safety
 /// `p` points at a writable `CameraScratch`.
-pub(crate) unsafe fn zero(p: *mut crate::CameraScratch) {
+#[cfg(feature = "camera")]
+pub(crate) unsafe fn zero(p: *mut crate::camera::CameraScratch) {
     // SAFETY: the caller's contract; the scratch is integer arrays, valid as zeros.
     unsafe { p.write_bytes(0, 1) }
 }

@@ -56,6 +56,8 @@ fn compile(sources: &[PathBuf], include: &[&Path], exe: &Path) {
         "-fsanitize=address,undefined",
         "-fno-sanitize-recover=all",
         "-fno-omit-frame-pointer",
+        // The library's default `camera` feature: its functions for image policies.
+        "-DDDPG_CAMERA",
     ]);
     for i in std::iter::once(&dir.join("include").as_path()).chain(include) {
         gcc.arg("-I").arg(i);

@@ -18,7 +18,10 @@ board = $(shell cd $(ROOT) && $(CARGO) run -q -p deployment --example board -- $
 TRIPLE := $(call board,triple)
 RUSTC_CPU := $(call board,rustc-cpu)
 BOOT_BUFFER := $(call board,boot-buffer)
-# The staticlib with the Rust firmware's settings (the workspace's `mcu` profile).
+# The staticlib with the Rust firmware's settings (the workspace's `mcu` profile), built as a
+# staticlib alone (with the rlib beside it the Rust symbols stay global and LTO keeps their
+# calls: 87 instructions more per inference on the M4F, 2026-12-22) and without the camera
+# policies this firmware does not run (their layer norm and second caller of the int8 kernel).
 LIB_DIR ?= $(ROOT)/target/c-firmware
 LIB := $(LIB_DIR)/$(TRIPLE)/mcu/libddpg_mcu.a
 
@@ -40,7 +43,8 @@ all: $(BUILD)/pil.elf $(BUILD)/golden.elf
 
 $(LIB): FORCE
 	cd $(ROOT) && env -u RUSTFLAGS CARGO_ENCODED_RUSTFLAGS=-Ctarget-cpu=$(RUSTC_CPU) \
-		$(CARGO) build -q --profile mcu -p ddpg-mcu-c --lib --target $(TRIPLE) \
+		$(CARGO) rustc -q --profile mcu -p ddpg-mcu-c --lib --crate-type staticlib --no-default-features \
+		--target $(TRIPLE) \
 		--target-dir $(abspath $(LIB_DIR))
 
 $(BUILD)/memory.x:

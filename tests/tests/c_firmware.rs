@@ -1,9 +1,9 @@
 //! The C firmware (`examples/c-firmware`, built by its Makefile with gcc-arm-none-eabi and
-//! newlib-nano against the C API's staticlib) on QEMU's netduinoplus2 (Cortex-M4F): its golden
-//! replay gives the host's action bits for every record, and in the loop
-//! (`firmware-sim run --target qemu:netduinoplus2 --firmware <the C ELF>`) its control task is
-//! bit-identical to the simulated firmware on 100 pendulum episodes, at instructions per tick
-//! beside the Rust `pil` firmware's, measured in the same test.
+//! newlib-nano against the C API's staticlib) on QEMU's netduinoplus2 (Cortex-M4F) and
+//! microbit (Cortex-M0): its golden replay gives the host's action bits for every record, and
+//! in the loop (`firmware-sim run --target qemu:<machine> --firmware <the C ELF>`) its control
+//! task is bit-identical to the simulated firmware on 100 pendulum episodes, at instructions
+//! per tick beside the Rust `pil` firmware's, measured in the same test.
 //!
 //! A missing `arm-none-eabi-gcc`, `make` or QEMU fails the test: nothing here is skipped
 //! (`.ci/run` installs them).
@@ -17,8 +17,8 @@ use firmware_sim::pil::Target;
 use firmware_sim::scenario::Scenario;
 use firmware_sim::sim::{RunOptions, run};
 
-const MACHINE: &str = "netduinoplus2";
-const POLICY: &str = "pendulum-td3-tiny.policy";
+/// The policy whose golden vectors golden.elf embeds (in flash on either board).
+const GOLDEN_POLICY: &str = "pendulum-td3-tiny.policy";
 
 /// Builds the C firmware for `machine` with its Makefile into a folder of its own; returns it.
 fn make_c_firmware(machine: &str) -> PathBuf {
@@ -42,7 +42,7 @@ fn make_c_firmware(machine: &str) -> PathBuf {
             "POLICY={}",
             repo_root()
                 .join("tests/fixtures/policies")
-                .join(POLICY)
+                .join(GOLDEN_POLICY)
                 .display()
         ))
         .env_remove("RUSTFLAGS")
@@ -77,19 +77,21 @@ fn footprint(elf: &Path) -> (u64, u64) {
     (row[0] + row[1], row[1] + row[2])
 }
 
-/// The pendulum in the loop on `elf` for 100 episodes: the median instructions per tick.
-fn in_the_loop(elf: &Path) -> u64 {
+/// The pendulum in the loop on `elf` on `machine` with `policy` for 100 episodes (the
+/// deployment that core's own: its prediction in Q16.16 on the M0): the median instructions
+/// per tick.
+fn in_the_loop(machine: &str, policy: &str, elf: &Path) -> u64 {
     let mut scenario = Scenario::load("pendulum").unwrap();
-    scenario.mcu.target = MACHINE.to_string();
+    scenario.mcu.target = machine.to_string();
     let scenario = scenario.resolve().unwrap();
     let options = RunOptions {
         episodes: 100,
         filter: FilterKind::CbfQp,
         seed: 0,
         progress: false,
-        target: Some(Target::parse(&format!("qemu:{MACHINE}"), elf).unwrap()),
+        target: Some(Target::parse(&format!("qemu:{machine}"), elf).unwrap()),
     };
-    let report = run(&scenario, &fixture(POLICY), &options).unwrap();
+    let report = run(&scenario, &fixture(policy), &options).unwrap();
     let pil = report.pil.as_ref().expect("ran in the loop");
     assert_eq!(pil.ticks, 100 * u64::from(scenario.scenario.ticks));
     assert_eq!(pil.mismatched_ticks, 0, "{:?}", pil.first_mismatch);
@@ -98,12 +100,16 @@ fn in_the_loop(elf: &Path) -> u64 {
     pil.instructions.expect("instructions measured").median
 }
 
-#[test]
-fn c_firmware_replays_golden_vectors_and_runs_the_pendulum_in_the_loop_bit_identically() {
+/// The golden replay and the pendulum in the loop of the C firmware on `machine`, `policy`
+/// the one its boot frame carries (the micro:bit's 6.25 KiB boot buffer holds the file
+/// without f32 weights), and `slack` the most its instructions per tick may exceed the Rust
+/// firmware's, as a fraction: its own build of the same Rust code, so a C side that grew
+/// around the tick (or a staticlib built without the firmware's settings) fails.
+fn c_firmware(machine: &str, policy: &str, slack: f64) {
     require_qemu();
-    let build = make_c_firmware(MACHINE);
+    let build = make_c_firmware(machine);
 
-    let out = target(MACHINE)
+    let out = target(machine)
         .qemu(&build.join("golden.elf"))
         .output()
         .expect("run QEMU");
@@ -122,21 +128,29 @@ fn c_firmware_replays_golden_vectors_and_runs_the_pendulum_in_the_loop_bit_ident
     );
     let inference = field("ticks_max=")[0] * calibration[0] / calibration[1];
 
-    let c = in_the_loop(&build.join("pil.elf"));
-    let rust = in_the_loop(&build_firmware(MACHINE, None).join("pil"));
+    let c = in_the_loop(machine, policy, &build.join("pil.elf"));
+    let rust = in_the_loop(machine, policy, &build_firmware(machine, None).join("pil"));
     let (flash, ram) = footprint(&build.join("pil.elf"));
     let ratio = c as f64 / rust as f64;
     println!(
-        "C firmware on {MACHINE}: {} of 64 golden actions bit-exact, at most {inference} \
+        "C firmware on {machine}: {} of 64 golden actions bit-exact, at most {inference} \
          instructions per inference; pil.elf {flash} B flash, {ram} B static RAM; \
          instructions per tick (median of 100 pendulum episodes) C {c}, Rust {rust} ({:+.1}%)",
         golden[0],
         100.0 * (ratio - 1.0),
     );
-    // Within 6% of the Rust firmware: its own build of the same Rust code, so a C side that
-    // grew around the tick (or a staticlib built without the firmware's settings) fails.
     assert!(
-        ratio <= 1.06,
+        ratio <= 1.0 + slack,
         "C {c} against Rust {rust} instructions per tick"
     );
+}
+
+#[test]
+fn c_firmware_on_the_cortex_m4f_is_bit_exact_and_bit_identical_in_the_loop() {
+    c_firmware("netduinoplus2", "pendulum-td3-tiny.policy", 0.04);
+}
+
+#[test]
+fn c_firmware_on_the_cortex_m0_is_bit_exact_and_bit_identical_in_the_loop() {
+    c_firmware("microbit", "pendulum-td3-tiny-int8.policy", 0.04);
 }
