@@ -497,7 +497,7 @@ ddpg_error ddpg_golden_image(const uint8_t *golden,
  * `DDPG_PIXEL_POLICY_ALIGN`: its feature maps are there too) after checking it completely.
  *
  * # Safety
- * As for [`ddpg_policy_load`].
+ * As for [`ddpg_policy_load`](crate::ddpg_policy_load).
  */
 ddpg_error ddpg_pixel_policy_load(void *storage,
                                   size_t storage_len,
@@ -511,7 +511,8 @@ ddpg_error ddpg_pixel_policy_load(void *storage,
  * of the camera policy in `storage`.
  *
  * # Safety
- * As for [`ddpg_policy_dims`], with storage from [`ddpg_pixel_policy_load`].
+ * As for [`ddpg_policy_dims`](crate::ddpg_policy_dims), with storage from
+ * [`ddpg_pixel_policy_load`].
  */
 ddpg_error ddpg_pixel_policy_dims(void *storage, size_t *image_len, size_t *act_dim);
 #endif
@@ -522,7 +523,8 @@ ddpg_error ddpg_pixel_policy_dims(void *storage, size_t *image_len, size_t *act_
  * [`ddpg_pixel_policy_dims`] gives them), bit-identical to the host's and every core's.
  *
  * # Safety
- * As for [`ddpg_policy_act`], with storage from [`ddpg_pixel_policy_load`] and `image`
+ * As for [`ddpg_policy_act`](crate::ddpg_policy_act), with storage from
+ * [`ddpg_pixel_policy_load`] and `image`
  * pointing at `image_len` readable bytes.
  */
 ddpg_error ddpg_pixel_policy_act(void *storage,

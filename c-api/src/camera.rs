@@ -1,7 +1,7 @@
 //! Camera policies from C (the library's `camera` feature, on by default; `DDPG_CAMERA` in the
 //! header): a `PixelPolicy` at `deployment::mcu`'s capacities (the `drq` preset's actor) with
 //! its feature maps, in storage the caller declares. Without the feature the library holds
-//! no image path and no layer norm, the Rust state-policy firmware's code exactly.
+//! no image path and no layer norm: the code the Rust state-policy firmware runs.
 
 use crate::error::ddpg_error;
 use crate::slot::{Slot, bytes, bytes_mut, slot_at, write_slot};
@@ -19,6 +19,7 @@ pub(crate) type Camera = PixelPolicy<
     { mcu::PIXEL_PATCH },
 >;
 pub(crate) type CameraPolicy = (Camera, CameraScratch);
+
 /// Bytes of storage for a camera policy ([`ddpg_pixel_policy_load`]) on a 32-bit target:
 /// mostly its feature maps (`deployment::mcu`'s capacities: the `drq` preset's actor).
 #[cfg(target_pointer_width = "32")]
@@ -39,7 +40,7 @@ const _: () = {
 /// `DDPG_PIXEL_POLICY_ALIGN`: its feature maps are there too) after checking it completely.
 ///
 /// # Safety
-/// As for [`ddpg_policy_load`].
+/// As for [`ddpg_policy_load`](crate::ddpg_policy_load).
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn ddpg_pixel_policy_load(
     storage: *mut c_void,
@@ -65,7 +66,8 @@ pub unsafe extern "C" fn ddpg_pixel_policy_load(
 /// of the camera policy in `storage`.
 ///
 /// # Safety
-/// As for [`ddpg_policy_dims`], with storage from [`ddpg_pixel_policy_load`].
+/// As for [`ddpg_policy_dims`](crate::ddpg_policy_dims), with storage from
+/// [`ddpg_pixel_policy_load`].
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn ddpg_pixel_policy_dims(
     storage: *mut c_void,
@@ -87,7 +89,8 @@ pub unsafe extern "C" fn ddpg_pixel_policy_dims(
 /// [`ddpg_pixel_policy_dims`] gives them), bit-identical to the host's and every core's.
 ///
 /// # Safety
-/// As for [`ddpg_policy_act`], with storage from [`ddpg_pixel_policy_load`] and `image`
+/// As for [`ddpg_policy_act`](crate::ddpg_policy_act), with storage from
+/// [`ddpg_pixel_policy_load`] and `image`
 /// pointing at `image_len` readable bytes.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn ddpg_pixel_policy_act(
