@@ -14,6 +14,12 @@
 //! The one promise C must keep is the lifetime: the policy and config bytes stay in place and
 //! unchanged while the object built from them is used (flash, or a static buffer).
 //!
+//! For a core, build it with the Rust firmware's settings, as `examples/c-firmware`'s Makefile
+//! does: `cargo rustc --profile mcu -p ddpg-mcu-c --lib --crate-type staticlib --target
+//! <triple>` with `-C target-cpu=<core>` (`deployment::boards`). The default feature `camera`
+//! adds the image policies (`ddpg_pixel_policy_*`, `DDPG_CAMERA` in the header); a state-policy
+//! firmware leaves it out (`--no-default-features`) and runs the Rust firmware's code.
+//!
 //! Not here: the policy file format and the inference (`policy-core`), the control task
 //! (`controller`), the deployment config (`deployment`): this crate only carries them across.
 //!
