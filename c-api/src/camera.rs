@@ -102,15 +102,11 @@ pub unsafe extern "C" fn ddpg_pixel_policy_act(
 ) -> ddpg_error {
     // SAFETY: the caller's contract.
     unsafe {
-        let (policy, scratch) = match slot_at::<CameraPolicy>(storage) {
-            Ok(s) => s,
-            Err(e) => return e,
-        };
-        let mut run = || -> Result<(), ddpg_error> {
+        crate::error::answer(|| {
+            let (policy, scratch) = slot_at::<CameraPolicy>(storage)?;
             let image = bytes(image, image_len)?;
             let action = bytes_mut(action, action_len)?;
             Ok(policy.act(image, scratch, action)?)
-        };
-        run().err().unwrap_or(ddpg_error::DDPG_OK)
+        })
     }
 }

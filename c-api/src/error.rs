@@ -118,6 +118,11 @@ pub extern "C" fn ddpg_error_message(error: c_int) -> *const c_char {
     m.as_ptr()
 }
 
+/// What an `extern "C"` function returns for its body `f`: `DDPG_OK`, or the first error.
+pub(crate) fn answer(f: impl FnOnce() -> Result<(), ddpg_error>) -> ddpg_error {
+    f().err().unwrap_or(ddpg_error::DDPG_OK)
+}
+
 impl ddpg_error {
     /// Every code, for reading one back from an integer without trusting it.
     const ALL: [ddpg_error; 29] = {

@@ -66,6 +66,7 @@ mod slot;
 
 #[cfg(feature = "camera")]
 pub use camera::*;
+use error::answer;
 pub use error::{ddpg_error, ddpg_error_message};
 pub use link::*;
 
@@ -242,16 +243,12 @@ pub unsafe extern "C" fn ddpg_policy_act(
 ) -> ddpg_error {
     // SAFETY: the caller's contract.
     unsafe {
-        let (policy, scratch) = match slot_at::<StatePolicy>(storage) {
-            Ok(s) => s,
-            Err(e) => return e,
-        };
-        let mut run = || -> Result<(), ddpg_error> {
+        answer(|| {
+            let (policy, scratch) = slot_at::<StatePolicy>(storage)?;
             let obs = bytes(obs, obs_len)?;
             let action = bytes_mut(action, action_len)?;
             Ok(policy.act(obs, scratch, action)?)
-        };
-        run().err().unwrap_or(ddpg_error::DDPG_OK)
+        })
     }
 }
 
@@ -405,13 +402,12 @@ pub unsafe extern "C" fn ddpg_golden_record(
 ) -> ddpg_error {
     // SAFETY: the caller's contract.
     unsafe {
-        let run = || -> Result<(), ddpg_error> {
+        answer(|| {
             let g = golden_at(golden, golden_len)?;
             let obs = bytes_mut(obs, obs_len)?;
             let bits = bytes_mut(action_bits, act_len)?;
             Ok(g.get(index, obs, bits)?)
-        };
-        run().err().unwrap_or(ddpg_error::DDPG_OK)
+        })
     }
 }
 
@@ -433,14 +429,13 @@ pub unsafe extern "C" fn ddpg_golden_image(
 ) -> ddpg_error {
     // SAFETY: the caller's contract.
     unsafe {
-        let run = || -> Result<(), ddpg_error> {
+        answer(|| {
             let g = golden_at(golden, golden_len)?;
             let out = image.as_mut().ok_or(ddpg_error::DDPG_ERR_NULL_POINTER)?;
             let bits = bytes_mut(action_bits, act_len)?;
             *out = g.image(index, bits)?.as_ptr();
             Ok(())
-        };
-        run().err().unwrap_or(ddpg_error::DDPG_OK)
+        })
     }
 }
 
