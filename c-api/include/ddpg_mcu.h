@@ -36,14 +36,16 @@
 
 #if defined(DDPG_POINTER_WIDTH_32)
 /**
- * Bytes of storage for the control task ([`ddpg_controller_boot`]) on a 32-bit target.
+ * Bytes of storage for the control task ([`ddpg_controller_boot`]) on a 32-bit target (a
+ * library built for one plant needs at most this).
  */
 #define DDPG_CONTROLLER_SIZE 2624
 #endif
 
 #if defined(DDPG_POINTER_WIDTH_64)
 /**
- * Bytes of storage for the control task ([`ddpg_controller_boot`]) on a 64-bit target.
+ * Bytes of storage for the control task ([`ddpg_controller_boot`]) on a 64-bit target (a
+ * library built for one plant needs at most this).
  */
 #define DDPG_CONTROLLER_SIZE 3184
 #endif

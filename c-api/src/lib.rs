@@ -18,7 +18,9 @@
 //! does: `cargo rustc --profile mcu -p ddpg-mcu-c --lib --crate-type staticlib --target
 //! <triple>` with `-C target-cpu=<core>` (`deployment::boards`). The default feature `camera`
 //! adds the image policies (`ddpg_pixel_policy_*`, `DDPG_CAMERA` in the header); a state-policy
-//! firmware leaves it out (`--no-default-features`) and runs the Rust firmware's code.
+//! firmware leaves it out (`--no-default-features`) and runs the Rust firmware's code. A
+//! firmware that flies one plant builds its control task for it (feature `pendulum` or
+//! `cartpole-swingup`), as the Rust firmware links its deployment's plant.
 //!
 //! Not here: the policy file format and the inference (`policy-core`), the control task
 //! (`controller`), the deployment config (`deployment`): this crate only carries them across.
@@ -81,7 +83,24 @@ type StatePolicy = (
     Policy<'static, { mcu::LAYERS }, { mcu::WIDTH }>,
     Scratch<{ mcu::WIDTH }>,
 );
-type ControlTask = Option<Controller<'static, { mcu::LAYERS }, { mcu::WIDTH }, { mcu::QUEUE }>>;
+/// The plant models the control task boots with: every `envs` plant, or with a plant feature
+/// the one plant the firmware flies, as the Rust firmware links the one its deployment config
+/// names. Its dimensions are then known to the compiler: on the M4F the pendulum's tick takes
+/// 0.7% fewer instructions than through the any-plant model, and the C firmware 12 KB less
+/// flash (2026-12-22).
+#[cfg(not(any(feature = "pendulum", feature = "cartpole-swingup")))]
+type PlantModel = envs::AnyEnv;
+#[cfg(all(feature = "pendulum", not(feature = "cartpole-swingup")))]
+type PlantModel = envs::Episode<envs::pendulum::Pendulum>;
+#[cfg(all(feature = "cartpole-swingup", not(feature = "pendulum")))]
+type PlantModel = envs::Episode<envs::cartpole_swingup::CartpoleSwingup>;
+#[cfg(all(feature = "pendulum", feature = "cartpole-swingup"))]
+compile_error!(
+    "enable at most one plant feature (pendulum, cartpole-swingup): none runs every plant"
+);
+
+type ControlTask =
+    Option<Controller<'static, { mcu::LAYERS }, { mcu::WIDTH }, { mcu::QUEUE }, PlantModel>>;
 
 /// Bytes of storage for a state policy ([`ddpg_policy_load`]) on a 32-bit target.
 #[cfg(target_pointer_width = "32")]
@@ -92,10 +111,12 @@ pub const DDPG_POLICY_SIZE: usize = 1536;
 /// Alignment of a state policy's storage, bytes.
 pub const DDPG_POLICY_ALIGN: usize = 16;
 
-/// Bytes of storage for the control task ([`ddpg_controller_boot`]) on a 32-bit target.
+/// Bytes of storage for the control task ([`ddpg_controller_boot`]) on a 32-bit target (a
+/// library built for one plant needs at most this).
 #[cfg(target_pointer_width = "32")]
 pub const DDPG_CONTROLLER_SIZE: usize = 2624;
-/// Bytes of storage for the control task ([`ddpg_controller_boot`]) on a 64-bit target.
+/// Bytes of storage for the control task ([`ddpg_controller_boot`]) on a 64-bit target (a
+/// library built for one plant needs at most this).
 #[cfg(target_pointer_width = "64")]
 pub const DDPG_CONTROLLER_SIZE: usize = 3184;
 /// Alignment of the control task's storage, bytes.
@@ -105,7 +126,11 @@ pub const DDPG_CONTROLLER_ALIGN: usize = 16;
 const _: () = {
     assert!(DDPG_POLICY_SIZE == core::mem::size_of::<Slot<StatePolicy>>());
     assert!(DDPG_POLICY_ALIGN == core::mem::align_of::<Slot<StatePolicy>>());
-    assert!(DDPG_CONTROLLER_SIZE == core::mem::size_of::<Slot<ControlTask>>());
+    if cfg!(any(feature = "pendulum", feature = "cartpole-swingup")) {
+        assert!(DDPG_CONTROLLER_SIZE >= core::mem::size_of::<Slot<ControlTask>>());
+    } else {
+        assert!(DDPG_CONTROLLER_SIZE == core::mem::size_of::<Slot<ControlTask>>());
+    }
     assert!(DDPG_CONTROLLER_ALIGN == core::mem::align_of::<Slot<ControlTask>>());
 };
 

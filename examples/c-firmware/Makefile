@@ -2,7 +2,7 @@
 # for QEMU's netduinoplus2 (Cortex-M4F) or microbit (Cortex-M0), built with Debian's
 # gcc-arm-none-eabi and newlib-nano against libddpg_mcu.a:
 #
-#   make BOARD=netduinoplus2 POLICY=../../tests/fixtures/policies/pendulum-td3-tiny.policy
+#   make BOARD=netduinoplus2 PLANT=pendulum POLICY=../../tests/fixtures/policies/pendulum-td3-tiny.policy
 #   firmware-sim run --policy <a policy> --scenario pendulum --target qemu:netduinoplus2 \
 #       --firmware build/netduinoplus2/pil.elf
 #
@@ -10,6 +10,9 @@
 BOARD ?= netduinoplus2
 # The policy (and its .golden) that golden.elf embeds.
 POLICY ?= ../../tests/fixtures/policies/pendulum-td3-tiny.policy
+# The one plant the control task flies (pendulum or cartpole-swingup), as the Rust firmware
+# links the one its deployment names; empty: a library that boots every plant.
+PLANT ?=
 ROOT := ../..
 BUILD ?= build/$(BOARD)
 CARGO ?= cargo
@@ -44,7 +47,7 @@ all: $(BUILD)/pil.elf $(BUILD)/golden.elf
 $(LIB): FORCE
 	cd $(ROOT) && env -u RUSTFLAGS CARGO_ENCODED_RUSTFLAGS=-Ctarget-cpu=$(RUSTC_CPU) \
 		$(CARGO) rustc -q --profile mcu -p ddpg-mcu-c --lib --crate-type staticlib --no-default-features \
-		--target $(TRIPLE) \
+		$(if $(PLANT),--features $(PLANT)) --target $(TRIPLE) \
 		--target-dir $(abspath $(LIB_DIR))
 
 $(BUILD)/memory.x:

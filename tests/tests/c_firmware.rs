@@ -36,6 +36,8 @@ fn make_c_firmware(machine: &str) -> PathBuf {
         .arg("-C")
         .arg(repo_root().join("examples/c-firmware"))
         .arg(format!("BOARD={machine}"))
+        // The plant the Rust `pil` firmware beside it links (the default deployment's).
+        .arg("PLANT=pendulum")
         .arg(format!("BUILD={}", build.display()))
         .arg(format!("CARGO={cargo}"))
         .arg(format!(
@@ -100,6 +102,34 @@ fn in_the_loop(machine: &str, policy: &str, elf: &Path) -> u64 {
     pil.instructions.expect("instructions measured").median
 }
 
+/// The C firmware's library, built for the pendulum (`PLANT=pendulum`), refuses a cartpole
+/// deployment at boot, as the Rust firmware built for one plant does.
+fn refuses_another_plant(machine: &str, elf: &Path) {
+    let mut scenario = Scenario::load("cartpole-swingup").unwrap();
+    scenario.mcu.target = machine.to_string();
+    let scenario = scenario.resolve().unwrap();
+    let options = RunOptions {
+        episodes: 1,
+        filter: FilterKind::CbfQp,
+        seed: 0,
+        progress: false,
+        target: Some(Target::parse(&format!("qemu:{machine}"), elf).unwrap()),
+    };
+    let refused = run(
+        &scenario,
+        &fixture("cartpole-td3-tiny-int8.policy"),
+        &options,
+    )
+    .err()
+    .map(|e| e.to_string());
+    assert!(
+        refused
+            .as_deref()
+            .is_some_and(|e| e.contains("disagree at boot")),
+        "a cartpole deployment on the pendulum library: {refused:?}"
+    );
+}
+
 /// The golden replay and the pendulum in the loop of the C firmware on `machine`, `policy`
 /// the one its boot frame carries (the micro:bit's 6.25 KiB boot buffer holds the file
 /// without f32 weights), and `slack` the most its instructions per tick may exceed the Rust
@@ -129,6 +159,7 @@ fn c_firmware(machine: &str, policy: &str, slack: f64) {
     let inference = field("ticks_max=")[0] * calibration[0] / calibration[1];
 
     let c = in_the_loop(machine, policy, &build.join("pil.elf"));
+    refuses_another_plant(machine, &build.join("pil.elf"));
     let rust = in_the_loop(machine, policy, &build_firmware(machine, None).join("pil"));
     let (flash, ram) = footprint(&build.join("pil.elf"));
     let ratio = c as f64 / rust as f64;
@@ -147,10 +178,10 @@ fn c_firmware(machine: &str, policy: &str, slack: f64) {
 
 #[test]
 fn c_firmware_on_the_cortex_m4f_is_bit_exact_and_bit_identical_in_the_loop() {
-    c_firmware("netduinoplus2", "pendulum-td3-tiny.policy", 0.04);
+    c_firmware("netduinoplus2", "pendulum-td3-tiny.policy", 0.025);
 }
 
 #[test]
 fn c_firmware_on_the_cortex_m0_is_bit_exact_and_bit_identical_in_the_loop() {
-    c_firmware("microbit", "pendulum-td3-tiny-int8.policy", 0.04);
+    c_firmware("microbit", "pendulum-td3-tiny-int8.policy", 0.025);
 }
