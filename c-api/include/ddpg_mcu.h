@@ -47,7 +47,7 @@
  * Bytes of storage for the control task ([`ddpg_controller_boot`]) on a 64-bit target (a
  * library built for one plant needs at most this).
  */
-#define DDPG_CONTROLLER_SIZE 3184
+#define DDPG_CONTROLLER_SIZE 3200
 #endif
 
 /**

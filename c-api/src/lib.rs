@@ -118,7 +118,7 @@ pub const DDPG_CONTROLLER_SIZE: usize = 2624;
 /// Bytes of storage for the control task ([`ddpg_controller_boot`]) on a 64-bit target (a
 /// library built for one plant needs at most this).
 #[cfg(target_pointer_width = "64")]
-pub const DDPG_CONTROLLER_SIZE: usize = 3184;
+pub const DDPG_CONTROLLER_SIZE: usize = 3200;
 /// Alignment of the control task's storage, bytes.
 pub const DDPG_CONTROLLER_ALIGN: usize = 16;
 

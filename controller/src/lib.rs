@@ -8,6 +8,9 @@
 //! closed-form CBF filter of `safety-filter`, keep it in the actuator's range and slew, or fall
 //! back to the safe action when no estimate is usable; a [`Status`] word says what happened.
 //!
+//! [`ControlLoop`] is the same tick without the policy: a trainer runs it around the network it
+//! trains (`trainer train --deployment`), so that training sees what the MCU applies.
+//!
 //! `#![no_std]`, no heap, `forbid(unsafe_code)`, no panic and no unbounded loop on any input:
 //! capacities are const generics (the MCU's: [`mcu`]), every buffer is fixed size.
 //!
@@ -157,9 +160,9 @@ pub struct Tick {
     pub margin: f64,
 }
 
-/// The control task: a policy borrowed from its bytes, a deployment config, the estimator.
-/// `M` is the plant models it can boot with: every `envs` plant, or one plant of the user's
-/// (`envs::Episode<TheirPlant>`).
+/// The control task: a policy borrowed from its bytes and the [`ControlLoop`] it acts in (the
+/// deployment config, the estimator, the filter). `M` is the plant models it can boot with:
+/// every `envs` plant, or one plant of the user's (`envs::Episode<TheirPlant>`).
 pub struct Controller<
     'a,
     const LAYERS: usize,
@@ -169,14 +172,7 @@ pub struct Controller<
 > {
     policy: Policy<'a, LAYERS, WIDTH>,
     scratch: Scratch<WIDTH>,
-    config: Deployment,
-    model: M,
-    filter: Option<BarrierFilter>,
-    estimator: Estimator<QUEUE, M>,
-    last_command: f64,
-    /// The actuator's largest change in one control period (its slew limit times the period).
-    slew_per_tick: Option<f64>,
-    obs: [f32; MAX_OBS_DIM],
+    task: ControlLoop<QUEUE, M>,
 }
 
 impl<const LAYERS: usize, const WIDTH: usize, const QUEUE: usize, M: Model> core::fmt::Debug
@@ -184,9 +180,9 @@ impl<const LAYERS: usize, const WIDTH: usize, const QUEUE: usize, M: Model> core
 {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.debug_struct("Controller")
-            .field("plant", &self.config.plant)
+            .field("plant", &self.task.config.plant)
             .field("policy", self.policy.header())
-            .field("last_command", &self.last_command)
+            .field("last_command", &self.task.last_command)
             .finish_non_exhaustive()
     }
 }
@@ -233,34 +229,14 @@ impl<'a, const LAYERS: usize, const WIDTH: usize, const QUEUE: usize, M: Model>
             });
         }
         let h = policy.header();
-        let fits = spec.obs_dim <= MAX_OBS_DIM
-            && spec.act_dim <= MAX_ACT_DIM
-            && spec.state_dim <= MAX_STATE_DIM;
-        if !fits || usize::from(h.obs_dim) != spec.obs_dim || usize::from(h.act_dim) != spec.act_dim
-        {
+        if usize::from(h.obs_dim) != spec.obs_dim || usize::from(h.act_dim) != spec.act_dim {
             return Err(BootError::Dimensions);
         }
-        if config.latency_ticks as usize + 1 > QUEUE {
-            return Err(BootError::LatencyTooLong);
-        }
-        let filter = match &config.filter {
-            Some(f) => Some(
-                BarrierFilter::new(&f.barriers, spec.state_dim, f.alpha, config.actuator)
-                    .and_then(|b| b.with_slack_weight(f.slack_weight))
-                    .map_err(BootError::Filter)?,
-            ),
-            None => None,
-        };
+        let filter = ControlLoop::<QUEUE, M>::check(&config, spec)?;
         let controller = slot.insert(Controller {
             policy,
             scratch: Scratch::new(),
-            estimator: Estimator::new(model.clone()),
-            model,
-            filter,
-            last_command: config.safe_action,
-            slew_per_tick: config.rate_limit.map(|r| r * config.control_period_s),
-            obs: [0.0; MAX_OBS_DIM],
-            config,
+            task: ControlLoop::assemble(config, model, filter),
         });
         controller.reset();
         Ok(())
@@ -273,18 +249,118 @@ impl<'a, const LAYERS: usize, const WIDTH: usize, const QUEUE: usize, M: Model>
 
     /// The deployment config.
     pub fn config(&self) -> &Deployment {
-        &self.config
+        &self.task.config
     }
 
     /// The plant's model the controller estimates and filters with (built from the config's
     /// plant).
     pub fn model(&self) -> &M {
-        &self.model
+        &self.task.model
     }
 
     /// The safety filter built from the config (None without one).
     pub fn filter(&self) -> Option<&BarrierFilter> {
-        self.filter.as_ref()
+        self.task.filter.as_ref()
+    }
+
+    /// Power-up state: no estimate, the actuator at the safe action.
+    pub fn reset(&mut self) {
+        self.task.reset();
+    }
+
+    /// One tick: `sample` is the newest sensor sample in state order (`None` if none arrived;
+    /// a NaN component is a missing channel).
+    pub fn tick(&mut self, sample: Option<&[f64]>) -> Tick {
+        let (policy, scratch) = (&self.policy, &mut self.scratch);
+        self.task.tick_with(sample, |obs, action| {
+            policy.act(obs, scratch, action).is_ok()
+        })
+    }
+}
+
+/// The control task without its policy: each tick checks the sample, estimates the state,
+/// asks a policy for the action on its observation, and takes the action through the safety
+/// filter and the actuator's range and slew. [`Controller::tick`] is this tick with the int8
+/// policy; a trainer runs it with the network it trains, so that training sees the estimate,
+/// the filter and the limits the microcontroller applies, by the same code.
+///
+/// ```
+/// use controller::{ControlLoop, Status};
+/// let config = deployment::testing::pendulum_deployment_bytes();
+/// let (config, model) = deployment::decode_with::<envs::AnyEnv>(&config).unwrap();
+/// let mut task = ControlLoop::<8>::new(config, model).unwrap();
+/// // No sample yet: the safe action, and the policy is not asked.
+/// let t = task.tick_with(None, |_, _| unreachable!());
+/// assert!(t.status.has(Status::NO_ESTIMATE));
+/// // A hanging, still pendulum: the policy sees (cos, sin, rate) and its action goes out.
+/// let t = task.tick_with(Some(&[3.14159, 0.0]), |obs, action| {
+///     assert_eq!(obs.len(), 3);
+///     action[0] = 0.5;
+///     true
+/// });
+/// assert_eq!(t.policy_action, 0.5);
+/// ```
+#[derive(Clone, Debug)]
+pub struct ControlLoop<const QUEUE: usize, M: Model = AnyEnv> {
+    config: Deployment,
+    model: M,
+    filter: Option<BarrierFilter>,
+    estimator: Estimator<QUEUE, M>,
+    last_command: f64,
+    /// The actuator's largest change in one control period (its slew limit times the period).
+    slew_per_tick: Option<f64>,
+    obs: [f32; MAX_OBS_DIM],
+}
+
+impl<const QUEUE: usize, M: Model> ControlLoop<QUEUE, M> {
+    /// The loop for a decoded deployment config and its plant model (`deployment::decode_with`),
+    /// after the checks [`Controller::boot`] makes of them, reset.
+    pub fn new(config: Deployment, model: M) -> Result<Self, BootError> {
+        let filter = Self::check(&config, model.spec())?;
+        let mut task = Self::assemble(config, model, filter);
+        task.reset();
+        Ok(task)
+    }
+
+    /// The config's checks against the capacities, and its filter.
+    // Out of line: inlined into the boot it took 144 bytes more flash on the M7 (2026-12-22).
+    #[inline(never)]
+    fn check(config: &Deployment, spec: &envs::Spec) -> Result<Option<BarrierFilter>, BootError> {
+        let fits = spec.obs_dim <= MAX_OBS_DIM
+            && spec.act_dim <= MAX_ACT_DIM
+            && spec.state_dim <= MAX_STATE_DIM;
+        if !fits {
+            return Err(BootError::Dimensions);
+        }
+        if config.latency_ticks as usize + 1 > QUEUE {
+            return Err(BootError::LatencyTooLong);
+        }
+        match &config.filter {
+            Some(f) => BarrierFilter::new(&f.barriers, spec.state_dim, f.alpha, config.actuator)
+                .and_then(|b| b.with_slack_weight(f.slack_weight))
+                .map(Some)
+                .map_err(BootError::Filter),
+            None => Ok(None),
+        }
+    }
+
+    // Inlined into the boot, so that the controller is built in its slot, not moved there.
+    #[inline(always)]
+    fn assemble(config: Deployment, model: M, filter: Option<BarrierFilter>) -> Self {
+        ControlLoop {
+            estimator: Estimator::new(model.clone()),
+            model,
+            filter,
+            last_command: config.safe_action,
+            slew_per_tick: config.rate_limit.map(|r| r * config.control_period_s),
+            obs: [0.0; MAX_OBS_DIM],
+            config,
+        }
+    }
+
+    /// The deployment config.
+    pub fn config(&self) -> &Deployment {
+        &self.config
     }
 
     /// Power-up state: no estimate, the actuator at the safe action.
@@ -305,18 +381,28 @@ impl<'a, const LAYERS: usize, const WIDTH: usize, const QUEUE: usize, M: Model>
         }
     }
 
-    /// One tick: `sample` is the newest sensor sample in state order (`None` if none arrived;
-    /// a NaN component is a missing channel).
-    pub fn tick(&mut self, sample: Option<&[f64]>) -> Tick {
+    /// One tick: `sample` as for [`Controller::tick`]; `act` is the policy, asked only when
+    /// there is a usable estimate: it gets the observation and writes the action, or refuses
+    /// (`false`: the safe action).
+    pub fn tick_with(
+        &mut self,
+        sample: Option<&[f64]>,
+        act: impl FnOnce(&[f32], &mut [f32]) -> bool,
+    ) -> Tick {
         let bounds = self.reachable();
-        let mut tick = self.decide(sample, bounds);
+        let mut tick = self.decide(sample, bounds, act);
         tick.command = envs::real::clamp(tick.command, bounds[0], bounds[1]);
         self.estimator.commanded(&self.config, tick.command);
         self.last_command = tick.command;
         tick
     }
 
-    fn decide(&mut self, sample: Option<&[f64]>, bounds: [f64; 2]) -> Tick {
+    fn decide(
+        &mut self,
+        sample: Option<&[f64]>,
+        bounds: [f64; 2],
+        act: impl FnOnce(&[f32], &mut [f32]) -> bool,
+    ) -> Tick {
         let mut status = Status::default();
         let (source, estimate) = self.estimator.update(&self.config, sample, &mut status);
         if source == Source::Predicted {
@@ -351,11 +437,7 @@ impl<'a, const LAYERS: usize, const WIDTH: usize, const QUEUE: usize, M: Model>
             return tick;
         }
         let mut action = [0.0f32];
-        if self
-            .policy
-            .act(obs, &mut self.scratch, &mut action)
-            .is_err()
-        {
+        if !act(obs, &mut action) {
             tick.status.set(Status::POLICY_REFUSED);
             return tick;
         }

@@ -228,6 +228,14 @@ impl crate::Model for AnyEnv {
             && obs.len() == spec.obs_dim
             && each_env!(self, e => e.plant().observe_f32(state, obs))
     }
+
+    fn parameters(&self) -> &'static [&'static str] {
+        each_env!(self, e => e.parameters())
+    }
+
+    fn parameter_mut(&mut self, name: &str) -> Option<&mut f64> {
+        each_env!(self, e => e.parameter_mut(name))
+    }
 }
 
 impl Env for AnyEnv {

@@ -218,6 +218,25 @@ impl Plant for CartpoleSwingup {
         self.state = next;
         (self.step_reward(&[], action, &self.state), false)
     }
+
+    const PARAMETERS: &'static [&'static str] = &[
+        "cart_mass",
+        "pole_mass",
+        "pole_length",
+        "slider_damping",
+        "hinge_damping",
+    ];
+
+    fn parameter_mut(&mut self, name: &str) -> Option<&mut f64> {
+        match name {
+            "cart_mass" => Some(&mut self.cart_mass),
+            "pole_mass" => Some(&mut self.pole_mass),
+            "pole_length" => Some(&mut self.pole_length),
+            "slider_damping" => Some(&mut self.slider_damping),
+            "hinge_damping" => Some(&mut self.hinge_damping),
+            _ => None,
+        }
+    }
 }
 
 impl StepReward for CartpoleSwingup {

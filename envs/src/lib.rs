@@ -237,6 +237,22 @@ pub trait Plant {
     /// Applies one action (length `SPEC.act_dim`, finite, not yet clipped) for one step;
     /// returns the reward and whether the new state is terminal.
     fn advance(&mut self, action: &[f32]) -> (f64, bool);
+    /// The physical parameters a true plant may have apart from its model's (a firmware-sim
+    /// scenario's `[mismatch]`), by name: none by default.
+    const PARAMETERS: &'static [&'static str] = &[];
+    /// The parameter of that name, to read or change (None for a name not in
+    /// [`Plant::PARAMETERS`]).
+    ///
+    /// ```
+    /// use envs::{Plant, pendulum::Pendulum};
+    /// let mut p = Pendulum::default();
+    /// *p.parameter_mut("m").unwrap() *= 1.3;
+    /// assert_eq!(p.m, 1.3);
+    /// assert!(p.parameter_mut("mass").is_none());
+    /// ```
+    fn parameter_mut(&mut self, _name: &str) -> Option<&mut f64> {
+        None
+    }
 }
 
 /// The interface the trainer, simulator and firmware program against.
@@ -290,6 +306,14 @@ pub trait Model: Env + Clone {
     /// The plant's [`Plant::observe_f32`]: the observation of `state` in f32 alone, `false`
     /// if it has none. Lengths are checked: `false` on a wrong one.
     fn observe_f32(&self, state: &[f32], obs: &mut [f32]) -> bool;
+    /// The plant's [`Plant::PARAMETERS`] (none by default).
+    fn parameters(&self) -> &'static [&'static str] {
+        &[]
+    }
+    /// The plant's [`Plant::parameter_mut`] (none by default).
+    fn parameter_mut(&mut self, _name: &str) -> Option<&mut f64> {
+        None
+    }
 }
 
 impl<P> Model for Episode<P>
@@ -312,6 +336,14 @@ where
         state.len() == P::SPEC.state_dim
             && obs.len() == P::SPEC.obs_dim
             && self.plant.observe_f32(state, obs)
+    }
+
+    fn parameters(&self) -> &'static [&'static str] {
+        Episode::parameters(self)
+    }
+
+    fn parameter_mut(&mut self, name: &str) -> Option<&mut f64> {
+        Episode::parameter_mut(self, name)
     }
 }
 
@@ -359,6 +391,23 @@ impl<P: Plant> Episode<P> {
     /// ```
     pub fn plant(&self) -> &P {
         &self.plant
+    }
+
+    /// The plant's [`Plant::PARAMETERS`].
+    pub fn parameters(&self) -> &'static [&'static str] {
+        P::PARAMETERS
+    }
+
+    /// The plant's [`Plant::parameter_mut`]: a parameter to read or change, by name.
+    ///
+    /// ```
+    /// use envs::{Episode, pendulum::Pendulum};
+    /// let mut env = Episode::new(Pendulum::default());
+    /// *env.parameter_mut("l").unwrap() = 1.2;
+    /// assert_eq!(env.plant().l, 1.2);
+    /// ```
+    pub fn parameter_mut(&mut self, name: &str) -> Option<&mut f64> {
+        self.plant.parameter_mut(name)
     }
 }
 

@@ -208,6 +208,16 @@ impl Plant for Pendulum {
         self.state = [newth, newthdot];
         (reward, false)
     }
+
+    const PARAMETERS: &'static [&'static str] = &["m", "l"];
+
+    fn parameter_mut(&mut self, name: &str) -> Option<&mut f64> {
+        match name {
+            "m" => Some(&mut self.m),
+            "l" => Some(&mut self.l),
+            _ => None,
+        }
+    }
 }
 
 impl StepReward for Pendulum {

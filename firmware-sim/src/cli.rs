@@ -181,6 +181,11 @@ struct RunArgs {
     /// Seed of initial states and sensor noise.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Run the world on a plant that is not the firmware's model: comma-separated
+    /// `parameter=factor` (e.g. `m=1.3` for a pendulum 30% heavier, `actuator_gain=0.9`),
+    /// each replacing the scenario's `[mismatch]` entry of that name by a fixed factor.
+    #[arg(long, value_name = "NAME=FACTOR,...", value_delimiter = ',', value_parser = parse_mismatch)]
+    plant_mismatch: Vec<(String, f64)>,
     /// Folder for report.json and trajectory.png.
     #[arg(long)]
     report: PathBuf,
@@ -311,9 +316,11 @@ fn execute<M: Model>(cli: Cli) -> Result<u8, String> {
             return Ok(exit::OK);
         }
     };
-    let scenario = Scenario::load(&args.scenario)
-        .and_then(Scenario::resolve_for::<M>)
-        .map_err(|e| e.to_string())?;
+    let mut scenario = Scenario::load(&args.scenario).map_err(|e| e.to_string())?;
+    for (name, factor) in &args.plant_mismatch {
+        scenario.mismatch.insert(name.clone(), [*factor, *factor]);
+    }
+    let scenario = scenario.resolve_for::<M>().map_err(|e| e.to_string())?;
     let bytes =
         artifacts::read_bounded(&args.policy, MAX_POLICY_BYTES).map_err(|e| e.to_string())?;
     // A long run must not end in a folder it cannot write: find out first.
@@ -562,4 +569,16 @@ fn summary(r: &crate::report::Report, dir: &std::path::Path) -> String {
         dir.display()
     );
     out
+}
+
+/// One of `--plant-mismatch`'s `name=factor` (the scenario checks the name and the factor).
+fn parse_mismatch(pair: &str) -> Result<(String, f64), String> {
+    let (name, factor) = pair
+        .split_once('=')
+        .ok_or_else(|| format!("`{pair}` is not name=factor"))?;
+    let factor: f64 = factor
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{factor}` in `{pair}` is not a number"))?;
+    Ok((name.trim().to_string(), factor))
 }

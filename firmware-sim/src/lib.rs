@@ -3,6 +3,9 @@
 //! models, a modelled timing budget, safety bounds checked on the true state, the clarabel
 //! CBF-QP safety filter beside the embedded closed form, and fault injection.
 //!
+//! The world ([`world::World`]: sensors, actuator, the plant between ticks, a plant that is
+//! not the model) is also what `trainer train --deployment` trains in.
+//!
 //! Not here: the policy arithmetic (`policy-core`), the plants (`envs`), the embedded filter
 //! (`safety-filter`), training (`trainer`).
 //!
@@ -29,3 +32,4 @@ pub mod scenario;
 pub mod sim;
 pub mod targets;
 pub mod timing;
+pub mod world;

@@ -94,7 +94,18 @@ pub struct Scenario {
     /// Faults to inject.
     #[serde(default)]
     pub faults: Vec<Fault>,
+    /// The true plant apart from the firmware's model: per parameter of the plant's
+    /// (`envs::Plant::PARAMETERS`: the pendulum's `m` and `l`; the cart-pole's `cart_mass`,
+    /// `pole_mass`, `pole_length`, `slider_damping`, `hinge_damping`) or `actuator_gain` (on
+    /// the command), a range `[low, high]` of factors on the model's value, each positive and
+    /// finite. Every episode draws one factor per entry, uniformly (equal ends: a fixed
+    /// mismatch); the firmware keeps the model.
+    #[serde(default)]
+    pub mismatch: std::collections::BTreeMap<String, [f64; 2]>,
 }
+
+/// The `[mismatch]` entry that scales the actuator's command rather than a plant parameter.
+pub const ACTUATOR_GAIN: &str = "actuator_gain";
 
 /// How the firmware predicts the plant between samples (`controller::estimator`).
 #[derive(Clone, Debug, Deserialize)]
@@ -403,6 +414,8 @@ pub struct Resolved<M = AnyEnv> {
     pub corrupt_policy: Option<(usize, u8)>,
     /// The prediction's number format (`estimator.arithmetic`, or the target's cheaper).
     pub arithmetic: Arithmetic,
+    /// The true plant's mismatch: `(parameter or actuator_gain, low, high)` factors, by name.
+    pub mismatch: Vec<(String, f64, f64)>,
 }
 
 /// A bound with its components as indices.
@@ -921,9 +934,34 @@ impl Scenario {
                     )
                 })?,
         };
+        let mut mismatch = Vec::with_capacity(self.mismatch.len());
+        for (name, &[low, high]) in &self.mismatch {
+            let path = format!("mismatch.{}", artifacts::printable(name));
+            let mut model = env.clone();
+            if name != ACTUATOR_GAIN && model.parameter_mut(name).is_none() {
+                return Err(field(
+                    path,
+                    format!(
+                        "not a parameter of {}: {} or {ACTUATOR_GAIN}",
+                        spec.name,
+                        env.parameters().join(", ")
+                    ),
+                ));
+            }
+            if !(low.is_finite() && high.is_finite() && low > 0.0 && low <= high) {
+                return Err(field(
+                    path,
+                    format!(
+                        "must be [low, high] factors with 0 < low <= high, finite; got [{low}, {high}]"
+                    ),
+                ));
+            }
+            mismatch.push((name.clone(), low, high));
+        }
         let resolved = Resolved {
             env,
             substeps: substeps as u32,
+            mismatch,
             channels,
             bounds,
             actuator_low,

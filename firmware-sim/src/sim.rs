@@ -2,12 +2,9 @@
 //! control period, the sensors (ADC quantisation, noise, latency) and the actuator (saturation,
 //! rate limit), faults, and the bookkeeping of every episode.
 
-use std::collections::VecDeque;
-
 use envs::{AnyEnv, Model};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::StandardNormal;
 
 use crate::firmware::{BootError, Fallback, FilterKind, Firmware};
 use crate::pil::{Pil, PilError, Target};
@@ -17,6 +14,7 @@ use crate::report::{
 };
 use crate::scenario::{Fault, Resolved};
 use crate::timing::TickCost;
+use crate::world::World;
 use deployment::cost::OpCount;
 
 /// What a run needs besides the scenario.
@@ -189,8 +187,6 @@ pub fn run<M: Model>(
     report.timing = Some(cost);
 
     let spec = scenario.env.spec();
-    let (n, m) = (spec.state_dim, spec.act_dim);
-    let dt = sc.plant_dt_s;
     let mut qp = QpRecorder::default();
     let mut returns = ReturnRecorder::default();
     let mut worst: Option<(f64, f64, EpisodeTrace)> = None;
@@ -213,86 +209,22 @@ pub fn run<M: Model>(
         }
         let mut rng = ChaCha8Rng::seed_from_u64(options.seed);
         rng.set_stream(u64::from(episode));
-        let x0: Vec<f64> = sc
-            .initial
-            .low
-            .iter()
-            .zip(&sc.initial.high)
-            .map(|(&lo, &hi)| {
-                if hi > lo {
-                    rng.random_range(lo..hi)
-                } else {
-                    lo
-                }
-            })
-            .collect();
-        let mut plant = ContinuousPlant::new(scenario.env.clone(), &x0)?;
+        let mut world = World::start(scenario, scenario.env.clone(), rng)?;
         firmware.reset();
         if let Some((p, _)) = pil.as_mut() {
             p.reset()?;
         }
-        let mut pending: VecDeque<Vec<f64>> = VecDeque::new();
-        let mut stuck: Vec<Option<f64>> = vec![None; n];
-        let mut applied = sc.safe_action.clone();
         let mut trace = EpisodeTrace::new(episode, spec.state_dim);
         let (mut ep_worst, mut ep_correction) = (0.0f64, 0.0f64);
         // The task's return (the plant's own reward at each tick), where it has one.
         let mut episode_return = Some(0.0f64);
 
         for tick in 0..sc.ticks {
-            // Sensors: measure the true state now; the firmware sees it `latency_ticks` later.
-            let truth = plant.state().to_vec();
-            let mut reading: Vec<f64> = (0..n)
-                .map(|k| {
-                    let c = &scenario.channels[k];
-                    let noise: f64 = rng.sample(StandardNormal);
-                    let v = truth[k] + c.noise_std * noise;
-                    let v = if c.wrap {
-                        envs::wrap(v, c.low, c.high)
-                    } else {
-                        v
-                    };
-                    adc(v, c.bits, c.low, c.high)
-                })
-                .collect();
-            let mut dropped = false;
-            for (fi, f) in scenario.faults.iter().enumerate() {
-                let active = f.active(tick);
-                match (&f.fault, f.state) {
-                    (Fault::NonFiniteSensor { .. }, Some(k)) if active => {
-                        reading[k] = f64::NAN;
-                    }
-                    (Fault::StuckSensor { .. }, Some(k)) => {
-                        if active {
-                            reading[k] = *stuck[k].get_or_insert(reading[k]);
-                        } else {
-                            stuck[k] = None;
-                        }
-                    }
-                    (Fault::DroppedSamples { .. }, _) if active => dropped = true,
-                    _ => {}
-                }
-                if active {
-                    faults[fi].active_ticks += 1;
-                }
+            let sensed = world.sense();
+            for (fi, on) in sensed.active.iter().enumerate() {
+                faults[fi].active_ticks += u64::from(*on);
             }
-            pending.push_back(reading);
-            let sample = if pending.len() > sc.sensor.latency_ticks as usize {
-                pending.pop_front()
-            } else {
-                None
-            };
-            let sample = if dropped { None } else { sample };
-
-            // The actuator's reachable range this tick: its limits, narrowed by its slew rate.
-            let mut bounds = [scenario.actuator_low[0], scenario.actuator_high[0]];
-            if let Some(r) = &sc.actuator.rate_limit {
-                let step = r[0] * sc.control_period_s;
-                bounds = [
-                    (applied[0] - step).max(bounds[0]).min(bounds[1]),
-                    (applied[0] + step).min(bounds[1]).max(bounds[0]),
-                ];
-            }
+            let sample = sensed.sample;
             let out = firmware.tick(sample.as_deref());
             // The deadline: for the core in the loop, its measured instructions at its clock;
             // otherwise the scenario's target's timing model.
@@ -317,16 +249,7 @@ pub fn run<M: Model>(
                 }
             }
 
-            // Actuator: the command within the reachable range, then any saturation fault.
-            let mut u = out.u_command.clamp(bounds[0], bounds[1]);
-            for f in &scenario.faults {
-                if let Fault::SaturatedActuator { limit, .. } = &f.fault
-                    && f.active(tick)
-                {
-                    u = u.clamp(-limit, *limit);
-                }
-            }
-            applied = vec![u; m];
+            let u = world.actuate(out.u_command);
 
             // Bookkeeping for the tick.
             if let Some(s) = out.qp {
@@ -364,29 +287,17 @@ pub fn run<M: Model>(
             }
 
             // The plant between this tick and the next, checked at every integration step.
-            let mut tick_violation = 0.0f64;
-            let before = plant.state().to_vec();
-            for _ in 0..scenario.substeps {
-                plant.step(&applied, dt)?;
-                let x = plant.state();
-                for b in &scenario.bounds {
-                    let v = (b.low - x[b.index]).max(x[b.index] - b.high);
-                    if v > tick_violation {
-                        tick_violation = v;
-                        if v > report.worst_violation {
-                            report.worst_violation = v;
-                            report.worst_violation_bound = Some(b.name.clone());
-                        }
-                    }
-                }
+            let step = world.advance()?;
+            let tick_violation = step.violation.max(0.0);
+            if step.violation > report.worst_violation {
+                report.worst_violation = step.violation;
+                report.worst_violation_bound = step.violated;
             }
             if tick_violation > 0.0 {
                 report.violations += 1;
                 ep_worst = ep_worst.max(tick_violation);
             }
-            episode_return = episode_return
-                .zip(plant.reward(&before, applied[0]))
-                .map(|(sum, r)| sum + r);
+            episode_return = episode_return.zip(step.reward).map(|(sum, r)| sum + r);
             for (fi, f) in scenario.faults.iter().enumerate() {
                 // A bad reading reaches the firmware `latency_ticks` after it was taken.
                 let seen = match f.fault {
@@ -409,7 +320,7 @@ pub fn run<M: Model>(
             }
             trace.push(
                 tick as f64 * sc.control_period_s,
-                plant.state(),
+                world.state(),
                 out.u_policy,
                 out.u_command,
                 u,

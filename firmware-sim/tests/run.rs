@@ -278,3 +278,48 @@ fn the_pendulum_deployment_meets_its_deadline_on_every_core_at_its_clock() {
         assert!(r.passed, "{}: {:?}", target.machine, r.failures);
     }
 }
+
+#[test]
+fn a_plant_that_is_not_the_model_is_drawn_per_episode_and_the_firmware_keeps_the_model() {
+    use firmware_sim::world::World;
+    use rand::SeedableRng;
+    let mut scenario = Scenario::load("pendulum").unwrap();
+    scenario.mismatch.insert("m".into(), [0.7, 1.3]);
+    scenario.mismatch.insert("actuator_gain".into(), [0.9, 0.9]);
+    let scenario = scenario.resolve().unwrap();
+    let draw = |stream: u64| {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        rng.set_stream(stream);
+        World::start(&scenario, scenario.env.clone(), rng)
+            .unwrap()
+            .mismatch()
+            .to_vec()
+    };
+    let (a, b) = (draw(0), draw(1));
+    assert_eq!(a, draw(0), "the same episode draws the same plant");
+    assert_eq!(a[0], ("actuator_gain".to_string(), 0.9));
+    assert!(a[1].0 == "m" && (0.7..1.3).contains(&a[1].1), "{a:?}");
+    assert_ne!(a[1].1, b[1].1, "each episode draws its own");
+    // The heavier plant changes the world, not the firmware's model: the run still boots
+    // and its return moves.
+    let bytes = std::fs::read("../tests/fixtures/policies/pendulum-td3-tiny.policy").unwrap();
+    let options = RunOptions {
+        episodes: 5,
+        filter: FilterKind::Embedded,
+        seed: 0,
+        progress: false,
+        target: None,
+    };
+    let nominal = Scenario::load("pendulum").unwrap().resolve().unwrap();
+    let r0 = run(&nominal, &bytes, &options)
+        .unwrap()
+        .task_return
+        .unwrap()
+        .mean;
+    let r1 = run(&scenario, &bytes, &options)
+        .unwrap()
+        .task_return
+        .unwrap()
+        .mean;
+    assert_ne!(r0, r1);
+}

@@ -237,3 +237,55 @@ fn scenarios_that_make_their_own_failure_certain_are_refused() {
         "sensor.channels[1].wrap",
     );
 }
+
+#[test]
+fn a_mismatch_whose_ranges_are_invalid_is_refused_in_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let report = dir.path().join("r");
+    let report = report.to_str().unwrap();
+    for (table, needle) in [
+        ("[mismatch]\nm = [1.2, 0.8]\n", "0 < low <= high"),
+        ("[mismatch]\nm = [-0.5, 1.0]\n", "0 < low <= high"),
+        ("[mismatch]\nl = [nan, 1.0]\n", "finite"),
+        (
+            "[mismatch]\nmass = [0.9, 1.1]\n",
+            "not a parameter of pendulum: m, l",
+        ),
+        ("[mismatch]\nm = 1.2\n", "expected an array of length 2"),
+    ] {
+        let scenario = pendulum_with(dir.path(), "[initial]", &format!("{table}\n[initial]"));
+        refused(
+            &[
+                "run",
+                "--policy",
+                POLICY,
+                "--scenario",
+                &scenario,
+                "--report",
+                report,
+            ],
+            needle,
+        );
+    }
+    for (flag, needle) in [
+        ("m=0", "0 < low <= high"),
+        ("m", "is not name=factor"),
+        ("m=heavy", "is not a number"),
+        ("cart_mass=1.1", "not a parameter of pendulum"),
+    ] {
+        refused(
+            &[
+                "run",
+                "--policy",
+                POLICY,
+                "--scenario",
+                "pendulum",
+                "--report",
+                report,
+                "--plant-mismatch",
+                flag,
+            ],
+            needle,
+        );
+    }
+}

@@ -21,7 +21,7 @@
 //! assert_eq!((cfg.batch_size, cfg.steps, cfg.actor_hidden.as_slice()), (100, 500, &[64, 64][..]));
 //! ```
 
-use crate::environment::EnvName;
+use crate::environment::{EnvFailure, EnvName};
 use crate::pixels::PixelTask;
 use envs::{EnvId, Spec};
 use serde::{Deserialize, Serialize};
@@ -155,6 +155,69 @@ fn one_step() -> usize {
 }
 
 /// Parses `--env`: a plant's name or `gym:<id>`.
+/// A deployment to train through ([`Config::deployment`]): the scenario as named and its TOML
+/// text, or none.
+///
+/// ```
+/// use trainer::config::Deployment;
+/// let d: Deployment = "pendulum".parse().unwrap();
+/// assert!(!d.is_none() && d.source() == Some("pendulum"));
+/// assert!("none".parse::<Deployment>().unwrap().is_none());
+/// assert!("no-such-scenario".parse::<Deployment>().is_err());
+/// ```
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Deployment(Option<DeploymentScenario>);
+
+/// A scenario as `--deployment` named it, with its text.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DeploymentScenario {
+    /// What was named: a built-in scenario or a file.
+    pub source: String,
+    /// The scenario's TOML text.
+    pub scenario: String,
+}
+
+impl Deployment {
+    /// Whether the run trains on the plant itself.
+    pub fn is_none(&self) -> bool {
+        self.0.is_none()
+    }
+
+    /// The scenario as named, if any.
+    pub fn source(&self) -> Option<&str> {
+        self.0.as_ref().map(|d| d.source.as_str())
+    }
+}
+
+impl std::str::FromStr for Deployment {
+    type Err = crate::deployed::DeployedError;
+
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        if text == "none" {
+            return Ok(Deployment(None));
+        }
+        let task = crate::deployed::DeployedTraining::load(text)?;
+        Ok(Deployment(Some(DeploymentScenario {
+            source: task.source,
+            scenario: task.scenario,
+        })))
+    }
+}
+
+fn parse_deployment(text: &str) -> Result<Deployment, String> {
+    text.parse()
+        .map_err(|e: crate::deployed::DeployedError| e.to_string())
+}
+
+fn yes() -> bool {
+    true
+}
+
+fn default_correction_penalty() -> f64 {
+    crate::deployed::DEFAULT_CORRECTION_PENALTY
+}
+
 fn parse_env(text: &str) -> Result<EnvName, String> {
     text.parse()
         .map_err(|e: crate::environment::EnvFailure| e.to_string())
@@ -366,6 +429,24 @@ config_fields! {
     /// each axis, drawn apart, edges repeated (0: off).
     #[serde(default)]
     augment_shift: usize,
+    /// Train through a deployment: a firmware-sim scenario (built-in, e.g. pendulum, or a TOML
+    /// file) whose world and control task each training step runs: the sensors' noise,
+    /// quantisation and latency, the estimator, the actuator's range and slew, the control
+    /// period, and (--filter-in-training) the embedded safety filter; the policy proposes,
+    /// the replay stores the proposal ("none": the plant itself). The scenario's text is kept
+    /// in the run's config, so that a resumed run trains on the same bytes.
+    #[arg(value_parser = parse_deployment)]
+    #[serde(default, skip_serializing_if = "Deployment::is_none")]
+    deployment: Deployment,
+    /// With --deployment: the embedded safety filter (the MCU's closed form) in the training
+    /// loop (true/false).
+    #[serde(default = "yes")]
+    filter_in_training: bool,
+    /// With --deployment and the filter: the reward loses `w ((u_filtered - u_proposed) /
+    /// half_range)^2` per tick, w this weight (Pizarro Bejarano et al. 2024 penalise the
+    /// filter's correction; 0: no penalty).
+    #[serde(default = "default_correction_penalty")]
+    correction_penalty: f64,
     /// Environment steps between evaluations (0 = only at the end).
     eval_freq: u64,
     /// Episodes per evaluation.
@@ -478,6 +559,9 @@ impl Config {
             obs_norm: false,
             shared_encoder: false,
             augment_shift: 0,
+            deployment: Deployment::default(),
+            filter_in_training: true,
+            correction_penalty: crate::deployed::DEFAULT_CORRECTION_PENALTY,
             eval_freq: 5_000,
             eval_episodes: 10,
             checkpoint_freq: 5_000,
@@ -716,6 +800,25 @@ impl Config {
                 );
             }
         }
+        if let Some(task) = self.deployed() {
+            task.check().map_err(|e| ConfigError::Invalid {
+                field: "deployment",
+                reason: e.to_string(),
+            })?;
+            let plant = task.plant().map_err(|e| ConfigError::Invalid {
+                field: "deployment",
+                reason: e.to_string(),
+            })?;
+            if !plant
+                .parse::<EnvId>()
+                .is_ok_and(|id| self.env == EnvName::Native(id))
+            {
+                return bad(
+                    "deployment",
+                    format!("the scenario flies {plant}, the run trains on {}", self.env),
+                );
+            }
+        }
         if !(self.reward_scale.is_finite() && self.reward_scale > 0.0) {
             return bad(
                 "reward_scale",
@@ -896,5 +999,46 @@ impl Config {
             toml::from_str(text).map_err(|e| ConfigError::Toml(e.message().to_string()))?;
         c.validate()?;
         Ok(c)
+    }
+}
+
+impl Config {
+    /// The deployment the run trains through, with its filter and penalty settings, if any.
+    pub fn deployed(&self) -> Option<crate::deployed::DeployedTraining> {
+        self.deployment
+            .0
+            .as_ref()
+            .map(|d| crate::deployed::DeployedTraining {
+                source: d.source.clone(),
+                scenario: d.scenario.clone(),
+                filter: self.filter_in_training,
+                correction_penalty: self.correction_penalty,
+            })
+    }
+
+    /// A fresh environment of the run: its `env`, through its deployment if it has one.
+    pub fn make_env(&self) -> Result<Box<dyn crate::environment::TrainEnv>, EnvFailure> {
+        match self.deployed() {
+            Some(task) => Ok(Box::new(crate::deployed::DeployedEnv::new(&task).map_err(
+                |e| EnvFailure::Snapshot {
+                    name: self.env.to_string(),
+                    why: e.to_string(),
+                },
+            )?)),
+            None => self.env.make(),
+        }
+    }
+
+    /// The run's environment as a checkpoint's snapshot left it.
+    pub fn restore_env(
+        &self,
+        snapshot: &[u8],
+    ) -> Result<Box<dyn crate::environment::TrainEnv>, EnvFailure> {
+        match self.deployed() {
+            Some(task) => Ok(Box::new(crate::deployed::DeployedEnv::restore(
+                &task, snapshot,
+            )?)),
+            None => self.env.restore(snapshot),
+        }
     }
 }

@@ -117,10 +117,20 @@ fn episodes_of(
     name: &EnvName,
     episodes: usize,
     seed: u64,
+    policy: impl FnMut(&dyn TrainEnv, &[f32], usize, &mut [f32]),
+    on_step: impl FnMut(&Step),
+) -> Result<EvalResult, EnvFailure> {
+    episodes_in(&mut *name.make()?, episodes, seed, policy, on_step)
+}
+
+/// [`episodes_of`] on an environment already made (a run's, through its deployment).
+fn episodes_in(
+    env: &mut dyn TrainEnv,
+    episodes: usize,
+    seed: u64,
     mut policy: impl FnMut(&dyn TrainEnv, &[f32], usize, &mut [f32]),
     mut on_step: impl FnMut(&Step),
 ) -> Result<EvalResult, EnvFailure> {
-    let mut env = name.make()?;
     let spec = env.spec();
     let obs = &mut vec![0.0f32; spec.obs_dim][..];
     let act = &mut vec![0.0f32; spec.act_dim][..];
@@ -160,6 +170,29 @@ pub fn evaluate_agent(
     seed: u64,
 ) -> Result<EvalResult, EnvFailure> {
     evaluate_agent_observing(name, agent, obs_rms, episodes, seed, |_| {})
+}
+
+/// [`evaluate_agent`] on an environment already made: a run's own, through its deployment
+/// ([`crate::config::Config::make_env`]).
+pub fn evaluate_agent_in(
+    env: &mut dyn TrainEnv,
+    agent: &mut Agent,
+    obs_rms: Option<&RunningMeanStd>,
+    episodes: usize,
+    seed: u64,
+) -> Result<EvalResult, EnvFailure> {
+    let spec = env.spec();
+    let mut scratch = vec![0.0f32; spec.obs_dim];
+    episodes_in(
+        env,
+        episodes,
+        seed,
+        |_, obs, _, act| {
+            agent_act(agent, obs_rms, obs, &mut scratch, act);
+            scale_action(act, spec.action_low, spec.action_high);
+        },
+        |_| {},
+    )
 }
 
 /// [`evaluate_agent`], showing `observe` every raw observation the policy acts on.

@@ -32,6 +32,7 @@ pub mod baseline;
 pub mod cli;
 pub mod compare;
 pub mod config;
+pub mod deployed;
 pub mod environment;
 pub mod eval;
 pub mod export;

@@ -25,7 +25,7 @@
 use crate::agent::{Agent, AgentState};
 use crate::config::{Config, ConfigError};
 use crate::environment::{EnvFailure, TrainEnv};
-use crate::eval::{EVAL_SEED_BASE, EvalResult, evaluate_agent, scale_action};
+use crate::eval::{EVAL_SEED_BASE, EvalResult, evaluate_agent_in, scale_action};
 use crate::noise::{ExplorationNoise, linear_schedule};
 use crate::obs_norm::RunningMeanStd;
 use crate::plot::{EpisodePoint, EvalPoint, learning_curve};
@@ -436,7 +436,7 @@ impl Run {
                 _ => {}
             }
         }
-        let mut env = config.env.make()?;
+        let mut env = config.make_env()?;
         let spec = env.spec();
         config.check_replay_memory(spec)?;
         let mut obs = vec![0.0; spec.obs_dim];
@@ -527,7 +527,7 @@ impl Run {
         }
         f.set_len(state.metrics_len).map_err(io_err(&metrics))?;
         f.sync_all().map_err(io_err(&metrics))?;
-        let env = state.config.env.restore(&state.env)?;
+        let env = state.config.restore_env(&state.env)?;
         Run::from_state(dir, state, lock, env)
     }
 
@@ -577,8 +577,8 @@ impl Run {
 
     /// Evaluates the current deterministic policy.
     pub fn evaluate(&mut self, episodes: usize, seed: u64) -> Result<EvalResult, TrainError> {
-        Ok(evaluate_agent(
-            &self.state.config.env,
+        Ok(evaluate_agent_in(
+            &mut *self.state.config.make_env()?,
             &mut self.agent,
             self.state.obs_rms.as_ref(),
             episodes,
