@@ -65,6 +65,44 @@ enum Command {
     ///
     ///   firmware-sim run --policy p.policy --scenario my-scenario.toml --episodes 10 --report out/
     Run(RunArgs),
+    /// Robustness to a plant that is not the model: every policy on the scenario's world
+    /// with one parameter of the true plant scaled by each factor (the firmware keeps the
+    /// model); per group and factor the task return, interventions and violations, into
+    /// OUT/mismatch.json and OUT/mismatch.png.
+    ///
+    /// Examples:
+    ///
+    ///   firmware-sim mismatch --scenario pendulum --parameter m --factors 0.7,0.85,1,1.15,1.3 --policy runs/p.policy --out out/
+    ///
+    ///   firmware-sim mismatch --scenario pendulum --parameter m --policy plain=a.policy --policy aware=b.policy --out out/
+    Mismatch {
+        /// Built-in scenario or a TOML file.
+        #[arg(long)]
+        scenario: String,
+        /// The plant parameter to scale (the pendulum's m or l; the cart-pole's cart_mass,
+        /// pole_mass, pole_length, slider_damping or hinge_damping; or actuator_gain).
+        #[arg(long)]
+        parameter: String,
+        /// Factors on the model's value.
+        #[arg(long, value_delimiter = ',', default_value = "0.7,0.85,1,1.15,1.3")]
+        factors: Vec<f64>,
+        /// A policy file, or LABEL=FILE to group several (one curve per label; e.g. the
+        /// seeds of one training setting). Repeat for each.
+        #[arg(long, required = true)]
+        policy: Vec<String>,
+        /// Episodes per policy and factor (default: the scenario's).
+        #[arg(long)]
+        episodes: Option<u32>,
+        /// Safety filter: cbf-qp, embedded or none.
+        #[arg(long, value_enum, default_value = "embedded")]
+        filter: FilterKind,
+        /// Seed of initial states and sensor noise (the same episodes for every policy).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Folder for mismatch.json and mismatch.png.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Build the firmware (the golden-vector and closed-loop binary `firmware`, and the
     /// processor-in-the-loop binary `pil`) for one target, with its board feature, Rust target
     /// and CPU; prints the folder of the ELFs.
@@ -287,6 +325,55 @@ fn execute<M: Model>(cli: Cli) -> Result<u8, String> {
             } else {
                 exit::CHECK_FAILED
             });
+        }
+        Command::Mismatch {
+            scenario,
+            parameter,
+            factors,
+            policy,
+            episodes,
+            filter,
+            seed,
+            out,
+        } => {
+            let scenario = Scenario::load(&scenario).map_err(|e| e.to_string())?;
+            let policies = policy
+                .iter()
+                .map(|p| {
+                    let (label, path) = match p.split_once('=') {
+                        Some((l, f)) => (l.to_string(), PathBuf::from(f)),
+                        None => (p.clone(), PathBuf::from(p)),
+                    };
+                    let bytes = artifacts::read_bounded(&path, MAX_POLICY_BYTES)
+                        .map_err(|e| e.to_string())?;
+                    Ok((label, bytes))
+                })
+                .collect::<Result<Vec<_>, String>>()?;
+            std::fs::create_dir_all(&out)
+                .and_then(|()| tempfile::tempfile_in(&out).map(drop))
+                .map_err(|e| format!("{}: {e}", out.display()))?;
+            let options = RunOptions {
+                episodes: episodes.unwrap_or(scenario.episodes),
+                filter,
+                seed,
+                progress: false,
+                target: None,
+            };
+            let rows =
+                crate::mismatch::sweep::<M>(&scenario, &parameter, &factors, &policies, &options)
+                    .map_err(|e| e.to_string())?;
+            artifacts::stdout::write(&crate::mismatch::table(&rows, &parameter));
+            let json = out.join("mismatch.json");
+            let text = serde_json::to_string_pretty(&rows).expect("the rows serialise") + "\n";
+            artifacts::write_atomic(&json, text.as_bytes())
+                .map_err(|e| format!("{}: {e}", json.display()))?;
+            let png = out.join("mismatch.png");
+            artifacts::replace_with(&png, |tmp| {
+                crate::mismatch::plot(&rows, &parameter, &scenario.name, tmp)
+                    .map_err(std::io::Error::other)
+            })
+            .map_err(|e| format!("{}: {e}", png.display()))?;
+            return Ok(exit::OK);
         }
         Command::Bundle {
             scenario,

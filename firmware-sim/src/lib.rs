@@ -25,6 +25,7 @@ pub mod baseline;
 pub mod cli;
 pub mod firmware;
 pub mod fit;
+pub mod mismatch;
 pub mod pil;
 pub mod qp;
 pub mod report;

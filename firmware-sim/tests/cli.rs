@@ -518,3 +518,73 @@ fn bundle_writes_the_config_as_a_c_array_beside_it() {
         .collect();
     assert_eq!(listed, config, "the array holds the config's bytes");
 }
+
+#[test]
+fn mismatch_sweeps_the_true_plant_and_groups_the_policies_by_label() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("mm");
+    let tiny = "../tests/fixtures/policies/pendulum-td3-tiny-int8.policy";
+    let o = firmware_sim(&[
+        "mismatch",
+        "--scenario",
+        "pendulum",
+        "--parameter",
+        "m",
+        "--factors",
+        "0.7,1,1.3",
+        "--policy",
+        &format!("a={POLICY}"),
+        "--policy",
+        &format!("a={tiny}"),
+        "--policy",
+        &format!("b={POLICY}"),
+        "--episodes",
+        "4",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let rows: Vec<serde_json::Value> =
+        serde_json::from_slice(&std::fs::read(out.join("mismatch.json")).unwrap()).unwrap();
+    assert_eq!(rows.len(), 6, "two groups at three factors");
+    assert_eq!(rows[0]["label"], "a");
+    assert_eq!(rows[0]["policies"], 2);
+    assert_eq!(rows[3]["policies"], 1);
+    let ret = |i: usize| rows[i]["return_mean"].as_f64().unwrap();
+    // The same policy in both groups: group b's rows are its own; group a averages two.
+    assert_ne!(ret(3), ret(4), "the factor changes the world");
+    assert!(
+        stdout.contains("vs factor 1") && stdout.contains("b (1)"),
+        "{stdout}"
+    );
+    assert!(out.join("mismatch.png").exists());
+
+    for (args, needle) in [
+        (vec!["--parameter", "mass"], "not a parameter of pendulum"),
+        (
+            vec!["--parameter", "m", "--factors", "0"],
+            "0 < low <= high",
+        ),
+    ] {
+        let mut all = vec![
+            "mismatch",
+            "--scenario",
+            "pendulum",
+            "--policy",
+            POLICY,
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        all.extend(args);
+        let o = firmware_sim(&all);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert!(err.contains(needle) && err.lines().count() == 1, "{err}");
+    }
+}

@@ -15,7 +15,7 @@ use crate::baseline::{Controller, ScoreTable, evaluate_baseline};
 use crate::compare::{self, CompareError, Comparison, CurvePoint};
 use crate::config::{Config, ConfigError, Overrides};
 use crate::environment::EnvName;
-use crate::eval::{EVAL_SEED_BASE, EvalResult, evaluate_agent};
+use crate::eval::{EVAL_SEED_BASE, EvalResult, evaluate_agent_in};
 use crate::export::{ExportError, ExportOptions, HostPolicy, evaluate_policy, export_run};
 use crate::report::{Report, ReportError};
 use crate::rollout::{Reset, RolloutError, parse_actions, parse_state, rollout, rollout_rendered};
@@ -611,8 +611,15 @@ fn run(cli: Cli) -> Result<(), Failure> {
                             estimates = Some(report);
                             r
                         }
-                        None => evaluate_agent(name, &mut agent, rms, episodes, seed)
-                            .map_err(TrainError::from)?,
+                        // Through the run's deployment, if it trained through one.
+                        None => evaluate_agent_in(
+                            &mut *state.config.make_env().map_err(TrainError::from)?,
+                            &mut agent,
+                            rms,
+                            episodes,
+                            seed,
+                        )
+                        .map_err(TrainError::from)?,
                     };
                     (name.to_string(), r)
                 }

@@ -344,7 +344,11 @@ pub fn label_parts(config: &Config) -> Vec<String> {
     let base = settings(&base);
     for (field, value) in settings(config) {
         if base.get(&field) != Some(&value) {
-            parts.push(format!("{field}={value}"));
+            // A deployment by the name it was given (the config keeps its whole text).
+            match config.deployment.source().filter(|_| field == "deployment") {
+                Some(source) => parts.push(format!("deployment={source}")),
+                None => parts.push(format!("{field}={value}")),
+            }
         }
     }
     parts

@@ -164,9 +164,40 @@ fn one_step() -> usize {
 /// assert!(!d.is_none() && d.source() == Some("pendulum"));
 /// assert!("none".parse::<Deployment>().unwrap().is_none());
 /// assert!("no-such-scenario".parse::<Deployment>().is_err());
+/// #[derive(serde::Deserialize)]
+/// struct Case { deployment: Deployment }
+/// let case: Case = toml::from_str("deployment = \"pendulum\"").unwrap();
+/// assert_eq!(case.deployment, d);
 /// ```
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+///
+/// In a TOML file (a sweep's case, a `--config`) it is written as the name or path, as on the
+/// command line; a run's own config.toml holds the scenario's text.
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct Deployment(Option<DeploymentScenario>);
+
+impl Serialize for Deployment {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match &self.0 {
+            Some(kept) => kept.serialize(s),
+            None => s.serialize_str("none"),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for Deployment {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Written {
+            Named(String),
+            Kept(DeploymentScenario),
+        }
+        match Written::deserialize(d)? {
+            Written::Named(name) => name.parse().map_err(serde::de::Error::custom),
+            Written::Kept(kept) => Ok(Deployment(Some(kept))),
+        }
+    }
+}
 
 /// A scenario as `--deployment` named it, with its text.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
