@@ -86,7 +86,7 @@ enum Command {
         /// Factors on the model's value.
         #[arg(long, value_delimiter = ',', default_value = "0.7,0.85,1,1.15,1.3")]
         factors: Vec<f64>,
-        /// A policy file, or LABEL=FILE to group several (one curve per label; e.g. the
+        /// A policy file, or LABEL=FILE (a label without `/`) to group several (one curve per label; e.g. the
         /// seeds of one training setting). Repeat for each.
         #[arg(long, required = true)]
         policy: Vec<String>,
@@ -340,9 +340,10 @@ fn execute<M: Model>(cli: Cli) -> Result<u8, String> {
             let policies = policy
                 .iter()
                 .map(|p| {
+                    // LABEL=FILE, or a file (whose path may hold a `=` after a `/`).
                     let (label, path) = match p.split_once('=') {
-                        Some((l, f)) => (l.to_string(), PathBuf::from(f)),
-                        None => (p.clone(), PathBuf::from(p)),
+                        Some((l, f)) if !l.contains('/') => (l.to_string(), PathBuf::from(f)),
+                        _ => (p.clone(), PathBuf::from(p)),
                     };
                     let bytes = artifacts::read_bounded(&path, MAX_POLICY_BYTES)
                         .map_err(|e| e.to_string())?;
