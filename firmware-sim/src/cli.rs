@@ -207,7 +207,7 @@ struct RunArgs {
     #[arg(long)]
     policy: PathBuf,
     /// Built-in scenario (pendulum, cartpole-swingup, pendulum-faults,
-    /// pendulum-corrupt-policy) or a TOML file.
+    /// pendulum-corrupt-policy, pendulum-mass-randomised) or a TOML file.
     #[arg(long)]
     scenario: String,
     /// Episodes (default: the scenario's).

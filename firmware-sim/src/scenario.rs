@@ -8,7 +8,7 @@ use safety_filter::{Barrier, LinearBarrier};
 use serde::Deserialize;
 
 /// The scenarios that ship with the simulator, by name.
-pub const BUILT_IN: [(&str, &str); 4] = [
+pub const BUILT_IN: [(&str, &str); 5] = [
     ("pendulum", include_str!("../scenarios/pendulum.toml")),
     (
         "cartpole-swingup",
@@ -21,6 +21,10 @@ pub const BUILT_IN: [(&str, &str); 4] = [
     (
         "pendulum-corrupt-policy",
         include_str!("../scenarios/pendulum-corrupt-policy.toml"),
+    ),
+    (
+        "pendulum-mass-randomised",
+        include_str!("../scenarios/pendulum-mass-randomised.toml"),
     ),
 ];
 
@@ -43,7 +47,7 @@ pub enum ScenarioError {
     Read(String),
     /// Neither a built-in name nor a readable file.
     #[error(
-        "no scenario named `{0}` (built in: pendulum, cartpole-swingup, pendulum-faults, pendulum-corrupt-policy) and no such file"
+        "no scenario named `{0}` (built in: pendulum, cartpole-swingup, pendulum-faults, pendulum-corrupt-policy, pendulum-mass-randomised) and no such file"
     )]
     NotFound(String),
 }
