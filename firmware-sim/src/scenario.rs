@@ -593,8 +593,18 @@ impl Scenario {
 
     /// A built-in scenario by name, or a TOML file by path.
     pub fn load(name_or_path: &str) -> Result<Scenario, ScenarioError> {
+        Scenario::parse(&Scenario::text(name_or_path)?)
+    }
+
+    /// The TOML text [`Scenario::load`] parses: a built-in scenario's, or a file's.
+    ///
+    /// ```
+    /// let text = firmware_sim::scenario::Scenario::text("pendulum").unwrap();
+    /// assert!(text.contains("plant = \"pendulum\""));
+    /// ```
+    pub fn text(name_or_path: &str) -> Result<String, ScenarioError> {
         if let Some((_, text)) = BUILT_IN.iter().find(|(n, _)| *n == name_or_path) {
-            return Scenario::parse(text);
+            return Ok(text.to_string());
         }
         let path = std::path::Path::new(name_or_path);
         if !path.exists() {
@@ -602,9 +612,8 @@ impl Scenario {
         }
         let bytes = artifacts::read_bounded(path, MAX_SCENARIO_BYTES)
             .map_err(|e| ScenarioError::Read(e.to_string()))?;
-        let text = String::from_utf8(bytes)
-            .map_err(|_| ScenarioError::Read(format!("{name_or_path}: not UTF-8 text")))?;
-        Scenario::parse(&text)
+        String::from_utf8(bytes)
+            .map_err(|_| ScenarioError::Read(format!("{name_or_path}: not UTF-8 text")))
     }
 
     /// Checks every field and resolves names.

@@ -94,22 +94,8 @@ impl DeployedTraining {
     /// A built-in scenario by name or a TOML file, with the filter in the loop and the
     /// default penalty.
     pub fn load(name_or_path: &str) -> Result<Self, DeployedError> {
-        let text = match firmware_sim::scenario::BUILT_IN
-            .iter()
-            .find(|(n, _)| *n == name_or_path)
-        {
-            Some((_, text)) => text.to_string(),
-            None => {
-                let bytes = artifacts::read_bounded(
-                    std::path::Path::new(name_or_path),
-                    firmware_sim::scenario::MAX_SCENARIO_BYTES,
-                )
-                .map_err(|e| DeployedError::Scenario(e.to_string()))?;
-                String::from_utf8(bytes).map_err(|_| {
-                    DeployedError::Scenario(format!("{name_or_path}: not UTF-8 text"))
-                })?
-            }
-        };
+        let text =
+            Scenario::text(name_or_path).map_err(|e| DeployedError::Scenario(e.to_string()))?;
         let task = DeployedTraining {
             source: name_or_path.to_string(),
             scenario: text,
